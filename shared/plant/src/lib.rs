@@ -1,0 +1,1 @@
+//! The simulated actuator and its valves and sensors: the default hardware.

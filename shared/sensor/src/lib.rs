@@ -1,0 +1,1 @@
+//! Sensor acquisition core: calibration of raw readings, angular-rate estimation, WT931 frame parsing.
