@@ -1,0 +1,170 @@
+//! `config/control.toml`: every controller's settings in one typed, validated file.
+//!
+//! Tables: `[arc]` (with `[arc.mode]`), `[smc]` (same shape, Γ must be all zero: SMC *is* the
+//! ARC law without adaptation, SPEC §7.6 C2), `[pid]` (all but the gains, which the relay test
+//! produces, plus `[pid.refinement.steps]` and `[pid.refinement.tracking]`), `[relay]`,
+//! `[pressure_loop]` (with `[pressure_loop.mode]`). Errors name the dotted field.
+
+use std::path::Path;
+
+use frsba_config::{ConfigError, Invalid, Validate};
+use serde::{Deserialize, Serialize};
+
+use crate::arc::ArcConfig;
+use crate::pid::PidBaseConfig;
+use crate::pressure_loop::PressureLoopConfig;
+use crate::relay::RelayConfig;
+
+/// The whole `control.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    pub arc: ArcConfig,
+    pub smc: ArcConfig,
+    pub pid: PidBaseConfig,
+    pub relay: RelayConfig,
+    pub pressure_loop: PressureLoopConfig,
+}
+
+impl Default for ControlConfig {
+    /// SPEC §7.6 defaults.
+    fn default() -> Self {
+        Self {
+            arc: ArcConfig::default(),
+            smc: ArcConfig::smc_default(),
+            pid: PidBaseConfig::default(),
+            relay: RelayConfig::default(),
+            pressure_loop: PressureLoopConfig::default(),
+        }
+    }
+}
+
+impl ControlConfig {
+    /// Read, parse and validate a `control.toml`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        frsba_config::load(path)
+    }
+}
+
+impl Validate for ControlConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        self.arc.validate().map_err(|e| e.within("arc"))?;
+        self.smc.validate().map_err(|e| e.within("smc"))?;
+        for (j, &g) in self.smc.adaptation_rate.iter().enumerate() {
+            if g != 0.0 {
+                return Err(Invalid::new(
+                    format!("smc.adaptation_rate[{j}]"),
+                    g,
+                    "must be 0: SMC is the ARC law with Γ = 0 (adaptive gains belong in [arc])",
+                ));
+            }
+        }
+        self.pid.validate().map_err(|e| e.within("pid"))?;
+        self.relay.validate().map_err(|e| e.within("relay"))?;
+        self.pressure_loop
+            .validate()
+            .map_err(|e| e.within("pressure_loop"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mode::{ModeConfig, TableRule};
+    use std::path::PathBuf;
+
+    fn shipped() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/control.toml")
+    }
+
+    #[test]
+    fn shipped_file_loads_and_equals_the_defaults() {
+        let cfg = ControlConfig::load(&shipped()).unwrap();
+        assert_eq!(cfg, ControlConfig::default());
+    }
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let text = toml::to_string(&ControlConfig::default()).unwrap();
+        let back: ControlConfig = frsba_config::from_str(&text, Path::new("x.toml")).unwrap();
+        assert_eq!(back, ControlConfig::default());
+    }
+
+    fn edited(from: &str, to: &str) -> String {
+        let text = std::fs::read_to_string(shipped()).unwrap();
+        assert!(text.contains(from), "`{from}` not in control.toml");
+        text.replacen(from, to, 1)
+    }
+
+    #[test]
+    fn smc_with_adaptation_is_rejected_by_dotted_field() {
+        // The all-zero Γ appears first in [smc] ([arc] has 0.005).
+        let bad = edited(
+            "adaptation_rate = [0.0, 0.0, 0.0, 0.0, 0.0]",
+            "adaptation_rate = [0.005, 0.0, 0.0, 0.0, 0.0]",
+        );
+        let err =
+            frsba_config::from_str::<ControlConfig>(&bad, Path::new("control.toml")).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("`smc.adaptation_rate[0]` = 0.005"), "{msg}");
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        let cases = [
+            ("eps1 = 1.0e7", "eps1 = -1.0", "arc.eps1"),
+            (
+                "r_out_kpa_s = 5.0",
+                "r_out_kpa_s = 1.0",
+                "arc.mode.r_in_kpa_s",
+            ),
+            (
+                "derivative_lowpass_hz = 40.0",
+                "derivative_lowpass_hz = 0.0",
+                "pid.derivative_lowpass_hz",
+            ),
+            (
+                "measure_cycles = 6",
+                "measure_cycles = 2",
+                "relay.measure_cycles",
+            ),
+        ];
+        for (from, to, field) in cases {
+            let err = frsba_config::from_str::<ControlConfig>(
+                &edited(from, to),
+                Path::new("control.toml"),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains(&format!("`{field}`")), "{err}");
+        }
+        let mut cfg = ControlConfig::default();
+        cfg.pressure_loop.k2 = 0.0;
+        assert_eq!(cfg.validate().unwrap_err().field, "pressure_loop.k2");
+        cfg = ControlConfig::default();
+        cfg.pid.refinement.steps.kp_scale = f64::NAN;
+        assert_eq!(
+            cfg.validate().unwrap_err().field,
+            "pid.refinement.steps.kp_scale"
+        );
+        cfg = ControlConfig::default();
+        cfg.arc.adaptation_rate[4] = -0.1;
+        assert_eq!(cfg.validate().unwrap_err().field, "arc.adaptation_rate[4]");
+    }
+
+    #[test]
+    fn unknown_field_is_rejected_and_table_rule_parses() {
+        let err = frsba_config::from_str::<ControlConfig>(
+            &edited("[relay]\n", "[relay]\nsetpoint = 3.0\n"),
+            Path::new("control.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("setpoint"), "{err}");
+        let mut cfg = ControlConfig::default();
+        cfg.arc.mode = ModeConfig::Table(TableRule::default());
+        let text = toml::to_string(&cfg).unwrap();
+        let back: ControlConfig = frsba_config::from_str(&text, Path::new("x.toml")).unwrap();
+        assert_eq!(back.arc.mode, ModeConfig::Table(TableRule::default()));
+    }
+}
