@@ -1,0 +1,596 @@
+//! The model file: the identification result the controller loads (SPEC §5, last paragraph).
+//!
+//! One TOML file carries everything the ARC/SMC controllers assume about the plant — nominal
+//! γ1..γ5 and the bounds Ωγ their projection keeps γ̂ in, the valve compensation with its
+//! spread, the offset d the controller subtracts from the angle — plus where it came from and
+//! how well it fitted, so a run can always be traced back to its recording. It is loaded through
+//! `frsba_config::load`, so a hand-edited file with bounds that exclude their nominal value is
+//! rejected with the file, the field and the value named.
+//!
+//! γ = [a0, a1, b0, R·T·kv/(Sp·V), R·T·kv·udz/(Sp·V)] (Eq. 10). V is uncertain (the volume
+//! changes with bending and tubing is uncertain), so γ4's bounds are the nominal R·T/(Sp·V)
+//! times the caller's factors [low, high], applied to kv's own bounds:
+//! γ4 ∈ [low·R·T·kv_min/(Sp·V), high·R·T·kv_max/(Sp·V)]; γ5 = γ4·udz with the product of the
+//! (positive) bounds.
+
+use std::path::Path;
+
+use frsba_config::{Invalid, Validate, bounds_contain, finite, in_range, non_negative, positive};
+use frsba_physics::{R_AIR, SP};
+use serde::{Deserialize, Serialize};
+
+use crate::IdentError;
+use crate::srivc::{Identified, Interval, ParamBounds};
+use crate::tf::TfModel;
+use crate::valve::{Spread, ValveCompensation};
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    pub meta: ModelMeta,
+    pub transfer_function: TransferFunctionEntry,
+    pub gamma: GammaBounds,
+    pub valve: ValveEntry,
+}
+
+/// `[meta]`: provenance, fit figures and the range of the data the model is valid for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelMeta {
+    /// When the file was made (the caller's string; identification reads no clock).
+    pub created: String,
+    /// What data it came from (recording name, seed, ...).
+    pub source: String,
+    /// NRMSE fit on the estimation data, %.
+    pub fit_estimation_pct: f64,
+    pub pressure_min_kpa: f64,
+    pub pressure_max_kpa: f64,
+    pub angle_min_deg: f64,
+    pub angle_max_deg: f64,
+    /// Nominal effective volume V used for γ4, m³.
+    pub volume_m3: f64,
+    /// Gas temperature T used for γ4, K.
+    pub temperature_k: f64,
+    /// Factors [low, high] on the nominal R·T/(Sp·V) that bound γ4 (volume uncertainty).
+    pub gamma4_factors: [f64; 2],
+    /// NRMSE fits on held-out records, %.
+    pub fit_validation_pct: Vec<NamedFit>,
+}
+
+/// One validation figure.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NamedFit {
+    pub name: String,
+    pub pct: f64,
+}
+
+/// An estimate with its 99.7 % interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Estimate {
+    pub value: f64,
+    pub ci_low: f64,
+    pub ci_high: f64,
+}
+
+impl From<&Interval> for Estimate {
+    fn from(i: &Interval) -> Self {
+        Self {
+            value: i.value,
+            ci_low: i.ci_low,
+            ci_high: i.ci_high,
+        }
+    }
+}
+
+/// A nominal value with the bounds the controller assumes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bounded {
+    pub nominal: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl From<&Spread> for Bounded {
+    fn from(s: &Spread) -> Self {
+        Self {
+            nominal: s.mean,
+            min: s.min,
+            max: s.max,
+        }
+    }
+}
+
+/// `[transfer_function]`: θ = b0/(s² + a1·s + a0)·Pv + offset_deg from the estimation data.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransferFunctionEntry {
+    /// 1/s.
+    pub a1: Estimate,
+    /// 1/s².
+    pub a0: Estimate,
+    /// deg/(kPa·s²).
+    pub b0: Estimate,
+    /// deg; the controller uses x1 = θ − offset_deg.
+    pub offset_deg: Estimate,
+}
+
+/// `[gamma]`: Eq. 10's parameters with the bounds Ωγ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GammaBounds {
+    /// a0, 1/s².
+    pub gamma1: Bounded,
+    /// a1, 1/s.
+    pub gamma2: Bounded,
+    /// b0, deg/(kPa·s²).
+    pub gamma3: Bounded,
+    /// R·T·kv/(Sp·V), kPa/kg.
+    pub gamma4: Bounded,
+    /// γ4·udz, kPa/kg.
+    pub gamma5: Bounded,
+}
+
+/// `[valve]`: the compensation v = kv(u − udz) (Eq. 8), means and spread over conditions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ValveEntry {
+    pub kv: Bounded,
+    pub udz: Bounded,
+    /// Smallest duty that opens the valve (minimum-pulse rule).
+    pub u_min: Bounded,
+    /// Duty from which the valve stays open.
+    pub u_sat: Bounded,
+}
+
+/// The range of the identification data (the model's domain of validity).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DataRanges {
+    pub pressure_min_kpa: f64,
+    pub pressure_max_kpa: f64,
+    pub angle_min_deg: f64,
+    pub angle_max_deg: f64,
+}
+
+impl DataRanges {
+    /// Min and max of a pressure record (kPa) and an angle record (deg); `None` if either is
+    /// empty or holds a non-finite value.
+    pub fn from_records(pressure_kpa: &[f64], angle_deg: &[f64]) -> Option<Self> {
+        fn range(x: &[f64]) -> Option<(f64, f64)> {
+            if x.is_empty() || x.iter().any(|v| !v.is_finite()) {
+                return None;
+            }
+            Some(
+                x.iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+                        (lo.min(v), hi.max(v))
+                    }),
+            )
+        }
+        let (p0, p1) = range(pressure_kpa)?;
+        let (a0, a1) = range(angle_deg)?;
+        Some(Self {
+            pressure_min_kpa: p0,
+            pressure_max_kpa: p1,
+            angle_min_deg: a0,
+            angle_max_deg: a1,
+        })
+    }
+}
+
+/// What the lead supplies for γ4: nominal volume, temperature and the bound factors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GasNominal {
+    /// Effective volume V (chamber + tubing), m³.
+    pub volume_m3: f64,
+    /// Temperature T, K.
+    pub temperature_k: f64,
+    /// Factors [low, high] on R·T/(Sp·V) (SPEC: [0.6, 1.4]).
+    pub gamma4_factors: [f64; 2],
+}
+
+impl ModelFile {
+    /// Assemble the file from the identification pieces. Pure: `created` is the caller's.
+    ///
+    /// γ1..γ3 take their nominal from `identified` and their bounds from `bounds` widened to
+    /// hold `identified`'s own interval; γ4, γ5 and `[valve]` follow from `valve` and `gas`
+    /// (module docs). The result is validated like a loaded file.
+    pub fn from_identification(
+        created: &str,
+        source: &str,
+        identified: &Identified,
+        bounds: &ParamBounds,
+        fit_validation_pct: &[NamedFit],
+        ranges: &DataRanges,
+        valve: &ValveCompensation,
+        gas: &GasNominal,
+    ) -> Result<Self, IdentError> {
+        let mut b = *bounds;
+        b.include_identified(identified);
+        let m = &identified.model;
+        let rt_over_spv = R_AIR * gas.temperature_k / (SP * gas.volume_m3);
+        let [f_low, f_high] = gas.gamma4_factors;
+        let gamma4 = Bounded {
+            nominal: rt_over_spv * valve.kv.mean,
+            min: f_low * rt_over_spv * valve.kv.min,
+            max: f_high * rt_over_spv * valve.kv.max,
+        };
+        let gamma5 = Bounded {
+            nominal: gamma4.nominal * valve.udz.mean,
+            min: gamma4.min * valve.udz.min,
+            max: gamma4.max * valve.udz.max,
+        };
+        let file = Self {
+            meta: ModelMeta {
+                created: created.to_string(),
+                source: source.to_string(),
+                fit_estimation_pct: identified.fit_pct,
+                pressure_min_kpa: ranges.pressure_min_kpa,
+                pressure_max_kpa: ranges.pressure_max_kpa,
+                angle_min_deg: ranges.angle_min_deg,
+                angle_max_deg: ranges.angle_max_deg,
+                volume_m3: gas.volume_m3,
+                temperature_k: gas.temperature_k,
+                gamma4_factors: gas.gamma4_factors,
+                fit_validation_pct: fit_validation_pct.to_vec(),
+            },
+            transfer_function: TransferFunctionEntry {
+                a1: (&identified.a1).into(),
+                a0: (&identified.a0).into(),
+                b0: (&identified.b0).into(),
+                offset_deg: (&identified.offset).into(),
+            },
+            gamma: GammaBounds {
+                gamma1: Bounded {
+                    nominal: m.a0,
+                    min: b.min.a0,
+                    max: b.max.a0,
+                },
+                gamma2: Bounded {
+                    nominal: m.a1,
+                    min: b.min.a1,
+                    max: b.max.a1,
+                },
+                gamma3: Bounded {
+                    nominal: m.b0,
+                    min: b.min.b0,
+                    max: b.max.b0,
+                },
+                gamma4,
+                gamma5,
+            },
+            valve: ValveEntry {
+                kv: (&valve.kv).into(),
+                udz: (&valve.udz).into(),
+                u_min: (&valve.u_min).into(),
+                u_sat: (&valve.u_sat).into(),
+            },
+        };
+        file.validate().map_err(IdentError::ModelInvalid)?;
+        Ok(file)
+    }
+
+    /// Write as TOML.
+    pub fn save(&self, path: &Path) -> Result<(), IdentError> {
+        let body = toml::to_string(self)?;
+        let text = format!(
+            "# frsba model file, written by frsba-ident: the identified plant model and the\n\
+             # bounds the controller assumes. Units: deg, kPa gauge, s, kg, m³, K.\n\n{body}"
+        );
+        std::fs::write(path, text).map_err(|source| IdentError::Write {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// Read, parse and validate; errors name the file, the field and the value.
+    pub fn load(path: &Path) -> Result<Self, IdentError> {
+        Ok(frsba_config::load::<Self>(path)?)
+    }
+
+    /// The nominal transfer function.
+    pub fn nominal_model(&self) -> TfModel {
+        let tf = &self.transfer_function;
+        TfModel::new(tf.a1.value, tf.a0.value, tf.b0.value, tf.offset_deg.value)
+    }
+
+    fn gammas(&self) -> [&Bounded; 5] {
+        let g = &self.gamma;
+        [&g.gamma1, &g.gamma2, &g.gamma3, &g.gamma4, &g.gamma5]
+    }
+
+    /// Nominal [γ1, …, γ5].
+    pub fn gamma_nominal(&self) -> [f64; 5] {
+        self.gammas().map(|b| b.nominal)
+    }
+
+    /// Lower bounds γmin.
+    pub fn gamma_min(&self) -> [f64; 5] {
+        self.gammas().map(|b| b.min)
+    }
+
+    /// Upper bounds γmax.
+    pub fn gamma_max(&self) -> [f64; 5] {
+        self.gammas().map(|b| b.max)
+    }
+}
+
+fn bounded(field: &str, b: &Bounded) -> Result<(), Invalid> {
+    bounds_contain(field, b.min, b.nominal, b.max)
+}
+
+impl Validate for ModelMeta {
+    fn validate(&self) -> Result<(), Invalid> {
+        finite("fit_estimation_pct", self.fit_estimation_pct)?;
+        for (i, f) in self.fit_validation_pct.iter().enumerate() {
+            finite("pct", f.pct).map_err(|e| e.within(&format!("fit_validation_pct[{i}]")))?;
+        }
+        for (field, lo, hi) in [
+            (
+                "pressure_max_kpa",
+                self.pressure_min_kpa,
+                self.pressure_max_kpa,
+            ),
+            ("angle_max_deg", self.angle_min_deg, self.angle_max_deg),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(Invalid::new(
+                    field,
+                    hi,
+                    format!("must be finite and >= the minimum {lo}"),
+                ));
+            }
+        }
+        positive("volume_m3", self.volume_m3)?;
+        positive("temperature_k", self.temperature_k)?;
+        let [lo, hi] = self.gamma4_factors;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= 1.0 && 1.0 <= hi) {
+            return Err(Invalid::new(
+                "gamma4_factors",
+                format!("[{lo}, {hi}]"),
+                "must satisfy 0 < low <= 1 <= high",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for TransferFunctionEntry {
+    fn validate(&self) -> Result<(), Invalid> {
+        for (name, e, physical) in [
+            ("a1", &self.a1, true),
+            ("a0", &self.a0, true),
+            ("b0", &self.b0, true),
+            ("offset_deg", &self.offset_deg, false),
+        ] {
+            if physical {
+                positive("value", e.value).map_err(|err| err.within(name))?;
+            }
+            bounds_contain(name, e.ci_low, e.value, e.ci_high)?;
+        }
+        Ok(())
+    }
+}
+
+impl Validate for GammaBounds {
+    fn validate(&self) -> Result<(), Invalid> {
+        let all = [
+            ("gamma1", &self.gamma1),
+            ("gamma2", &self.gamma2),
+            ("gamma3", &self.gamma3),
+            ("gamma4", &self.gamma4),
+            ("gamma5", &self.gamma5),
+        ];
+        for (name, b) in all {
+            bounded(name, b)?;
+            // γ5 = γ4·udz may be 0 (no dead zone); the others divide or scale the control law.
+            if name == "gamma5" {
+                non_negative("min", b.min).map_err(|e| e.within(name))?;
+            } else {
+                positive("min", b.min).map_err(|e| e.within(name))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Validate for ValveEntry {
+    fn validate(&self) -> Result<(), Invalid> {
+        for (name, b) in [
+            ("kv", &self.kv),
+            ("udz", &self.udz),
+            ("u_min", &self.u_min),
+            ("u_sat", &self.u_sat),
+        ] {
+            bounded(name, b)?;
+        }
+        positive("min", self.kv.min).map_err(|e| e.within("kv"))?;
+        non_negative("min", self.udz.min).map_err(|e| e.within("udz"))?;
+        if self.udz.max >= 1.0 {
+            return Err(Invalid::new("udz.max", self.udz.max, "must be < 1"));
+        }
+        in_range("min", self.u_min.min, 0.0, 1.0).map_err(|e| e.within("u_min"))?;
+        in_range("max", self.u_sat.max, 0.0, 1.0).map_err(|e| e.within("u_sat"))?;
+        for (what, lo, hi) in [
+            ("nominal", self.u_min.nominal, self.u_sat.nominal),
+            ("min", self.u_min.min, self.u_sat.min),
+            ("max", self.u_min.max, self.u_sat.max),
+        ] {
+            if lo > hi {
+                return Err(Invalid::new(
+                    format!("u_min.{what}"),
+                    lo,
+                    format!("must be <= u_sat.{what} = {hi}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Validate for ModelFile {
+    fn validate(&self) -> Result<(), Invalid> {
+        self.meta.validate().map_err(|e| e.within("meta"))?;
+        self.transfer_function
+            .validate()
+            .map_err(|e| e.within("transfer_function"))?;
+        self.gamma.validate().map_err(|e| e.within("gamma"))?;
+        self.valve.validate().map_err(|e| e.within("valve"))?;
+        // The transfer function and γ1..γ3 are the same numbers.
+        let tf = &self.transfer_function;
+        for (name, g, v) in [
+            ("gamma1", &self.gamma.gamma1, tf.a0.value),
+            ("gamma2", &self.gamma.gamma2, tf.a1.value),
+            ("gamma3", &self.gamma.gamma3, tf.b0.value),
+        ] {
+            if g.nominal != v {
+                return Err(Invalid::new(
+                    format!("gamma.{name}.nominal"),
+                    g.nominal,
+                    format!("must equal the transfer function's value {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tests::{TRUTH, TS, multisine, simulate_truth};
+    use crate::valve::combine_conditions;
+    use crate::{SrivcOptions, ValveCurve, identify};
+
+    fn temp_path(name: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("frsba-ident-{}-{name}", std::process::id()))
+    }
+
+    fn sample_file() -> ModelFile {
+        let u = multisine(20, 30.0, 20.0, 90.0);
+        let y = simulate_truth(TRUTH, &u);
+        let id = identify(&u, &y, TS, &SrivcOptions::default()).unwrap();
+        let mut bounds = ParamBounds::point(&id.model);
+        bounds.include_model(&TfModel::new(25.0, 380.0, 340.0, 1.0));
+        let curve = |kv, udz, u_min, u_sat| ValveCurve {
+            kv,
+            udz,
+            u_min,
+            u_sat,
+            rms_residual: 0.0,
+            fit_points: 70,
+        };
+        let valve =
+            combine_conditions(&[curve(0.98, 0.08, 0.17, 0.90), curve(1.02, 0.10, 0.19, 0.92)])
+                .unwrap();
+        ModelFile::from_identification(
+            "2026-05-01T12:00:00Z",
+            "synthetic multisine, seed 0",
+            &id,
+            &bounds,
+            &[NamedFit {
+                name: "data1 second half".into(),
+                pct: 91.25,
+            }],
+            &DataRanges::from_records(&u, &y).unwrap(),
+            &valve,
+            &GasNominal {
+                volume_m3: 60e-6,
+                temperature_k: 293.15,
+                gamma4_factors: [0.6, 1.4],
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn gammas_follow_eq_10() {
+        let f = sample_file();
+        let g = f.gamma_nominal();
+        // R·T/(Sp·V) = 287 · 293.15 / (1000 · 60e-6) = 1 402 234.1667 kPa/kg, kv mean 1.0.
+        assert!((g[3] - 1_402_234.166_666_7).abs() < 1e-3, "{}", g[3]);
+        assert!((g[4] - 1_402_234.166_666_7 * 0.09).abs() < 1e-3);
+        let (lo, hi) = (f.gamma_min(), f.gamma_max());
+        assert!((lo[3] - 0.6 * 0.98 * 1_402_234.166_666_7).abs() < 1e-3);
+        assert!((hi[3] - 1.4 * 1.02 * 1_402_234.166_666_7).abs() < 1e-3);
+        assert!((lo[4] - lo[3] * 0.08).abs() < 1e-6 && (hi[4] - hi[3] * 0.10).abs() < 1e-6);
+        // γ1..γ3 = a0, a1, b0; the bounds hold the extra point and the estimate's interval.
+        assert_eq!(g[0], f.transfer_function.a0.value);
+        assert_eq!(g[1], f.transfer_function.a1.value);
+        assert_eq!(g[2], f.transfer_function.b0.value);
+        assert_eq!((lo[0], lo[1], lo[2]), (380.0, 25.0, 340.0));
+        assert!(hi[0] >= f.transfer_function.a0.ci_high);
+        assert!((f.valve.kv.nominal - 1.0).abs() < 1e-12 && f.valve.kv.min == 0.98);
+        assert!((f.meta.pressure_min_kpa - 20.0).abs() < 1e-9);
+        assert!((f.meta.pressure_max_kpa - 90.0).abs() < 1e-9);
+        assert!(f.meta.fit_estimation_pct > 99.9);
+        let m = f.nominal_model();
+        assert!((m.a0 - 400.0).abs() < 1e-3 && (m.offset_deg - 1.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn save_load_round_trip() {
+        let f = sample_file();
+        let path = temp_path("roundtrip.toml");
+        f.save(&path).unwrap();
+        let back = ModelFile::load(&path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("[gamma.gamma4]") && text.contains("[[meta.fit_validation_pct]]"));
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(back, f);
+    }
+
+    #[test]
+    fn bounds_excluding_nominal_name_file_field_and_value() {
+        let f = sample_file();
+        let text = toml::to_string(&f).unwrap();
+        let mut bad: toml::Table = toml::from_str(&text).unwrap();
+        let g1 = bad["gamma"]["gamma1"].as_table().unwrap().clone();
+        let mut g1 = g1;
+        g1.insert("min".into(), toml::Value::Float(410.0));
+        g1.insert("max".into(), toml::Value::Float(520.0));
+        bad["gamma"]
+            .as_table_mut()
+            .unwrap()
+            .insert("gamma1".into(), g1.into());
+        let path = temp_path("bad.toml");
+        std::fs::write(&path, toml::to_string(&bad).unwrap()).unwrap();
+        let err = ModelFile::load(&path).unwrap_err().to_string();
+        std::fs::remove_file(&path).unwrap();
+        assert!(err.starts_with(&path.display().to_string()), "{err}");
+        assert!(err.contains("field `gamma.gamma1` = [410, 520]"), "{err}");
+        assert!(err.contains("nominal value 400"), "{err}");
+    }
+
+    #[test]
+    fn constructor_rejects_what_load_would_reject() {
+        let f = sample_file();
+        let mut bad = f.clone();
+        bad.valve.udz = Bounded {
+            nominal: 0.1,
+            min: -0.05,
+            max: 0.2,
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "valve.udz.min");
+        let mut bad = f.clone();
+        bad.valve.u_min.nominal = 0.95;
+        bad.valve.u_min.max = 0.95;
+        assert!(bad.validate().unwrap_err().field.starts_with("valve.u_min"));
+        let mut bad = f.clone();
+        bad.gamma.gamma2.nominal = 26.0; // inside its bounds, but not the transfer function's a1
+        assert_eq!(bad.validate().unwrap_err().field, "gamma.gamma2.nominal");
+        let mut bad = f;
+        bad.meta.gamma4_factors = [1.2, 1.4];
+        assert_eq!(bad.validate().unwrap_err().field, "meta.gamma4_factors");
+        // Unknown keys are refused at load time.
+        let text = format!(
+            "{}\n[extra]\nx = 1\n",
+            toml::to_string(&sample_file()).unwrap()
+        );
+        let err = frsba_config::from_str::<ModelFile>(&text, Path::new("m.toml")).unwrap_err();
+        assert!(err.to_string().contains("extra"), "{err}");
+    }
+}
