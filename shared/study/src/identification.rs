@@ -1,0 +1,352 @@
+//! The identification protocol of the paper on the simulated rig (SPEC §4–5):
+//!
+//! 1. valve bench: duty grid at fixed chamber pressures → v(u) → kv, udz, u_min, u_sat with
+//!    their spread over the conditions (paper Fig. 4);
+//! 2. Data 1 and Data 2: the inner pressure loop (built on the a-priori model and the valve
+//!    compensation) tracks a crest-factor-minimized multi-sine; measured Pv and θ are logged;
+//! 3. SRIVC (+ output-error refinement) on Data 1's first 60 s, validation on its second 60 s
+//!    and on Data 2, window estimates for the bounds Ωγ;
+//! 4. the model file and the controller's [`ControllerModel`].
+
+use frsba_control::{ControllerModel, PressureLoop};
+use frsba_ident::{
+    DataRanges, GasNominal, Identified, ModelFile, NamedFit, ParamBounds, ValveCompensation,
+    ValveCurve, combine_conditions, fit_valve_curve_with, identify, identify_windows,
+};
+use frsba_plant::{PlantConfig, ValveRig};
+use frsba_signal::Multisine;
+use frsba_valve::PwmGenerator;
+
+use crate::StudyError;
+use crate::closed_loop::{LogRow, excite, sample_count};
+use crate::config::{ConfigSet, ExcitationConfig, PriorConfig, TimingConfig, ValveBenchConfig};
+use crate::rig::SimulatedRig;
+
+/// One pressure condition of one valve on the bench.
+#[derive(Debug, Clone)]
+pub struct BenchCurve {
+    /// 0 = charging valve, 1 = exhaust valve.
+    pub valve: usize,
+    pub chamber_kpa: f64,
+    /// (commanded duty u, virtual duty v = passed mass / full-open mass).
+    pub points: Vec<(f64, f64)>,
+    pub fit: ValveCurve,
+}
+
+/// The valve-compensation experiment's result.
+#[derive(Debug, Clone)]
+pub struct ValveBench {
+    pub curves: Vec<BenchCurve>,
+    /// kv, udz, u_min, u_sat: mean and spread over every valve and condition.
+    pub compensation: ValveCompensation,
+}
+
+fn ident_error(stage: &'static str) -> impl Fn(frsba_ident::IdentError) -> StudyError {
+    move |source| StudyError::Ident { stage, source }
+}
+
+/// Measure v(u) for both valves at every condition and fit Eq. 8 (SPEC §2.4, §5).
+pub fn valve_bench(
+    plant: &PlantConfig,
+    timing: &TimingConfig,
+    bench: &ValveBenchConfig,
+    fit: &frsba_ident::ValveFitOptions,
+) -> Result<ValveBench, StudyError> {
+    let per_period = timing.sample_hz / timing.carrier_hz;
+    let settle = (f64::from(bench.settle_periods) * per_period).round() as u64;
+    let measure = (f64::from(bench.measure_periods) * per_period).round() as u64;
+    let grid = (1.0 / bench.duty_step).round() as usize;
+    let mut curves = Vec::new();
+    for valve in 0..2 {
+        for &chamber_kpa in &bench.conditions_kpa {
+            let mut points = Vec::with_capacity(grid + 1);
+            for i in 0..=grid {
+                let u = (i as f64 * bench.duty_step).min(1.0);
+                let mut duty = [0.0; 2];
+                duty[valve] = u;
+                let mut rig = ValveRig::new(plant, valve, chamber_kpa)?;
+                let mut pwm = PwmGenerator::new(timing.carrier_hz, timing.sample_hz)?;
+                let (mut mass, mut full) = (0.0, 0.0);
+                for k in 0..settle + measure {
+                    let flow = rig.advance(&pwm.window(k, duty));
+                    if k >= settle {
+                        mass += flow.mass_kg;
+                        full += flow.full_open_mass_kg;
+                    }
+                }
+                points.push((u, mass / full));
+            }
+            let fit = fit_valve_curve_with(&points, fit).map_err(ident_error("valve bench"))?;
+            curves.push(BenchCurve {
+                valve,
+                chamber_kpa,
+                points,
+                fit,
+            });
+        }
+    }
+    let fits: Vec<ValveCurve> = curves.iter().map(|c| c.fit).collect();
+    let compensation = combine_conditions(&fits).map_err(ident_error("valve bench"))?;
+    Ok(ValveBench {
+        curves,
+        compensation,
+    })
+}
+
+fn rt_over_spv(prior: &PriorConfig) -> f64 {
+    frsba_physics::R_AIR * prior.temperature_k / (frsba_physics::SP * prior.volume_ml * 1e-6)
+}
+
+/// The model the pressure loop uses before anything is identified: a-priori a0, a1, b0 (SPEC
+/// §3 table) and γ4, γ5 from the nominal volume and the measured valve compensation.
+pub fn prior_model(prior: &PriorConfig, valve: &ValveCompensation) -> ControllerModel {
+    let gamma4 = rt_over_spv(prior) * valve.kv.mean;
+    let [low, high] = prior.gamma4_scale;
+    let udz = valve.udz.mean.clamp(prior.udz_bounds[0], prior.udz_bounds[1]);
+    ControllerModel {
+        gamma_nominal: [prior.a0[1], prior.a1[1], prior.b0[1], gamma4, gamma4 * udz],
+        gamma_min: [
+            prior.a0[0],
+            prior.a1[0],
+            prior.b0[0],
+            low * gamma4,
+            low * gamma4 * prior.udz_bounds[0],
+        ],
+        gamma_max: [
+            prior.a0[2],
+            prior.a1[2],
+            prior.b0[2],
+            high * gamma4,
+            high * gamma4 * prior.udz_bounds[1],
+        ],
+        offset_deg: 0.0,
+        udz,
+        u_min: valve.u_min.max.max(udz),
+        u_sat: valve.u_sat.mean.max(valve.u_min.max.max(udz)),
+        charge_cf_av_m2: prior.charge_cf_av_m2,
+        exhaust_cf_av_m2: prior.exhaust_cf_av_m2,
+        temperature_k: prior.temperature_k,
+    }
+}
+
+/// The controller's model from a model file: nominal γ, Ωγ, the offset and the valve
+/// compensation. The minimum pulse is the largest u_min seen on the bench, so a pulse the
+/// controller commands opens the valve under every condition.
+pub fn controller_model(file: &ModelFile, prior: &PriorConfig) -> ControllerModel {
+    let valve = &file.valve;
+    let u_min = valve.u_min.max.max(valve.udz.nominal);
+    ControllerModel {
+        gamma_nominal: file.gamma_nominal(),
+        gamma_min: file.gamma_min(),
+        gamma_max: file.gamma_max(),
+        offset_deg: file.transfer_function.offset_deg.value,
+        udz: valve.udz.nominal,
+        u_min,
+        u_sat: valve.u_sat.nominal.max(u_min),
+        charge_cf_av_m2: prior.charge_cf_av_m2,
+        exhaust_cf_av_m2: prior.exhaust_cf_av_m2,
+        temperature_k: file.meta.temperature_k,
+    }
+}
+
+/// One excitation data set: the designed signal and the logged run.
+#[derive(Debug, Clone)]
+pub struct Excitation {
+    pub signal: Multisine,
+    pub log: Vec<LogRow>,
+}
+
+impl Excitation {
+    pub fn pressure_kpa(&self) -> Vec<f64> {
+        self.log.iter().map(|r| r.pressure_kpa).collect()
+    }
+
+    pub fn angle_deg(&self) -> Vec<f64> {
+        self.log.iter().map(|r| r.angle_deg).collect()
+    }
+
+    /// RMS of the pressure-tracking error, kPa.
+    pub fn tracking_rms_kpa(&self) -> f64 {
+        let n = self.log.len().max(1) as f64;
+        (self
+            .log
+            .iter()
+            .map(|r| (r.pressure_kpa - r.desired_pressure_kpa).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt()
+    }
+}
+
+/// Seconds the pressure loop holds the multi-sine's initial value before the record starts, so
+/// the record does not begin with the charge from atmosphere.
+pub const PRECHARGE_S: f64 = 2.0;
+
+/// Run the inner pressure loop on a fresh rig tracking `data`'s multi-sine.
+pub fn excitation_run(
+    configs: &ConfigSet,
+    plant: &PlantConfig,
+    model: &ControllerModel,
+    data: &ExcitationConfig,
+) -> Result<Excitation, StudyError> {
+    let timing = &configs.study.timing;
+    let signal = Multisine::design(&data.signal)?;
+    let mut rig = SimulatedRig::new(plant, timing, &configs.study.acquisition)?;
+    let mut pressure_loop = PressureLoop::new(
+        configs.control.pressure_loop.clone(),
+        model.clone(),
+        timing.sample_time_s(),
+    )?;
+    let log = excite(
+        &mut rig,
+        &mut pressure_loop,
+        &signal,
+        PRECHARGE_S,
+        data.duration_s,
+        timing.sample_hz,
+    );
+    Ok(Excitation { signal, log })
+}
+
+/// Everything the identification produced.
+#[derive(Debug, Clone)]
+pub struct Identification {
+    pub data1: Excitation,
+    pub data2: Excitation,
+    /// The estimate on Data 1's first `estimation_s`.
+    pub estimate: Identified,
+    pub fit_data1_validation_pct: f64,
+    pub fit_data2_pct: f64,
+    /// The nominal model's simulated output over all of Data 1 and Data 2 (for Fig. 3).
+    pub simulated_data1: Vec<f64>,
+    pub simulated_data2: Vec<f64>,
+    /// Window estimates that widened Ωγ (failed windows are counted, not used).
+    pub windows: Vec<Identified>,
+    pub failed_windows: usize,
+    pub model_file: ModelFile,
+    pub model: ControllerModel,
+}
+
+/// Pair `u[k]` with `y[k + lag]`: the output sensor's extra latency removed.
+pub fn aligned(mut u: Vec<f64>, mut y: Vec<f64>, lag: usize) -> (Vec<f64>, Vec<f64>) {
+    let n = u.len().min(y.len()).saturating_sub(lag);
+    u.truncate(n);
+    y.drain(..lag.min(y.len()));
+    y.truncate(n);
+    (u, y)
+}
+
+/// Window estimates fitting worse than this are not used for the bounds.
+pub const MIN_WINDOW_FIT_PCT: f64 = 50.0;
+
+fn plausible(id: &Identified) -> bool {
+    let m = &id.model;
+    m.is_stable() && m.b0 > 0.0 && id.fit_pct >= MIN_WINDOW_FIT_PCT
+}
+
+/// Identify the plant: Data 1/Data 2 with the pressure loop, SRIVC, the model file.
+pub fn identify_plant(
+    configs: &ConfigSet,
+    plant: &PlantConfig,
+    bench: &ValveBench,
+    created: &str,
+) -> Result<Identification, StudyError> {
+    let study = &configs.study;
+    let ts = study.timing.sample_time_s();
+    let opts = &configs.ident.srivc;
+    let prior = prior_model(&study.prior, &bench.compensation);
+    let data1 = excitation_run(configs, plant, &prior, &study.data1)?;
+    let data2 = excitation_run(configs, plant, &prior, &study.data2)?;
+    // The inclinometer reports the angle `latency` samples late relative to the pressure
+    // sensor (a known property of the sensors, in the plant/sensor config): align the records
+    // so the model is identified between simultaneous pressure and angle.
+    let sensors = &plant.sensors;
+    let latency = sensors
+        .inclinometer
+        .latency_samples
+        .saturating_sub(sensors.chamber_pressure.latency_samples) as usize;
+    let (u1, y1) = aligned(data1.pressure_kpa(), data1.angle_deg(), latency);
+    let (u2, y2) = aligned(data2.pressure_kpa(), data2.angle_deg(), latency);
+    let n_est = sample_count(study.estimation_s, study.timing.sample_hz).min(u1.len());
+    let estimate = identify(&u1[..n_est], &y1[..n_est], ts, opts).map_err(ident_error("Data 1"))?;
+    let model = estimate.model;
+    let simulated_data1 = model.simulate(&u1, ts);
+    let simulated_data2 = model.simulate(&u2, ts);
+    let fit = |y: &[f64], yhat: &[f64]| {
+        frsba_ident::fit_pct(y, yhat).map_err(ident_error("validation fit"))
+    };
+    let fit_data1_validation_pct = fit(&y1[n_est..], &simulated_data1[n_est..])?;
+    let fit_data2_pct = fit(&y2, &simulated_data2)?;
+
+    // Segments of Data 1 and the whole of Data 2 (the other band). A short window of the
+    // [0, 0.5] Hz band barely separates a0 from b0 (it is far below ωn), so Data 2 is not split.
+    // An estimate that is not a plausible actuator (a parameter ≤ 0, or a fit below
+    // MIN_WINDOW_FIT_PCT) is counted as failed and not used.
+    let mut windows = Vec::new();
+    let mut failed_windows = 0;
+    for result in identify_windows(&u1, &y1, ts, study.prior.bound_windows, opts)
+        .into_iter()
+        .chain(std::iter::once(identify(&u2, &y2, ts, opts)))
+    {
+        match result {
+            Ok(w) if plausible(&w) => windows.push(w),
+            _ => failed_windows += 1,
+        }
+    }
+    // SPEC §5: Ωγ is the union of the estimate's ±3σ interval and the point estimates of the
+    // segments (their own intervals are wide on short windows and would admit γ ≤ 0).
+    let mut bounds = ParamBounds::point(&model);
+    bounds.include_identified(&estimate);
+    for w in &windows {
+        bounds.include_model(&w.model);
+    }
+    let ranges = DataRanges::from_records(&u1, &y1)
+        .ok_or_else(|| StudyError::Other("Data 1 holds a non-finite sample".into()))?;
+    let gas = GasNominal {
+        volume_m3: study.prior.volume_ml * 1e-6,
+        temperature_k: study.prior.temperature_k,
+        gamma4_factors: study.prior.gamma4_scale,
+    };
+    let model_file = ModelFile::from_identification(
+        created,
+        &format!(
+            "simulated plant {} (noise seed {}): Data 1 {} s [0, {}] Hz, Data 2 {} s [0, {}] Hz",
+            configs.plant_path.display(),
+            plant.noise.seed,
+            study.data1.duration_s,
+            study.data1.signal.band_hz[1],
+            study.data2.duration_s,
+            study.data2.signal.band_hz[1],
+        ),
+        &estimate,
+        &bounds,
+        &[
+            NamedFit {
+                name: "data1_validation".into(),
+                pct: fit_data1_validation_pct,
+            },
+            NamedFit {
+                name: "data2".into(),
+                pct: fit_data2_pct,
+            },
+        ],
+        &ranges,
+        &bench.compensation,
+        &gas,
+    )
+    .map_err(ident_error("model file"))?;
+    let model = controller_model(&model_file, &study.prior);
+    Ok(Identification {
+        data1,
+        data2,
+        estimate,
+        fit_data1_validation_pct,
+        fit_data2_pct,
+        simulated_data1,
+        simulated_data2,
+        windows,
+        failed_windows,
+        model_file,
+        model,
+    })
+}

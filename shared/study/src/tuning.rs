@@ -1,0 +1,78 @@
+//! PID auto-tuning by the relay experiment (Åström–Hägglund), then the paper's refinement: for
+//! the point-to-point trajectories larger Kp and Ki, for the tracking ones the base gains with a
+//! stronger integral (SPEC §7.6; the scales are config, `[pid.refinement.*]`).
+
+use frsba_control::{
+    PidGains, Reference, RelayResult, RelayTuner, refine, ziegler_nichols,
+};
+use frsba_plant::PlantConfig;
+use frsba_signal::Trajectory;
+
+use crate::StudyError;
+use crate::closed_loop::{LogRow, control_input};
+use crate::config::ConfigSet;
+use crate::rig::SimulatedRig;
+
+/// The relay experiment's result and the gains derived from it.
+#[derive(Debug, Clone)]
+pub struct RelayTuning {
+    pub result: RelayResult,
+    /// Ziegler–Nichols PID gains from Ku, Tu.
+    pub ziegler_nichols: PidGains,
+    /// Refined for point-to-point trajectories (T1, T2).
+    pub steps: PidGains,
+    /// Refined for tracking trajectories (T3, T4).
+    pub tracking: PidGains,
+    /// The experiment, for the record.
+    pub log: Vec<LogRow>,
+}
+
+impl RelayTuning {
+    /// The gains for a trajectory: point-to-point ones get the `steps` refinement.
+    pub fn gains_for(&self, trajectory: &Trajectory) -> PidGains {
+        if trajectory.kind() == "steps" {
+            self.steps
+        } else {
+            self.tracking
+        }
+    }
+}
+
+/// Run the relay on a fresh rig until the tuner has its result (or its timeout).
+pub fn relay_tuning(configs: &ConfigSet, plant: &PlantConfig) -> Result<RelayTuning, StudyError> {
+    let timing = &configs.study.timing;
+    let relay = &configs.control.relay;
+    let mut rig = SimulatedRig::new(plant, timing, &configs.study.acquisition)?;
+    let mut tuner = RelayTuner::new(relay.clone());
+    let reference = Reference {
+        angle_deg: relay.setpoint_deg,
+        ..Reference::default()
+    };
+    let mut log = Vec::new();
+    let result = loop {
+        let m = rig.measure();
+        let out = tuner.step(&control_input(&m, reference));
+        log.push(LogRow::new(&rig, &m, relay.setpoint_deg, &out));
+        rig.apply(out.duty);
+        if let Some(result) = tuner.result() {
+            break result;
+        }
+        if tuner.timed_out() {
+            return Err(StudyError::Relay(format!(
+                "no sustained oscillation within relay.timeout_s = {} s ({} cycles completed)",
+                relay.timeout_s,
+                tuner.cycles_completed()
+            )));
+        }
+    };
+    let zn = ziegler_nichols(&result);
+    let refinement = &configs.control.pid.refinement;
+    Ok(RelayTuning {
+        result,
+        ziegler_nichols: zn,
+        steps: refine(zn, &refinement.steps),
+        tracking: refine(zn, &refinement.tracking),
+        log,
+    })
+}
+

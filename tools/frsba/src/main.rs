@@ -1,0 +1,318 @@
+//! `frsba`: the paper's study, single closed-loop runs, identification from a bench log, and the
+//! closed-loop benchmark. Arguments are parsed once into typed commands; every failure ends in
+//! one clear message and a non-zero exit code.
+
+use std::io::IsTerminal as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context as _, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use frsba_study::claims::ControllerKind;
+use frsba_study::report::{self, IdentifyJson, RunJson, StudyJson};
+use frsba_study::study::{Progress, plant_with_seed, run_study, tracking_run};
+use frsba_study::{ConfigSet, identification, outputs, tuning};
+
+#[derive(Debug, Parser)]
+#[command(name = "frsba", version, about = "Fiber-reinforced soft bending actuator control with on/off valves (Chen et al., RA-L 2020)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// The paper's whole study on the simulated plant: valve compensation, Data 1/Data 2
+    /// identification, relay tuning, C1/C2/C3 × T1–T4 over noise seeds; Tables I, III, IV and
+    /// the claims.
+    Study(StudyArgs),
+    /// One closed-loop run of one controller on one trajectory.
+    Run(RunArgs),
+    /// Identify θ = b0/(s² + a1 s + a0)·Pv + d from a bench log (CSV with the columns
+    /// time_s,pressure_kpa,angle_deg, uniformly sampled).
+    Identify(IdentifyArgs),
+    /// In-process closed-loop speed: simulated seconds per wall second on one core.
+    Bench(BenchArgs),
+}
+
+#[derive(Debug, Args)]
+struct ConfigArgs {
+    /// Directory holding plant.toml, control.toml, ident.toml, trajectories.toml, study.toml.
+    #[arg(long, value_name = "DIR")]
+    config: Option<PathBuf>,
+    /// Plant file replacing <config>/plant.toml.
+    #[arg(long, value_name = "FILE")]
+    plant: Option<PathBuf>,
+}
+
+impl ConfigArgs {
+    fn load(&self) -> Result<ConfigSet> {
+        let dir = match &self.config {
+            Some(dir) => dir.clone(),
+            None => default_config_dir(),
+        };
+        Ok(ConfigSet::load(&dir, self.plant.as_deref())?)
+    }
+}
+
+/// `./config` when it exists, else the repository's `config/` (so the binary works from any
+/// directory of a checkout).
+fn default_config_dir() -> PathBuf {
+    let here = PathBuf::from("config");
+    if here.join("study.toml").is_file() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
+}
+
+#[derive(Debug, Args)]
+struct StudyArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Directory for the CSVs, figures and the model file.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write the study JSON here.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Number of sensor-noise seeds (default: study.toml's comparison.seeds).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1000))]
+    seeds: Option<u32>,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum ControllerArg {
+    Arc,
+    Smc,
+    Pid,
+}
+
+impl From<ControllerArg> for ControllerKind {
+    fn from(c: ControllerArg) -> Self {
+        match c {
+            ControllerArg::Arc => ControllerKind::Arc,
+            ControllerArg::Smc => ControllerKind::Smc,
+            ControllerArg::Pid => ControllerKind::Pid,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+struct RunArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Controller: arc (C3), smc (C2) or pid (C1, relay-tuned first).
+    #[arg(long, value_enum, default_value = "arc")]
+    controller: ControllerArg,
+    /// Trajectory name from trajectories.toml (T1, T2, T3, T4).
+    #[arg(long, default_value = "T3")]
+    trajectory: String,
+    /// Simulated duration, s (default: the trajectory's own).
+    #[arg(long, value_name = "S")]
+    duration_s: Option<f64>,
+    /// Model file to control with; without it the plant is identified first.
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
+    /// Sensor-noise seed (default: study.toml's comparison.first_seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Directory for run.csv, run.json and the model file used.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write the run JSON here.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct IdentifyArgs {
+    /// Bench log: CSV with a header row and the columns time_s,pressure_kpa,angle_deg.
+    #[arg(long, value_name = "FILE")]
+    input: PathBuf,
+    /// Directory holding ident.toml (the SRIVC options).
+    #[arg(long, value_name = "DIR")]
+    config: Option<PathBuf>,
+    /// Write the identification JSON here.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct BenchArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Simulated seconds per controller.
+    #[arg(long, value_name = "S", default_value_t = 300.0)]
+    duration_s: f64,
+    /// Write the results (JSON) here, e.g. benchmarks/closed-loop.json.
+    #[arg(long, value_name = "FILE")]
+    write: Option<PathBuf>,
+}
+
+/// Seeds done, on a terminal only: pipes and CI stay quiet.
+struct TtyProgress {
+    started: Instant,
+}
+
+impl Progress for TtyProgress {
+    fn seed_done(&self, done: usize, total: usize) {
+        let elapsed = self.started.elapsed().as_secs_f64();
+        let eta = elapsed / done as f64 * (total - done) as f64;
+        eprint!(
+            "\rstudy: seed {done}/{total} ({:.0} %), ETA {eta:.0} s   ",
+            100.0 * done as f64 / total as f64
+        );
+        if done == total {
+            eprintln!();
+        }
+    }
+}
+
+fn study(args: &StudyArgs) -> Result<()> {
+    let configs = args.config.load()?;
+    let seeds = args.seeds.unwrap_or(configs.study.comparison.seeds);
+    let tty = TtyProgress {
+        started: Instant::now(),
+    };
+    let quiet = frsba_study::study::Quiet;
+    let progress: &dyn Progress = if std::io::stderr().is_terminal() { &tty } else { &quiet };
+    let result = run_study(&configs, seeds, &outputs::timestamp(), progress)?;
+    println!("{}", report::table_i(&result));
+    println!("{}", report::table_iii(&result, &configs));
+    println!("{}", report::table_iv(&result));
+    print!("{}", report::claims_text(&result));
+    println!("study: {} seeds in {:.1} s wall", result.seeds.len(), result.wall_s);
+    let json = StudyJson::new(&result)?;
+    if let Some(dir) = &args.out {
+        outputs::write_study(dir, &result, &json)?;
+        println!("study: wrote {}", dir.display());
+    }
+    if let Some(path) = &args.json {
+        write_json_file(path, &json)?;
+    }
+    Ok(())
+}
+
+fn write_json_file<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        report::create_dir(parent)?;
+    }
+    report::write_json(path, value)?;
+    Ok(())
+}
+
+fn run(args: &RunArgs) -> Result<()> {
+    let configs = args.config.load()?;
+    if let Some(d) = args.duration_s
+        && !(d.is_finite() && d > 0.0 && d <= 86_400.0)
+    {
+        bail!("--duration-s {d}: must be a number of seconds in (0, 86400]");
+    }
+    let kind = ControllerKind::from(args.controller);
+    let Some(trajectory) = configs.trajectories.get(&args.trajectory) else {
+        bail!(
+            "--trajectory {}: no such trajectory (known: {})",
+            args.trajectory,
+            configs.trajectories.names().collect::<Vec<_>>().join(", ")
+        );
+    };
+    let seed = args.seed.unwrap_or(configs.study.comparison.first_seed);
+    let plant = plant_with_seed(&configs.plant, seed);
+    let study = &configs.study;
+    let bench = identification::valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )?;
+    let model_file = match &args.model {
+        Some(path) => frsba_ident::ModelFile::load(path)?,
+        None => {
+            identification::identify_plant(&configs, &plant, &bench, &outputs::timestamp())?
+                .model_file
+        }
+    };
+    let model = identification::controller_model(&model_file, &study.prior);
+    let tuning = tuning::relay_tuning(&configs, &plant)?;
+    let duration_s = args.duration_s.unwrap_or_else(|| trajectory.duration_s());
+    let run = tracking_run(kind, &configs, &plant, &model, &tuning, trajectory, duration_s)?;
+    println!("{}", report::run_text(kind, &run));
+    let json = RunJson::new(kind, &run);
+    if let Some(dir) = &args.out {
+        outputs::write_run(dir, &run, &json, &model_file)?;
+    }
+    if let Some(path) = &args.json {
+        write_json_file(path, &json)?;
+    }
+    Ok(())
+}
+
+fn identify(args: &IdentifyArgs) -> Result<()> {
+    let dir = args.config.clone().unwrap_or_else(default_config_dir);
+    let ident: frsba_study::config::IdentConfig = frsba_config::load(&dir.join("ident.toml"))?;
+    let log = frsba_study::bench_log::BenchLog::read(&args.input)?;
+    let id = frsba_ident::identify(&log.pressure_kpa, &log.angle_deg, log.sample_time_s, &ident.srivc)
+        .with_context(|| format!("{}: identification failed", args.input.display()))?;
+    let json = IdentifyJson::new(&id, log.sample_time_s);
+    println!(
+        "{}: {} samples at {:.6} s",
+        args.input.display(),
+        log.time_s.len(),
+        log.sample_time_s
+    );
+    for (name, p) in [("a0", &json.a0), ("a1", &json.a1), ("b0", &json.b0), ("d", &json.offset_deg)] {
+        println!("  {name:<3} {:>12.4}   99.7 % [{:>12.4}, {:>12.4}]", p.value, p.ci_low, p.ci_high);
+    }
+    println!("  fit {:.2} %", json.fit_pct);
+    if let Some(path) = &args.json {
+        write_json_file(path, &json)?;
+    }
+    Ok(())
+}
+
+fn bench(args: &BenchArgs) -> Result<()> {
+    let configs = args.config.load()?;
+    if !(args.duration_s.is_finite() && args.duration_s > 0.0) {
+        bail!("--duration-s {}: must be a positive number of seconds", args.duration_s);
+    }
+    let results = outputs::closed_loop_bench(&configs, args.duration_s)?;
+    for r in &results.runs {
+        println!(
+            "bench: {:<4} on {}: {:.0} simulated s in {:.3} wall s = {:.0}x real time",
+            r.controller, r.trajectory, r.simulated_s, r.wall_s, r.speedup
+        );
+    }
+    if let Some(path) = &args.write {
+        write_json_file(path, &results)?;
+        println!("bench: wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Study(a) => study(a),
+        Command::Run(a) => run(a),
+        Command::Identify(a) => identify(a),
+        Command::Bench(a) => bench(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // Library errors often repeat their source in their own message; print each cause
+            // once.
+            let mut message = e.to_string();
+            for cause in e.chain().skip(1) {
+                let text = cause.to_string();
+                if !message.contains(&text) {
+                    message.push_str(": ");
+                    message.push_str(&text);
+                }
+            }
+            eprintln!("frsba: error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

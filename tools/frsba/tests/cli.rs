@@ -1,0 +1,245 @@
+//! The `frsba` binary end to end: bad input is rejected with the file, the field and the value
+//! and a non-zero exit code; the commands write the JSON shapes scripts depend on.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn repo_config() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config")
+}
+
+/// A private copy of `config/` with one file's text replaced by `edit`.
+struct TempConfig {
+    dir: PathBuf,
+}
+
+impl TempConfig {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("frsba-cli-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        for entry in std::fs::read_dir(repo_config()).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
+            }
+        }
+        Self { dir }
+    }
+
+    fn edit(&self, file: &str, from: &str, to: &str) -> &Self {
+        let path = self.dir.join(file);
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains(from), "{file} has no `{from}`");
+        std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+        self
+    }
+
+    fn path(&self, file: &str) -> PathBuf {
+        self.dir.join(file)
+    }
+}
+
+impl Drop for TempConfig {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn frsba(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_frsba"))
+        .args(args)
+        .output()
+        .expect("run frsba")
+}
+
+fn run_with(config: &TempConfig) -> Output {
+    frsba(&[
+        "run",
+        "--config",
+        config.dir.to_str().unwrap(),
+        "--controller",
+        "smc",
+        "--trajectory",
+        "T3",
+        "--duration-s",
+        "2",
+    ])
+}
+
+fn assert_fails_naming(out: &Output, parts: &[&str]) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure, stderr: {stderr}");
+    for part in parts {
+        assert!(stderr.contains(part), "stderr lacks `{part}`: {stderr}");
+    }
+}
+
+#[test]
+fn unknown_field_names_file_field_and_value() {
+    let c = TempConfig::new("unknown");
+    c.edit("plant.toml", "[chamber]\n", "[chamber]\nvolum_ml = 61.0\n");
+    let out = run_with(&c);
+    assert_fails_naming(
+        &out,
+        &[c.path("plant.toml").to_str().unwrap(), "volum_ml", "61.0"],
+    );
+}
+
+#[test]
+fn negative_volume_names_file_field_and_value() {
+    let c = TempConfig::new("volume");
+    let text = std::fs::read_to_string(c.path("plant.toml")).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("volume_ml"))
+        .unwrap()
+        .to_string();
+    c.edit("plant.toml", &line, "volume_ml = -60.0");
+    let out = run_with(&c);
+    assert_fails_naming(
+        &out,
+        &[c.path("plant.toml").to_str().unwrap(), "chamber.volume_ml", "-60"],
+    );
+}
+
+#[test]
+fn bounds_excluding_the_nominal_name_file_field_and_value() {
+    let c = TempConfig::new("bounds");
+    c.edit("study.toml", "a0 = [280.0, 400.0, 520.0]", "a0 = [410.0, 400.0, 520.0]");
+    let out = run_with(&c);
+    assert_fails_naming(
+        &out,
+        &[c.path("study.toml").to_str().unwrap(), "prior.a0", "410"],
+    );
+}
+
+#[test]
+fn model_file_bounds_excluding_the_nominal_are_rejected() {
+    let c = TempConfig::new("model");
+    let model = c.path("model.toml");
+    // A valid model file from a run, then broken by hand.
+    let out = frsba(&[
+        "run",
+        "--config",
+        c.dir.to_str().unwrap(),
+        "--controller",
+        "arc",
+        "--trajectory",
+        "T3",
+        "--duration-s",
+        "1",
+        "--out",
+        c.dir.join("run").to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(c.dir.join("run/model.toml")).unwrap();
+    let start = text.find("[gamma.gamma1]").unwrap();
+    let min_at = start + text[start..].find("min = ").unwrap();
+    let end = min_at + text[min_at..].find('\n').unwrap();
+    let broken = format!("{}min = 1e9{}", &text[..min_at], &text[end..]);
+    std::fs::write(&model, broken).unwrap();
+    let out = frsba(&[
+        "run",
+        "--config",
+        c.dir.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--duration-s",
+        "1",
+    ]);
+    assert_fails_naming(&out, &[model.to_str().unwrap(), "gamma.gamma1", "1000000000"]);
+}
+
+#[test]
+fn trajectory_outside_the_angle_range_names_file_field_and_value() {
+    let c = TempConfig::new("range");
+    c.edit("trajectories.toml", "to_deg = 60", "to_deg = 95");
+    let out = run_with(&c);
+    assert_fails_naming(
+        &out,
+        &[c.path("trajectories.toml").to_str().unwrap(), "T1.steps[1].to_deg", "95"],
+    );
+}
+
+#[test]
+fn unknown_trajectory_and_bad_duration_are_rejected() {
+    let out = frsba(&["run", "--trajectory", "T9"]);
+    assert_fails_naming(&out, &["--trajectory T9", "T1"]);
+    let out = frsba(&["run", "--duration-s", "-3"]);
+    assert_fails_naming(&out, &["--duration-s -3"]);
+}
+
+#[test]
+fn run_json_has_the_documented_keys() {
+    let c = TempConfig::new("runjson");
+    let json = c.path("run.json");
+    let out = frsba(&[
+        "run",
+        "--config",
+        c.dir.to_str().unwrap(),
+        "--controller",
+        "pid",
+        "--trajectory",
+        "T1",
+        "--duration-s",
+        "3",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["controller"], "pid");
+    assert_eq!(v["trajectory"], "T1");
+    assert_eq!(v["simulated_s"], 3.0);
+    for key in ["L2_e", "eM", "L2_u1", "L2_u2", "C_u1", "C_u2", "L2_qess", "qessM"] {
+        assert!(v["indexes"].get(key).is_some(), "missing indexes.{key}");
+    }
+    assert!(v["indexes"]["L2_e"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn identify_reads_a_bench_log_and_rejects_a_bad_one() {
+    let c = TempConfig::new("identify");
+    // A bench log from a real excitation: the study's Data 1 as CSV.
+    let log = c.path("bench.csv");
+    let mut text = String::from("time_s,pressure_kpa,angle_deg\n");
+    // Second-order response to a two-tone pressure, simulated here by explicit Euler at 0.1 ms
+    // (a stand-in for a bench recording; a0 = 400, a1 = 28, b0 = 360).
+    let p = |t: f64| 50.0 + 15.0 * (2.0 * std::f64::consts::PI * 0.3 * t).sin() + 10.0 * (2.0 * std::f64::consts::PI * 0.9 * t + 1.0).sin();
+    let (mut th, mut om, mut t) = (360.0 / 400.0 * p(0.0), 0.0f64, 0.0f64);
+    for k in 0..8000 {
+        text.push_str(&format!("{:.4},{:.6},{:.6}\n", k as f64 * 0.005, p(k as f64 * 0.005), th));
+        for _ in 0..50 {
+            let acc = -400.0 * th - 28.0 * om + 360.0 * p(t);
+            th += 1e-4 * om;
+            om += 1e-4 * acc;
+            t += 1e-4;
+        }
+    }
+    std::fs::write(&log, text).unwrap();
+    let json = c.path("id.json");
+    let out = frsba(&["identify", "--input", log.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for (key, truth) in [("a0", 400.0), ("a1", 28.0), ("b0", 360.0)] {
+        let value = v[key]["value"].as_f64().unwrap();
+        assert!((value - truth).abs() / truth < 0.02, "{key} = {value}");
+        assert!(v[key]["ci_low"].as_f64().unwrap() <= v[key]["ci_high"].as_f64().unwrap());
+    }
+    assert!(v["fit_pct"].as_f64().unwrap() > 99.0);
+
+    let bad = c.path("bad.csv");
+    std::fs::write(&bad, "time_s,angle_deg\n0,1\n").unwrap();
+    let out = frsba(&["identify", "--input", bad.to_str().unwrap()]);
+    assert_fails_naming(&out, &[bad.to_str().unwrap(), "missing column `pressure_kpa`"]);
+}
+
+#[test]
+fn every_command_has_help() {
+    for cmd in ["study", "run", "identify", "bench"] {
+        let out = frsba(&[cmd, "--help"]);
+        assert!(out.status.success());
+        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage: frsba"));
+    }
+}
