@@ -20,6 +20,7 @@ use frsba_physics::{R_AIR, SP};
 use serde::{Deserialize, Serialize};
 
 use crate::IdentError;
+use crate::options::SignalHold;
 use crate::srivc::{Identified, Interval, ParamBounds};
 use crate::tf::TfModel;
 use crate::valve::{Spread, ValveCompensation};
@@ -44,6 +45,11 @@ pub struct ModelMeta {
     pub source: String,
     /// NRMSE fit on the estimation data, %.
     pub fit_estimation_pct: f64,
+    /// How the pressure moved between samples when the model was identified (`"foh"` or
+    /// `"zoh"`): simulate the model with this hold to reproduce the fits. Files written before
+    /// the field existed read as `"foh"`.
+    #[serde(default)]
+    pub input_hold: SignalHold,
     pub pressure_min_kpa: f64,
     pub pressure_max_kpa: f64,
     pub angle_min_deg: f64,
@@ -228,6 +234,7 @@ impl ModelFile {
                 created: created.to_string(),
                 source: source.to_string(),
                 fit_estimation_pct: identified.fit_pct,
+                input_hold: identified.input_hold,
                 pressure_min_kpa: ranges.pressure_min_kpa,
                 pressure_max_kpa: ranges.pressure_max_kpa,
                 angle_min_deg: ranges.angle_min_deg,

@@ -6,20 +6,29 @@
 use frsba_config::{Invalid, Validate, in_range, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
-/// How a *measured* signal is interpolated between samples when it is filtered in continuous
-/// time (the state-variable filters of SVF and SRIVC).
+/// How a sampled signal is taken to move between its samples when it drives a continuous-time
+/// system: the state-variable filters of SVF and SRIVC (input and output), and the model's
+/// simulation (the input).
 ///
-/// The input u = Pv is treated as piecewise constant (zero-order hold), like the model's own
-/// simulation. The output θ is a continuous signal that is only sampled: holding it for a sample
-/// (ZOH) delays it by Ts/2 relative to the input, which biases a1 by about a0·Ts/2 (≈ 1 s⁻¹,
-/// 3.5 % at the default truth). Linear interpolation (first-order hold, non-causal, fine
-/// offline) removes that bias; see the test `foh_output_removes_half_sample_bias`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// Both the chamber pressure u = Pv and the angle θ are continuous signals that are only
+/// sampled. Holding a sample until the next one (ZOH) delays the signal by Ts/2 on average:
+/// - on the output θ (against a held input) it biases a1 by about a0·Ts/2 (≈ 1 s⁻¹, 3.5 % at
+///   the default truth); see the test `foh_output_removes_half_sample_bias`;
+/// - on the input u (against a continuous truth) it biases a0 and b0 by about +7 %; see the
+///   test `continuous_input_needs_foh`.
+///
+/// Linear interpolation (first-order, "triangle" hold) removes both; it is non-causal by one
+/// sample inside an interval (the ramp to u_{k+1} starts at t_k), which is fine offline and, in
+/// the step simulator, means θ_k is returned once u_k is known (see [`crate::TfSimulator`]).
+/// ZOH stays right for signals that really are piecewise constant (a DAC output, a held
+/// valve command), and for the crate's exact-recovery tests on ZOH-generated data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SignalHold {
     /// Zero-order hold: the sample is held until the next one.
     Zoh,
-    /// First-order hold: linear interpolation between consecutive samples.
+    /// First-order hold: linear interpolation between consecutive samples (the default).
+    #[default]
     Foh,
 }
 
@@ -47,8 +56,15 @@ pub struct SrivcOptions {
     pub nw_lag_s: f64,
     /// Half-width of the reported intervals in standard deviations (3 → 99.7 %, the paper's).
     pub interval_sigmas: f64,
-    /// Interpolation of the measured output θ inside the filters (the input is always ZOH).
+    /// Interpolation of the measured output θ (and of the simulated x̂ used as instrument)
+    /// inside the filters.
     pub output_hold: SignalHold,
+    /// Interpolation of the input u = Pv wherever it drives a continuous-time system: the SVF
+    /// and SRIVC filters, the simulation x̂ for the instruments, the output-error simulation and
+    /// its Jacobian, the covariance, and the reported fit ([`crate::Identified::input_hold`]
+    /// records it; simulate validation data with [`crate::Identified::simulate`] or
+    /// [`crate::TfModel::simulate_with`]). FOH (default) for a continuous chamber pressure.
+    pub input_hold: SignalHold,
 }
 
 impl Default for SrivcOptions {
@@ -64,6 +80,7 @@ impl Default for SrivcOptions {
             nw_lag_s: 1.0,
             interval_sigmas: 3.0,
             output_hold: SignalHold::Foh,
+            input_hold: SignalHold::Foh,
         }
     }
 }

@@ -8,7 +8,16 @@
 //! simulation and prefilters with 1/Â(s); it is consistent and converges in a handful of
 //! iterations from the SVF start. The output-error refinement then minimizes what the model is
 //! judged by, ‖y − x̂(θ)‖² of the *simulated* output (MATLAB tfest's final step), with the exact
-//! ZOH simulation and its exact Jacobian, so noise-free data give the truth to machine precision.
+//! simulation and its exact Jacobian, so noise-free data give the truth to machine precision
+//! when the input really moves between samples as `input_hold` says.
+//!
+//! Why the input hold matters. The chamber pressure is continuous; only its samples are
+//! recorded. Every stage feeds the pressure to a continuous-time system (the filters, the
+//! instrument simulation, the output-error simulation and its sensitivities), and they all use
+//! the one `input_hold`, so the whole estimate, its covariance and its fit describe the same
+//! model. Holding the samples (ZOH) delays the pressure by Ts/2 and biases a0 and b0 by about
+//! +7 %; linear interpolation (FOH, the default) leaves −a0·Ts²/12 ≈ −8e-4 on a1, a0 and b0
+//! (a chord exceeds a smooth signal by Ts²/12·ü on average; test `continuous_input_needs_foh`).
 //!
 //! The offset d enters the filtered equation A(s)·θ_f = B(s)·Pv_f + a0·d·1_f: it is estimated
 //! as c = a0·d on a filtered constant and converted back (SPEC §5: without an offset a
@@ -141,6 +150,31 @@ pub struct Identified {
     pub fit_pct: f64,
     /// Samples in the estimation range (after the discarded warm-up).
     pub samples_used: usize,
+    /// The input hold the model was identified (and simulated) with: simulate other records
+    /// with it ([`Self::simulate`]) so validation fits compare like with like.
+    #[serde(default)]
+    pub input_hold: SignalHold,
+}
+
+impl Identified {
+    /// The identified model's simulated angle (deg) for the pressure record `u` (kPa), with
+    /// the input hold it was identified with: `model.simulate_with(u, ts_s, input_hold)`.
+    pub fn simulate(&self, u: &[f64], ts_s: f64) -> Vec<f64> {
+        self.model.simulate_with(u, ts_s, self.input_hold)
+    }
+
+    /// NRMSE fit (%) on a held-out record, computed like [`Self::fit_pct`] (same input hold),
+    /// skipping the first `skip_s` seconds.
+    pub fn fit_pct_on(
+        &self,
+        u: &[f64],
+        y: &[f64],
+        ts_s: f64,
+        skip_s: f64,
+    ) -> Result<f64, IdentError> {
+        self.model
+            .fit_pct_on_with(u, y, ts_s, skip_s, self.input_hold)
+    }
 }
 
 /// Check lengths, sample time and finiteness of a record.
@@ -185,7 +219,10 @@ pub fn identify(
             needed,
         });
     }
-    let hold = opts.output_hold;
+    let hold = Holds {
+        input: opts.input_hold,
+        output: opts.output_hold,
+    };
 
     // 1. State-variable-filter least squares, D = (s + λ)².
     let lambda = opts.svf_lambda_rad_s;
@@ -209,7 +246,7 @@ pub fn identify(
     let mut srivc_iterations = 0;
     let mut srivc_stop = SrivcStop::MaxIterations;
     for _ in 0..opts.max_iterations {
-        let xhat = srivc.simulate(u, ts_s);
+        let xhat = srivc.simulate_with(u, ts_s, hold.input);
         let filt = StateVariableFilter::new(srivc.a1, srivc.a0, ts_s);
         let eq = FilteredEquation::build(u, y, Some(&xhat), &filt, hold, n0);
         let Some(next) = eq.solve_iv() else {
@@ -232,7 +269,7 @@ pub fn identify(
     }
 
     // 3. Output-error refinement from the better (in output error) of the two estimates.
-    let mut ws = OeWorkspace::default();
+    let mut ws = OeWorkspace::new(hold.input);
     let (model, method, refine_iterations, converged) = if opts.refine_output_error {
         let cost_srivc = ws.cost(&srivc, u, y, ts_s, n0);
         let cost_svf = ws.cost(&svf_start, u, y, ts_s, n0);
@@ -255,7 +292,7 @@ pub fn identify(
     let (robust, naive, sigma2) = match method {
         Method::OutputError => oe_covariance(&model, u, y, ts_s, n0, lag, &mut ws)?,
         Method::Srivc => {
-            let xhat = model.simulate(u, ts_s);
+            let xhat = model.simulate_with(u, ts_s, hold.input);
             let filt = StateVariableFilter::new(model.a1, model.a0, ts_s);
             let eq = FilteredEquation::build(u, y, Some(&xhat), &filt, hold, n0);
             eq.covariance(&theta, lag, &model)?
@@ -263,7 +300,7 @@ pub fn identify(
         Method::SvfLeastSquares => svf_eq.covariance(&theta, lag, &model)?,
     };
 
-    let yhat = model.simulate(u, ts_s);
+    let yhat = model.simulate_with(u, ts_s, hold.input);
     let range = n0..u.len();
     let sse: f64 = range.clone().map(|k| (y[k] - yhat[k]).powi(2)).sum();
     let samples_used = range.len();
@@ -298,6 +335,7 @@ pub fn identify(
         residual_rms,
         fit_pct: fit,
         samples_used,
+        input_hold: hold.input,
     })
 }
 
@@ -406,6 +444,13 @@ fn to_array(m: &Matrix4<f64>) -> [[f64; 4]; 4] {
     out
 }
 
+/// How the input and the output move between samples inside the filters.
+#[derive(Debug, Clone, Copy)]
+struct Holds {
+    input: SignalHold,
+    output: SignalHold,
+}
+
 /// The filtered linear equation y_f″ = φᵀ[a1, a0, b0, c] over the estimation range, with the
 /// instruments ζ (ζ = φ for least squares).
 struct FilteredEquation {
@@ -420,18 +465,19 @@ impl FilteredEquation {
         y: &[f64],
         xhat: Option<&[f64]>,
         filt: &StateVariableFilter,
-        hold: SignalHold,
+        hold: Holds,
         n0: usize,
     ) -> Self {
-        let yf = filt.filter(y, hold);
-        let uf = filt.filter(u, SignalHold::Zoh);
+        // x̂ is a simulated *output* (a continuous signal, sampled): it gets the output's hold.
+        let yf = filt.filter(y, hold.output);
+        let uf = filt.filter(u, hold.input);
         let one = filt.filter_constant(u.len());
         let phi: Vec<[f64; 4]> = (n0..u.len())
             .map(|k| [-yf.f1[k], -yf.f0[k], uf.f0[k], one[k]])
             .collect();
         let zeta = match xhat {
             Some(x) => {
-                let xf = filt.filter(x, hold);
+                let xf = filt.filter(x, hold.output);
                 (n0..u.len())
                     .map(|k| [-xf.f1[k], -xf.f0[k], uf.f0[k], one[k]])
                     .collect()
@@ -534,26 +580,42 @@ fn newey_west(scores: &[[f64; 4]], lag: usize) -> Matrix4<f64> {
     Matrix4::from_fn(|i, j| s[i][j])
 }
 
-/// Buffers reused across the refinement's simulations.
-#[derive(Debug, Default)]
+/// Buffers reused across the refinement's simulations, and the input hold they all use.
+#[derive(Debug)]
 struct OeWorkspace {
+    input_hold: SignalHold,
     yhat: Vec<f64>,
     jac: Vec<[f64; 4]>,
 }
 
 impl OeWorkspace {
+    fn new(input_hold: SignalHold) -> Self {
+        Self {
+            input_hold,
+            yhat: Vec::new(),
+            jac: Vec::new(),
+        }
+    }
+
     /// Σ (y − ŷ)² over k ≥ n0.
     fn cost(&mut self, model: &TfModel, u: &[f64], y: &[f64], ts_s: f64, n0: usize) -> f64 {
         if !model.is_stable() {
             return f64::INFINITY;
         }
-        let sim = model.simulate(u, ts_s);
+        let sim = model.simulate_with(u, ts_s, self.input_hold);
         let c: f64 = (n0..u.len()).map(|k| (y[k] - sim[k]).powi(2)).sum();
         if c.is_finite() { c } else { f64::INFINITY }
     }
 
     fn linearize(&mut self, model: &TfModel, u: &[f64], ts_s: f64) {
-        simulate_with_jacobian(model, u, ts_s, &mut self.yhat, &mut self.jac);
+        simulate_with_jacobian(
+            model,
+            u,
+            ts_s,
+            self.input_hold,
+            &mut self.yhat,
+            &mut self.jac,
+        );
     }
 }
 

@@ -10,10 +10,12 @@ pub(crate) const TS: f64 = 0.005;
 /// SPEC §5's check case: (a1, a0, b0) = (28, 400, 360), here with an offset of 1.5°.
 pub(crate) const TRUTH: [f64; 4] = [28.0, 400.0, 360.0, 1.5];
 
-/// Exact ZOH response of θ = b0/(s² + a1 s + a0)·u + d from equilibrium, computed from the
-/// closed-form transition matrix of an underdamped pair (no matrix exponential, so it checks
-/// the crate's discretization rather than repeating it).
-pub(crate) fn simulate_truth(p: [f64; 4], u: &[f64]) -> Vec<f64> {
+/// Exact response of θ = b0/(s² + a1 s + a0)·u + d from equilibrium to the sampled input
+/// `u` moving between samples as `hold` says, computed from the closed-form transition matrix
+/// of an underdamped pair (no matrix exponential, so it checks the crate's discretization
+/// rather than repeating it): Φ = e^{AT}, Γ0 = A⁻¹(Φ − I)B and, for the linear ramp,
+/// Γ1 = Γ0 − A⁻¹ΦB + A⁻²(Φ − I)B/T.
+pub(crate) fn simulate_truth_with(p: [f64; 4], u: &[f64], hold: SignalHold) -> Vec<f64> {
     let [a1, a0, b0, d] = p;
     let sigma = a1 / 2.0;
     let w = (a0 - sigma * sigma).sqrt();
@@ -23,47 +25,109 @@ pub(crate) fn simulate_truth(p: [f64; 4], u: &[f64]) -> Vec<f64> {
         [e * (c + sigma * s / w), e * s / w],
         [-e * a0 * s / w, e * (c - sigma * s / w)],
     ];
-    // Γ = A⁻¹(Φ − I)B with A⁻¹ = [[−a1/a0, −1/a0], [1, 0]].
-    let v = [b0 * phi[0][1], b0 * (phi[1][1] - 1.0)];
-    let gamma = [(-a1 * v[0] - v[1]) / a0, v[0]];
+    // A⁻¹ = [[−a1/a0, −1/a0], [1, 0]].
+    let ainv = |v: [f64; 2]| [(-a1 * v[0] - v[1]) / a0, v[0]];
+    let gamma0 = ainv([b0 * phi[0][1], b0 * (phi[1][1] - 1.0)]);
+    let gamma1 = match hold {
+        SignalHold::Zoh => [0.0, 0.0],
+        SignalHold::Foh => {
+            let w1 = ainv([b0 * phi[0][1], b0 * phi[1][1]]);
+            let w2 = ainv(gamma0);
+            [
+                gamma0[0] - w1[0] + w2[0] / TS,
+                gamma0[1] - w1[1] + w2[1] / TS,
+            ]
+        }
+    };
     let mut x = [b0 / a0 * u[0], 0.0];
     u.iter()
-        .map(|&uk| {
+        .enumerate()
+        .map(|(k, &uk)| {
             let y = x[0] + d;
+            let du = u.get(k + 1).map_or(0.0, |&next| next - uk);
             x = [
-                phi[0][0] * x[0] + phi[0][1] * x[1] + gamma[0] * uk,
-                phi[1][0] * x[0] + phi[1][1] * x[1] + gamma[1] * uk,
+                phi[0][0] * x[0] + phi[0][1] * x[1] + gamma0[0] * uk + gamma1[0] * du,
+                phi[1][0] * x[0] + phi[1][1] * x[1] + gamma0[1] * uk + gamma1[1] * du,
             ];
             y
         })
         .collect()
 }
 
-/// Multi-sine of `lines` consecutive harmonics of f0 = 0.05 Hz with Schroeder phases, scaled to
-/// span [lo, hi] kPa, held per sample.
-pub(crate) fn multisine(lines: usize, duration_s: f64, lo: f64, hi: f64) -> Vec<f64> {
+/// [`simulate_truth_with`] for a piecewise-linear input (FOH), the crate's default hold.
+pub(crate) fn simulate_truth(p: [f64; 4], u: &[f64]) -> Vec<f64> {
+    simulate_truth_with(p, u, SignalHold::Foh)
+}
+
+/// Multi-sine of `lines` consecutive harmonics of f0 = 0.05 Hz with Schroeder phases, as a
+/// function of continuous time (s), scaled so that its samples every TS over `duration_s`
+/// span [lo, hi] kPa (between samples it may stray outside by a hair).
+pub(crate) fn multisine_fn(
+    lines: usize,
+    duration_s: f64,
+    lo: f64,
+    hi: f64,
+) -> impl Fn(f64) -> f64 + Copy {
     let n = (duration_s / TS).round() as usize;
     let f0 = 0.05;
-    let raw: Vec<f64> = (0..n)
-        .map(|i| {
-            let t = i as f64 * TS;
-            (1..=lines)
-                .map(|k| {
-                    let kf = k as f64;
-                    let phase = -std::f64::consts::PI * kf * (kf - 1.0) / lines as f64;
-                    (2.0 * std::f64::consts::PI * kf * f0 * t + phase).sin()
-                })
-                .sum()
-        })
-        .collect();
-    let (mn, mx) = raw
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+    let raw = move |t: f64| -> f64 {
+        (1..=lines)
+            .map(|k| {
+                let kf = k as f64;
+                let phase = -std::f64::consts::PI * kf * (kf - 1.0) / lines as f64;
+                (2.0 * std::f64::consts::PI * kf * f0 * t + phase).sin()
+            })
+            .sum()
+    };
+    let (mn, mx) = (0..n)
+        .map(|i| raw(i as f64 * TS))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
             (a.min(v), b.max(v))
         });
-    raw.iter()
-        .map(|v| lo + (hi - lo) * (v - mn) / (mx - mn))
-        .collect()
+    move |t| lo + (hi - lo) * (raw(t) - mn) / (mx - mn)
+}
+
+/// [`multisine_fn`] sampled every TS over `duration_s`.
+pub(crate) fn multisine(lines: usize, duration_s: f64, lo: f64, hi: f64) -> Vec<f64> {
+    let n = (duration_s / TS).round() as usize;
+    let f = multisine_fn(lines, duration_s, lo, hi);
+    (0..n).map(|i| f(i as f64 * TS)).collect()
+}
+
+/// The true continuous system driven by the continuous input `u_of_t` (kPa, t in s),
+/// integrated by RK4 at TS/`substeps` from the equilibrium for u(0), sampled every TS for `n`
+/// samples: what a simulator whose pressure is a continuous signal records.
+fn simulate_truth_continuous(
+    p: [f64; 4],
+    u_of_t: impl Fn(f64) -> f64,
+    n: usize,
+    substeps: u32,
+) -> (Vec<f64>, Vec<f64>) {
+    let [a1, a0, b0, d] = p;
+    let f = |x: [f64; 2], u: f64| [x[1], -a0 * x[0] - a1 * x[1] + b0 * u];
+    let h = TS / f64::from(substeps);
+    let mut x = [b0 / a0 * u_of_t(0.0), 0.0];
+    let (mut us, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for k in 0..n {
+        let t0 = k as f64 * TS;
+        let mut u_start = u_of_t(t0);
+        us.push(u_start);
+        ys.push(x[0] + d);
+        for i in 0..substeps {
+            let t = t0 + f64::from(i) * h;
+            let u_mid = u_of_t(t + 0.5 * h);
+            let u_end = u_of_t(t + h);
+            let k1 = f(x, u_start);
+            let k2 = f([x[0] + 0.5 * h * k1[0], x[1] + 0.5 * h * k1[1]], u_mid);
+            let k3 = f([x[0] + 0.5 * h * k2[0], x[1] + 0.5 * h * k2[1]], u_mid);
+            let k4 = f([x[0] + h * k3[0], x[1] + h * k3[1]], u_end);
+            for j in 0..2 {
+                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+            }
+            u_start = u_end;
+        }
+    }
+    (us, ys)
 }
 
 /// Measured records: the true system driven by `u`, noise of σ_y on y and σ_u on u.
@@ -90,13 +154,45 @@ fn max_rel3(m: &TfModel) -> f64 {
 #[test]
 fn independent_truth_simulation_matches_tf_model() {
     let u = multisine(20, 20.0, 20.0, 90.0);
-    let a = simulate_truth(TRUTH, &u);
-    let b = TfModel::from_array(TRUTH).simulate(&u, TS);
-    for (x, y) in a.iter().zip(&b) {
-        assert!((x - y).abs() < 1e-10, "{x} vs {y}");
+    let model = TfModel::from_array(TRUTH);
+    for hold in [SignalHold::Zoh, SignalHold::Foh] {
+        let a = simulate_truth_with(TRUTH, &u, hold);
+        let b = model.simulate_with(&u, TS, hold);
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-10, "{hold:?}: {x} vs {y}");
+        }
+    }
+    // `simulate` is the FOH simulation.
+    assert_eq!(
+        model.simulate(&u, TS),
+        model.simulate_with(&u, TS, SignalHold::Foh)
+    );
+}
+
+/// The RK4 generator of the continuous-input tests, checked on a case with a closed form:
+/// a piecewise-linear input gives the exact FOH response.
+#[test]
+fn continuous_generator_matches_closed_form_on_a_ramp_input() {
+    let samples = multisine(20, 20.0, 20.0, 90.0);
+    let u_of_t = |t: f64| {
+        let k = ((t / TS).floor() as usize).min(samples.len() - 2);
+        let tau = (t - k as f64 * TS) / TS;
+        samples[k] + (samples[k + 1] - samples[k]) * tau
+    };
+    let (us, ys) = simulate_truth_continuous(TRUTH, u_of_t, samples.len() - 1, 100);
+    let exact = simulate_truth(TRUTH, &samples);
+    let worst = ys
+        .iter()
+        .zip(&exact)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "{worst}");
+    for (a, b) in us.iter().zip(&samples) {
+        assert!((a - b).abs() < 1e-9);
     }
 }
 
+/// Piecewise-linear input, the default FOH input hold: the truth to machine precision.
 #[test]
 fn noise_free_output_error_recovers_truth() {
     let u = multisine(20, 60.0, 20.0, 90.0);
@@ -118,6 +214,96 @@ fn noise_free_output_error_recovers_truth() {
     assert!(max_rel3(&id.srivc) < 0.01, "SRIVC {:?}", id.srivc);
     assert_eq!(id.srivc_stop, SrivcStop::Converged);
     assert!(id.srivc_iterations <= 10, "{}", id.srivc_iterations);
+    assert_eq!(id.input_hold, SignalHold::Foh);
+    assert_eq!(id.simulate(&u, TS), id.model.simulate(&u, TS));
+}
+
+/// Piecewise-constant input, the ZOH input hold: the truth to machine precision as well; and
+/// each hold's data with the other hold is measurably off (so the holds really matter).
+#[test]
+fn noise_free_zoh_data_with_zoh_hold_recovers_truth() {
+    let u = multisine(20, 60.0, 20.0, 90.0);
+    let y = simulate_truth_with(TRUTH, &u, SignalHold::Zoh);
+    let zoh = SrivcOptions {
+        input_hold: SignalHold::Zoh,
+        ..SrivcOptions::default()
+    };
+    let id = identify(&u, &y, TS, &zoh).unwrap();
+    let e = rel_err(&id.model);
+    println!("ZOH data, ZOH hold: {:?} rel {e:?}", id.model);
+    assert!(e.iter().all(|&x| x < 1e-6), "{e:?} {:?}", id.model);
+    assert!(id.converged && id.residual_rms < 1e-6);
+    assert_eq!(id.input_hold, SignalHold::Zoh);
+    // The record's own hold reproduces the fit; the other one does not.
+    let fit = id.fit_pct_on(&u, &y, TS, 2.0).unwrap();
+    assert!((fit - id.fit_pct).abs() < 1e-9, "{fit} vs {}", id.fit_pct);
+    assert_eq!(
+        id.simulate(&u, TS),
+        id.model.simulate_with(&u, TS, SignalHold::Zoh)
+    );
+    // ZOH data identified with FOH (or FOH data with ZOH) is off by half a sample.
+    let mismatched = identify(&u, &y, TS, &SrivcOptions::default()).unwrap();
+    let e = rel_err(&mismatched.model);
+    println!("ZOH data, FOH hold: {:?} rel {e:?}", mismatched.model);
+    assert!(e[1] > 0.02, "{e:?}");
+}
+
+/// The case that motivated `input_hold`: the simulator's pressure is continuous. Integrate the
+/// true system driven by the continuous multi-sine (RK4 at 0.05 ms), sample every 5 ms, and
+/// identify without noise. FOH recovers the truth to ≤ 1e-3 (the continuous input is not
+/// exactly piecewise linear, so not to machine precision); ZOH is biased (a0, b0 by ≈ +7 %).
+///
+/// What FOH leaves is predictable: a chord between samples exceeds a smooth signal by
+/// Ts²/12·ü on average, so the model sees ũ ≈ (1 + ε s²)·u, ε = Ts²/12, and fits
+/// G/(1 + ε s²) ≈ b0/((1 + ε a0)s² + a1 s + a0): a1, a0 and b0 all scaled by 1/(1 + ε a0),
+/// −a0·Ts²/12 = −8.3e-4 relative, whatever the (low-frequency) excitation.
+#[test]
+fn continuous_input_needs_foh() {
+    let duration = 60.0;
+    let u_of_t = multisine_fn(20, duration, 20.0, 90.0);
+    let n = (duration / TS).round() as usize;
+    let (u, y) = simulate_truth_continuous(TRUTH, u_of_t, n, 100);
+    assert_eq!(u, multisine(20, duration, 20.0, 90.0));
+    let run = |hold| {
+        let opts = SrivcOptions {
+            input_hold: hold,
+            ..SrivcOptions::default()
+        };
+        identify(&u, &y, TS, &opts).unwrap()
+    };
+    let foh = run(SignalHold::Foh);
+    let zoh = run(SignalHold::Zoh);
+    let (ef, ez) = (rel_err(&foh.model), rel_err(&zoh.model));
+    println!(
+        "continuous input: FOH {:?} rel {ef:?} (SVF {:?}, SRIVC {:?}), fit {:.6} %
+          ZOH {:?} rel {ez:?}, fit {:.6} %",
+        foh.model, foh.svf_start, foh.srivc, foh.fit_pct, zoh.model, zoh.fit_pct
+    );
+    assert!(foh.converged && zoh.converged);
+    assert!(ef.iter().all(|&x| x < 1e-3), "FOH {ef:?}");
+    let predicted = -TRUTH[1] * TS * TS / 12.0;
+    let p = foh.model.as_array();
+    for i in 0..3 {
+        let signed = p[i] / TRUTH[i] - 1.0;
+        assert!(
+            (signed / predicted - 1.0).abs() < 0.25,
+            "param {i}: {signed:e} vs predicted {predicted:e}"
+        );
+    }
+    // The SRIVC stage alone is close too.
+    assert!(max_rel3(&foh.srivc) < 1e-2, "{:?}", foh.srivc);
+    assert!(ez[1] > 0.02 && ez[2] > 0.02, "ZOH {ez:?}");
+    assert!(
+        zoh.model.a0 > TRUTH[1] && zoh.model.b0 > TRUTH[2],
+        "{:?}",
+        zoh.model
+    );
+    assert!(
+        foh.fit_pct > zoh.fit_pct,
+        "{} vs {}",
+        foh.fit_pct,
+        zoh.fit_pct
+    );
 }
 
 #[test]
@@ -145,8 +331,9 @@ fn noise_free_srivc_alone_is_close() {
     assert_eq!(id.model, id.svf_start);
 }
 
-/// Holding the sampled output for a sample delays it by Ts/2 against the held input; the start
-/// estimate of a1 is then biased by about a0·Ts/2 = 1 s⁻¹. Linear interpolation removes it.
+/// Holding the sampled output for a sample delays it by Ts/2 against the interpolated input;
+/// the start estimate of a1 is then biased by about a0·Ts/2 = 1 s⁻¹. Linear interpolation
+/// removes it.
 #[test]
 fn foh_output_removes_half_sample_bias() {
     let u = multisine(20, 60.0, 20.0, 90.0);
@@ -387,7 +574,8 @@ fn spec_check_case_report() {
 }
 
 /// The SPEC §3 nonlinear actuator (stiffening, Dahl hysteresis, a Maxwell branch), integrated
-/// with RK4 at 0.5 ms under the held pressure, sampled with 0.05° noise. The identified
+/// with RK4 at 0.5 ms under the pressure interpolated linearly between samples (a continuous
+/// pressure, like the simulator's), sampled with 0.05° noise. The identified
 /// second-order model is then only the best fit (SPEC: lag effects move a0 and b0 a lot), but
 /// identification must still converge to a stable model that fits held-out data well.
 fn simulate_nonlinear(u: &[f64], seed: u64) -> Vec<f64> {
@@ -403,26 +591,29 @@ fn simulate_nonlinear(u: &[f64], seed: u64) -> Vec<f64> {
     let mut s = [b0 / a0 * u[0], 0.0, 0.0, b0 / a0 * u[0]];
     let sub = 10;
     let dt = TS / f64::from(sub);
-    let step = |s: &mut [f64; 4], p: f64| {
-        for _ in 0..sub {
-            let k1 = deriv(*s, p);
-            let k2 = deriv(std::array::from_fn(|i| s[i] + 0.5 * dt * k1[i]), p);
-            let k3 = deriv(std::array::from_fn(|i| s[i] + 0.5 * dt * k2[i]), p);
-            let k4 = deriv(std::array::from_fn(|i| s[i] + dt * k3[i]), p);
+    // One sample with the pressure moving linearly from p0 to p1.
+    let step = |s: &mut [f64; 4], p0: f64, p1: f64| {
+        for j in 0..sub {
+            let p = |frac: f64| p0 + (p1 - p0) * (f64::from(j) + frac) / f64::from(sub);
+            let k1 = deriv(*s, p(0.0));
+            let k2 = deriv(std::array::from_fn(|i| s[i] + 0.5 * dt * k1[i]), p(0.5));
+            let k3 = deriv(std::array::from_fn(|i| s[i] + 0.5 * dt * k2[i]), p(0.5));
+            let k4 = deriv(std::array::from_fn(|i| s[i] + dt * k3[i]), p(1.0));
             for i in 0..4 {
                 s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
             }
         }
     };
     for _ in 0..600 {
-        step(&mut s, u[0]);
+        step(&mut s, u[0], u[0]);
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, 0.05).unwrap();
     u.iter()
-        .map(|&p| {
+        .enumerate()
+        .map(|(k, &p)| {
             let y = s[0] + noise.sample(&mut rng);
-            step(&mut s, p);
+            step(&mut s, p, u.get(k + 1).copied().unwrap_or(p));
             y
         })
         .collect()

@@ -63,8 +63,16 @@ impl Spread {
             min = min.min(v);
             max = max.max(v);
         }
+        if n == 0 {
+            return Self {
+                mean: f64::NAN,
+                min: f64::NAN,
+                max: f64::NAN,
+            };
+        }
         Self {
-            mean: sum / n as f64,
+            // Rounding can put the mean of equal values an ulp outside them.
+            mean: (sum / n as f64).clamp(min, max),
             min,
             max,
         }
