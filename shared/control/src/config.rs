@@ -78,9 +78,19 @@ mod tests {
     }
 
     #[test]
-    fn shipped_file_loads_and_equals_the_defaults() {
-        let cfg = ControlConfig::load(&shipped()).unwrap();
-        assert_eq!(cfg, ControlConfig::default());
+    fn shipped_file_differs_from_the_spec_defaults_only_where_tuned() {
+        // config/control.toml keeps SPEC §7.6 except the robust-term widths ε1, ε2 and the
+        // adaptation rates, tuned on the simulated plant (docs/tuning.md).
+        let mut cfg = ControlConfig::load(&shipped()).unwrap();
+        let spec = ControlConfig::default();
+        for law in [&mut cfg.arc, &mut cfg.smc] {
+            assert!(law.eps1 > 0.0 && law.eps2 > 0.0);
+            law.eps1 = spec.arc.eps1;
+            law.eps2 = spec.arc.eps2;
+        }
+        assert_eq!(cfg.smc.adaptation_rate, [0.0; 5]);
+        cfg.arc.adaptation_rate = spec.arc.adaptation_rate;
+        assert_eq!(cfg, spec);
     }
 
     #[test]
