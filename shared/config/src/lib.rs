@@ -4,6 +4,7 @@
 //! `#[serde(deny_unknown_fields)]` and implements [`Validate`]. [`load`] reads a TOML file,
 //! parses it and validates it; every error it returns names the file, the field and the value,
 //! so a researcher can fix a bad config without reading code.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -22,7 +23,11 @@ pub struct Invalid {
 }
 
 impl Invalid {
-    pub fn new(field: impl Into<String>, value: impl fmt::Display, reason: impl Into<String>) -> Self {
+    pub fn new(
+        field: impl Into<String>,
+        value: impl fmt::Display,
+        reason: impl Into<String>,
+    ) -> Self {
         Self {
             field: field.into(),
             value: value.to_string(),
@@ -42,7 +47,11 @@ impl Invalid {
 
 impl fmt::Display for Invalid {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "field `{}` = {}: {}", self.field, self.value, self.reason)
+        write!(
+            f,
+            "field `{}` = {}: {}",
+            self.field, self.value, self.reason
+        )
     }
 }
 
@@ -220,7 +229,10 @@ mod tests {
     #[test]
     fn missing_file_names_the_file() {
         let err = load::<Outer>(Path::new("/nonexistent/frsba.toml")).unwrap_err();
-        assert!(err.to_string().starts_with("/nonexistent/frsba.toml: cannot read"));
+        assert!(
+            err.to_string()
+                .starts_with("/nonexistent/frsba.toml: cannot read")
+        );
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //!
 //! Units follow SPEC.md: gauge pressure `pv` in kPa, absolute pressure in Pa
 //! (`P = SP·pv + PA`), mass flow in kg/s, temperature in K.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
 
 /// Specific gas constant of air, J/(kg·K).
 pub const R_AIR: f64 = 287.0;

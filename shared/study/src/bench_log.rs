@@ -75,7 +75,9 @@ impl BenchLog {
 
     /// Parse CSV from any reader; `path` names the source in errors.
     pub fn from_reader(reader: impl std::io::Read, path: &Path) -> Result<Self, BenchLogError> {
-        let mut csv = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(reader);
+        let mut csv = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(reader);
         let csv_error = |e: csv::Error| BenchLogError::Csv {
             path: path.to_path_buf(),
             line: e.position().map_or(0, csv::Position::line),
@@ -122,7 +124,9 @@ impl BenchLog {
         let first_step_s = time_s[1] - time_s[0];
         for (i, pair) in time_s.windows(2).enumerate() {
             let step_s = pair[1] - pair[0];
-            if !(first_step_s > 0.0) || (step_s - first_step_s).abs() > STEP_TOLERANCE * first_step_s
+            if first_step_s.is_nan()
+                || first_step_s <= 0.0
+                || (step_s - first_step_s).abs() > STEP_TOLERANCE * first_step_s
             {
                 return Err(BenchLogError::NonUniform {
                     path: path.to_path_buf(),
@@ -165,7 +169,12 @@ mod tests {
     fn reads_uniform_log_in_any_column_order() {
         let mut text = String::from("angle_deg,extra,time_s,pressure_kpa\n");
         for i in 0..200 {
-            text.push_str(&format!("{},x,{:.3},{}\n", i as f64 * 0.1, i as f64 * 0.005, 50.0));
+            text.push_str(&format!(
+                "{},x,{:.3},{}\n",
+                i as f64 * 0.1,
+                i as f64 * 0.005,
+                50.0
+            ));
         }
         let log = parse(&text).unwrap();
         assert_eq!(log.time_s.len(), 200);
@@ -192,17 +201,27 @@ mod tests {
             }
         });
         let err = parse(&text).unwrap_err().to_string();
-        assert_eq!(err, "bench.csv: line 6, column `pressure_kpa`: `abc` is not a finite number");
+        assert_eq!(
+            err,
+            "bench.csv: line 6, column `pressure_kpa`: `abc` is not a finite number"
+        );
     }
 
     #[test]
     fn non_uniform_time_is_rejected_with_its_line() {
         let text = log(200, |i| {
-            let t = if i >= 50 { i as f64 * 0.005 + 0.002 } else { i as f64 * 0.005 };
+            let t = if i >= 50 {
+                i as f64 * 0.005 + 0.002
+            } else {
+                i as f64 * 0.005
+            };
             format!("{t},50,1")
         });
         let err = parse(&text).unwrap_err().to_string();
-        assert!(err.starts_with("bench.csv: line 52, column `time_s`: sampling is not uniform"), "{err}");
+        assert!(
+            err.starts_with("bench.csv: line 52, column `time_s`: sampling is not uniform"),
+            "{err}"
+        );
     }
 
     #[test]

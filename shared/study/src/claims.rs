@@ -15,7 +15,11 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
-    pub const ALL: [ControllerKind; 3] = [ControllerKind::Pid, ControllerKind::Smc, ControllerKind::Arc];
+    pub const ALL: [ControllerKind; 3] = [
+        ControllerKind::Pid,
+        ControllerKind::Smc,
+        ControllerKind::Arc,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -35,7 +39,9 @@ impl ControllerKind {
     }
 
     pub fn parse(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.name().eq_ignore_ascii_case(name))
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(name))
     }
 }
 
@@ -131,9 +137,8 @@ pub const CLAIMS: [Claim; 9] = [
         steps_only: false,
         required: false,
         test: |t| {
-            (0..2).all(|v| {
-                t.arc.c_u[v] <= LIKE_RATIO * t.smc.c_u[v] && t.arc.c_u[v] <= t.pid.c_u[v]
-            })
+            (0..2)
+                .all(|v| t.arc.c_u[v] <= LIKE_RATIO * t.smc.c_u[v] && t.arc.c_u[v] <= t.pid.c_u[v])
         },
     },
 ];

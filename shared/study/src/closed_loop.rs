@@ -4,7 +4,9 @@
 
 use frsba_control::{ControlInput, ControlOutput, Controller, PressureLoop, Reference};
 use frsba_sensor::Measurement;
-use frsba_signal::{IndexAccumulator, IndexSample, Indexes, Multisine, Trajectory, TrajectorySample};
+use frsba_signal::{
+    IndexAccumulator, IndexSample, Indexes, Multisine, Trajectory, TrajectorySample,
+};
 use serde::Serialize;
 
 use crate::rig::SimulatedRig;
@@ -32,7 +34,12 @@ pub struct LogRow {
 }
 
 impl LogRow {
-    pub(crate) fn new(rig: &SimulatedRig, m: &Measurement, reference_deg: f64, out: &ControlOutput) -> Self {
+    pub(crate) fn new(
+        rig: &SimulatedRig,
+        m: &Measurement,
+        reference_deg: f64,
+        out: &ControlOutput,
+    ) -> Self {
         let truth = rig.truth();
         Self {
             time_s: m.time_s,

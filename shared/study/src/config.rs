@@ -70,7 +70,11 @@ pub struct ValveBenchConfig {
 impl Validate for ValveBenchConfig {
     fn validate(&self) -> Result<(), Invalid> {
         if self.conditions_kpa.is_empty() {
-            return Err(Invalid::new("conditions_kpa", "[]", "needs at least one pressure"));
+            return Err(Invalid::new(
+                "conditions_kpa",
+                "[]",
+                "needs at least one pressure",
+            ));
         }
         for (i, p) in self.conditions_kpa.iter().enumerate() {
             in_range(&format!("conditions_kpa[{i}]"), *p, 0.0, 240.0)?;
@@ -113,7 +117,12 @@ impl Validate for PriorConfig {
         positive("temperature_k", self.temperature_k)?;
         positive("charge_cf_av_m2", self.charge_cf_av_m2)?;
         positive("exhaust_cf_av_m2", self.exhaust_cf_av_m2)?;
-        bounds_contain("gamma4_scale", self.gamma4_scale[0], 1.0, self.gamma4_scale[1])?;
+        bounds_contain(
+            "gamma4_scale",
+            self.gamma4_scale[0],
+            1.0,
+            self.gamma4_scale[1],
+        )?;
         positive("gamma4_scale[0]", self.gamma4_scale[0])?;
         in_range("udz_bounds[0]", self.udz_bounds[0], 0.0, 1.0)?;
         in_range("udz_bounds[1]", self.udz_bounds[1], self.udz_bounds[0], 1.0)?;
@@ -122,7 +131,11 @@ impl Validate for PriorConfig {
             bounds_contain(name, v[0], v[1], v[2])?;
         }
         if self.bound_windows > 64 {
-            return Err(Invalid::new("bound_windows", self.bound_windows, "must be at most 64"));
+            return Err(Invalid::new(
+                "bound_windows",
+                self.bound_windows,
+                "must be at most 64",
+            ));
         }
         Ok(())
     }
@@ -148,7 +161,11 @@ impl Validate for ComparisonConfig {
         }
         in_range("skip_s", self.skip_s, 0.0, 60.0)?;
         if self.trajectories.is_empty() {
-            return Err(Invalid::new("trajectories", "[]", "needs at least one trajectory"));
+            return Err(Invalid::new(
+                "trajectories",
+                "[]",
+                "needs at least one trajectory",
+            ));
         }
         Ok(())
     }
@@ -175,12 +192,25 @@ impl Validate for StudyConfig {
         self.timing.validate().map_err(|e| e.within("timing"))?;
         self.data1.validate().map_err(|e| e.within("data1"))?;
         self.data2.validate().map_err(|e| e.within("data2"))?;
-        in_range("estimation_s", self.estimation_s, 1.0, self.data1.duration_s - 1.0)?;
-        self.valve_bench.validate().map_err(|e| e.within("valve_bench"))?;
+        in_range(
+            "estimation_s",
+            self.estimation_s,
+            1.0,
+            self.data1.duration_s - 1.0,
+        )?;
+        self.valve_bench
+            .validate()
+            .map_err(|e| e.within("valve_bench"))?;
         let per_period = self.timing.sample_hz / self.timing.carrier_hz;
         for (name, periods) in [
-            ("valve_bench.settle_periods", self.valve_bench.settle_periods),
-            ("valve_bench.measure_periods", self.valve_bench.measure_periods),
+            (
+                "valve_bench.settle_periods",
+                self.valve_bench.settle_periods,
+            ),
+            (
+                "valve_bench.measure_periods",
+                self.valve_bench.measure_periods,
+            ),
         ] {
             let windows = f64::from(periods) * per_period;
             if (windows - windows.round()).abs() > 1e-9 {
@@ -194,8 +224,12 @@ impl Validate for StudyConfig {
             }
         }
         self.prior.validate().map_err(|e| e.within("prior"))?;
-        self.comparison.validate().map_err(|e| e.within("comparison"))?;
-        self.acquisition.validate().map_err(|e| e.within("acquisition"))
+        self.comparison
+            .validate()
+            .map_err(|e| e.within("comparison"))?;
+        self.acquisition
+            .validate()
+            .map_err(|e| e.within("acquisition"))
     }
 }
 

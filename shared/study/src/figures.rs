@@ -150,10 +150,15 @@ pub fn draw(
         for series in &panel.series {
             let color = series.color;
             chart
-                .draw_series(LineSeries::new(series.points.iter().copied(), color.stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    series.points.iter().copied(),
+                    color.stroke_width(1),
+                ))
                 .map_err(|e| err(&e))?
                 .label(series.label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                });
         }
         if panel.series.len() > 1 {
             chart

@@ -102,7 +102,10 @@ fn rt_over_spv(prior: &PriorConfig) -> f64 {
 pub fn prior_model(prior: &PriorConfig, valve: &ValveCompensation) -> ControllerModel {
     let gamma4 = rt_over_spv(prior) * valve.kv.mean;
     let [low, high] = prior.gamma4_scale;
-    let udz = valve.udz.mean.clamp(prior.udz_bounds[0], prior.udz_bounds[1]);
+    let udz = valve
+        .udz
+        .mean
+        .clamp(prior.udz_bounds[0], prior.udz_bounds[1]);
     ControllerModel {
         gamma_nominal: [prior.a0[1], prior.a1[1], prior.b0[1], gamma4, gamma4 * udz],
         gamma_min: [
@@ -270,8 +273,8 @@ pub fn identify_plant(
     let n_est = sample_count(study.estimation_s, study.timing.sample_hz).min(u1.len());
     let estimate = identify(&u1[..n_est], &y1[..n_est], ts, opts).map_err(ident_error("Data 1"))?;
     let model = estimate.model;
-    let simulated_data1 = model.simulate(&u1, ts);
-    let simulated_data2 = model.simulate(&u2, ts);
+    let simulated_data1 = estimate.simulate(&u1, ts);
+    let simulated_data2 = estimate.simulate(&u2, ts);
     let fit = |y: &[f64], yhat: &[f64]| {
         frsba_ident::fit_pct(y, yhat).map_err(ident_error("validation fit"))
     };

@@ -151,8 +151,14 @@ pub fn write_study(dir: &Path, r: &StudyResult, json: &StudyJson) -> Result<(), 
     write_csv(&dir.join("valve_bench.csv"), &bench)?;
     write_csv(&dir.join("relay.csv"), &r.tuning.log)?;
     let id = &first.identification;
-    write_csv(&dir.join("data1.csv"), &ident_rows(&id.data1.log, &id.simulated_data1))?;
-    write_csv(&dir.join("data2.csv"), &ident_rows(&id.data2.log, &id.simulated_data2))?;
+    write_csv(
+        &dir.join("data1.csv"),
+        &ident_rows(&id.data1.log, &id.simulated_data1),
+    )?;
+    write_csv(
+        &dir.join("data2.csv"),
+        &ident_rows(&id.data2.log, &id.simulated_data2),
+    )?;
     id.model_file
         .save(&dir.join("model.toml"))
         .map_err(|source| StudyError::Ident {
@@ -183,12 +189,20 @@ fn figures(dir: &Path, r: &StudyResult) -> Result<(), StudyError> {
         2,
         2,
         &[
-            Panel::new("(a) [0, 1] Hz excitation tracking (Data 1)", "time [s]", "Pv [kPa]")
-                .with(series(&id.data1.log, "Pvd", 0, |r| r.desired_pressure_kpa))
-                .with(series(&id.data1.log, "Pv", 1, |r| r.pressure_kpa)),
-            Panel::new("(b) [0, 0.5] Hz excitation tracking (Data 2)", "time [s]", "Pv [kPa]")
-                .with(series(&id.data2.log, "Pvd", 0, |r| r.desired_pressure_kpa))
-                .with(series(&id.data2.log, "Pv", 1, |r| r.pressure_kpa)),
+            Panel::new(
+                "(a) [0, 1] Hz excitation tracking (Data 1)",
+                "time [s]",
+                "Pv [kPa]",
+            )
+            .with(series(&id.data1.log, "Pvd", 0, |r| r.desired_pressure_kpa))
+            .with(series(&id.data1.log, "Pv", 1, |r| r.pressure_kpa)),
+            Panel::new(
+                "(b) [0, 0.5] Hz excitation tracking (Data 2)",
+                "time [s]",
+                "Pv [kPa]",
+            )
+            .with(series(&id.data2.log, "Pvd", 0, |r| r.desired_pressure_kpa))
+            .with(series(&id.data2.log, "Pv", 1, |r| r.pressure_kpa)),
             Panel::new(
                 "(c) model output, Data 1 (estimation 0-60 s, validation 60-120 s)",
                 "time [s]",
@@ -196,14 +210,24 @@ fn figures(dir: &Path, r: &StudyResult) -> Result<(), StudyError> {
             )
             .with(series(&id.data1.log, "measured", 0, |r| r.angle_deg))
             .with(model_series(&id.data1.log, &id.simulated_data1)),
-            Panel::new("(d) model output, Data 2 (validation)", "time [s]", "θ [deg]")
-                .with(series(&id.data2.log, "measured", 0, |r| r.angle_deg))
-                .with(model_series(&id.data2.log, &id.simulated_data2)),
+            Panel::new(
+                "(d) model output, Data 2 (validation)",
+                "time [s]",
+                "θ [deg]",
+            )
+            .with(series(&id.data2.log, "measured", 0, |r| r.angle_deg))
+            .with(model_series(&id.data2.log, &id.simulated_data2)),
         ],
     )?;
     let valve_panel = |valve: usize, title: &str| {
         let mut p = Panel::new(title, "commanded duty u", "virtual duty v");
-        for (i, c) in r.bench.curves.iter().filter(|c| c.valve == valve).enumerate() {
+        for (i, c) in r
+            .bench
+            .curves
+            .iter()
+            .filter(|c| c.valve == valve)
+            .enumerate()
+        {
             p = p.with(Series::new(
                 format!("{:.0} kPa", c.chamber_kpa),
                 c.points.clone(),
@@ -232,16 +256,17 @@ fn figures(dir: &Path, r: &StudyResult) -> Result<(), StudyError> {
             valve_panel(1, "(b) exhaust valve"),
         ],
     )?;
-    let trajectories: Vec<&str> = first
-        .runs
-        .iter()
-        .map(|(_, r)| r.trajectory.as_str())
-        .fold(Vec::new(), |mut v, t| {
-            if !v.contains(&t) {
-                v.push(t);
-            }
-            v
-        });
+    let trajectories: Vec<&str> =
+        first
+            .runs
+            .iter()
+            .map(|(_, r)| r.trajectory.as_str())
+            .fold(Vec::new(), |mut v, t| {
+                if !v.contains(&t) {
+                    v.push(t);
+                }
+                v
+            });
     let mut tracking = Vec::new();
     let mut errors = Vec::new();
     let mut modes = Vec::new();
@@ -267,7 +292,9 @@ fn figures(dir: &Path, r: &StudyResult) -> Result<(), StudyError> {
                     "duty [%]",
                 )
                 .with(series(&run.log, "u1 charge", 1, |r| 100.0 * r.duty_charge))
-                .with(series(&run.log, "-u2 exhaust", 2, |r| -100.0 * r.duty_exhaust)),
+                .with(series(&run.log, "-u2 exhaust", 2, |r| {
+                    -100.0 * r.duty_exhaust
+                })),
             );
         }
         for (c, kind) in ControllerKind::ALL.into_iter().enumerate() {
@@ -331,7 +358,9 @@ pub fn write_run(
                 .with(series(&run.log, "Pvd", 0, |r| r.desired_pressure_kpa)),
             Panel::new("duty", "time [s]", "duty [%]")
                 .with(series(&run.log, "u1 charge", 1, |r| 100.0 * r.duty_charge))
-                .with(series(&run.log, "-u2 exhaust", 2, |r| -100.0 * r.duty_exhaust)),
+                .with(series(&run.log, "-u2 exhaust", 2, |r| {
+                    -100.0 * r.duty_exhaust
+                })),
         ],
     )?;
     Ok(())

@@ -147,7 +147,11 @@ impl StudyJson {
             .ok_or_else(|| StudyError::Other("the study ran no seed".into()))?;
         let id = &first.identification.estimate;
         let comp = &r.bench.compensation;
-        let fits1 = || r.seeds.iter().map(|s| s.identification.fit_data1_validation_pct);
+        let fits1 = || {
+            r.seeds
+                .iter()
+                .map(|s| s.identification.fit_data1_validation_pct)
+        };
         let fits2 = || r.seeds.iter().map(|s| s.identification.fit_data2_pct);
         let row = |row: &crate::study::TableRow, idx: Indexes| RunJson {
             controller: row.controller,
@@ -212,8 +216,16 @@ pub fn table_i(r: &StudyResult) -> String {
     let id = &first.identification;
     let e = &id.estimate;
     let n = r.seeds.len();
-    let _ = writeln!(s, "TABLE I  Identified model (seed {}; 99.7 % intervals, noise-robust)", first.seed);
-    let _ = writeln!(s, "  θ = b0/(s² + a1 s + a0)·Pv + d     method {:?}, {} SRIVC + {} refinement iterations", e.method, e.srivc_iterations, e.refine_iterations);
+    let _ = writeln!(
+        s,
+        "TABLE I  Identified model (seed {}; 99.7 % intervals, noise-robust)",
+        first.seed
+    );
+    let _ = writeln!(
+        s,
+        "  θ = b0/(s² + a1 s + a0)·Pv + d     method {:?}, {} SRIVC + {} refinement iterations",
+        e.method, e.srivc_iterations, e.refine_iterations
+    );
     let _ = writeln!(s, "  a0 [1/s²]     {}", ci(&e.a0));
     let _ = writeln!(s, "  a1 [1/s]      {}", ci(&e.a1));
     let _ = writeln!(s, "  b0 [deg/kPa/s²]{}", ci(&e.b0));
@@ -234,15 +246,26 @@ pub fn table_i(r: &StudyResult) -> String {
     };
     use crate::identification::Identification;
     for (name, f) in [
-        ("fit, Data 1 estimation (first half)", &(|i: &Identification| i.estimate.fit_pct) as &dyn Fn(&Identification) -> f64),
-        ("fit, Data 1 validation (second half)", &|i: &Identification| i.fit_data1_validation_pct),
-        ("fit, Data 2 validation", &|i: &Identification| i.fit_data2_pct),
+        (
+            "fit, Data 1 estimation (first half)",
+            &(|i: &Identification| i.estimate.fit_pct) as &dyn Fn(&Identification) -> f64,
+        ),
+        (
+            "fit, Data 1 validation (second half)",
+            &|i: &Identification| i.fit_data1_validation_pct,
+        ),
+        ("fit, Data 2 validation", &|i: &Identification| {
+            i.fit_data2_pct
+        }),
         ("a0 estimate", &|i: &Identification| i.estimate.a0.value),
         ("a1 estimate", &|i: &Identification| i.estimate.a1.value),
         ("b0 estimate", &|i: &Identification| i.estimate.b0.value),
     ] {
         let (mu, sd, lo) = m(f);
-        let _ = writeln!(s, "  {name:<38} mean {mu:>9.3}  std {sd:>7.3}  min {lo:>9.3}   ({n} seeds)");
+        let _ = writeln!(
+            s,
+            "  {name:<38} mean {mu:>9.3}  std {sd:>7.3}  min {lo:>9.3}   ({n} seeds)"
+        );
     }
     let _ = writeln!(
         s,
@@ -253,12 +276,30 @@ pub fn table_i(r: &StudyResult) -> String {
         id.data2.signal.rpf()
     );
     let c = &r.bench.compensation;
-    let _ = writeln!(s, "  valve compensation over {} valve × pressure conditions:", c.conditions);
-    for (name, v) in [("kv", &c.kv), ("udz", &c.udz), ("u_min", &c.u_min), ("u_sat", &c.u_sat)] {
-        let _ = writeln!(s, "    {name:<6} {:.4}  [{:.4}, {:.4}]", v.mean, v.min, v.max);
+    let _ = writeln!(
+        s,
+        "  valve compensation over {} valve × pressure conditions:",
+        c.conditions
+    );
+    for (name, v) in [
+        ("kv", &c.kv),
+        ("udz", &c.udz),
+        ("u_min", &c.u_min),
+        ("u_sat", &c.u_sat),
+    ] {
+        let _ = writeln!(
+            s,
+            "    {name:<6} {:.4}  [{:.4}, {:.4}]",
+            v.mean, v.min, v.max
+        );
     }
     let g = &id.model;
-    let _ = writeln!(s, "  controller bounds Ωγ (from {} windows, {} failed):", id.windows.len(), id.failed_windows);
+    let _ = writeln!(
+        s,
+        "  controller bounds Ωγ (from {} windows, {} failed):",
+        id.windows.len(),
+        id.failed_windows
+    );
     for j in 0..5 {
         let _ = writeln!(
             s,
@@ -289,8 +330,16 @@ pub fn table_iii(r: &StudyResult, configs: &ConfigSet) -> String {
         t.result.amplitude_deg,
         t.result.cycles
     );
-    for (name, g) in [("Ziegler–Nichols", &t.ziegler_nichols), ("refined T1/T2", &t.steps), ("refined T3/T4", &t.tracking)] {
-        let _ = writeln!(s, "          {name:<16} Kp {:>7.3}  Ki {:>8.3}  Kd {:>6.4}   (% duty, deg, s)", g.kp, g.ki, g.kd);
+    for (name, g) in [
+        ("Ziegler–Nichols", &t.ziegler_nichols),
+        ("refined T1/T2", &t.steps),
+        ("refined T3/T4", &t.tracking),
+    ] {
+        let _ = writeln!(
+            s,
+            "          {name:<16} Kp {:>7.3}  Ki {:>8.3}  Kd {:>6.4}   (% duty, deg, s)",
+            g.kp, g.ki, g.kd
+        );
     }
     let _ = writeln!(
         s,
@@ -353,7 +402,10 @@ pub fn table_iv(r: &StudyResult) -> String {
 /// The paper's claims with whether they hold on the means and their share of single runs.
 pub fn claims_text(r: &StudyResult) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "CLAIMS  (judged on the means; share = single runs in which it holds)");
+    let _ = writeln!(
+        s,
+        "CLAIMS  (judged on the means; share = single runs in which it holds)"
+    );
     for c in &r.claims {
         let _ = writeln!(
             s,

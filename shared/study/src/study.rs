@@ -118,6 +118,9 @@ pub struct StudyResult {
     pub wall_s: f64,
 }
 
+/// A statistic over the seeds of one scalar index (mean or standard deviation).
+type Statistic<'a> = &'a dyn Fn(&dyn Fn(&Indexes) -> f64) -> f64;
+
 fn stats(items: &[&Indexes]) -> IndexStats {
     let n = items.len().max(1) as f64;
     let mean_of = |f: &dyn Fn(&Indexes) -> f64| items.iter().map(|i| f(i)).sum::<f64>() / n;
@@ -125,14 +128,14 @@ fn stats(items: &[&Indexes]) -> IndexStats {
         let m = mean_of(f);
         (items.iter().map(|i| (f(i) - m).powi(2)).sum::<f64>() / n).sqrt()
     };
-    let opt = |f: fn(&Indexes) -> Option<f64>, g: &dyn Fn(&dyn Fn(&Indexes) -> f64) -> f64| {
+    let opt = |f: fn(&Indexes) -> Option<f64>, g: Statistic| {
         if items.iter().all(|i| f(i).is_some()) && !items.is_empty() {
             Some(g(&|i: &Indexes| f(i).unwrap_or(f64::NAN)))
         } else {
             None
         }
     };
-    let build = |g: &dyn Fn(&dyn Fn(&Indexes) -> f64) -> f64| Indexes {
+    let build = |g: Statistic| Indexes {
         l2_e_deg: g(&|i| i.l2_e_deg),
         e_max_deg: g(&|i| i.e_max_deg),
         l2_u_pct: [g(&|i| i.l2_u_pct[0]), g(&|i| i.l2_u_pct[1])],
@@ -241,7 +244,8 @@ pub fn run_study(
                 scope.spawn(move || {
                     let mut out = Vec::new();
                     for (i, &seed) in seed_list.iter().enumerate().skip(t).step_by(threads) {
-                        let r = run_seed(configs, bench, tuning, trajectories, seed, i == 0, created);
+                        let r =
+                            run_seed(configs, bench, tuning, trajectories, seed, i == 0, created);
                         let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                         progress.seed_done(n, seed_list.len());
                         out.push((i, r));

@@ -2,9 +2,7 @@
 //! the point-to-point trajectories larger Kp and Ki, for the tracking ones the base gains with a
 //! stronger integral (SPEC §7.6; the scales are config, `[pid.refinement.*]`).
 
-use frsba_control::{
-    PidGains, Reference, RelayResult, RelayTuner, refine, ziegler_nichols,
-};
+use frsba_control::{PidGains, Reference, RelayResult, RelayTuner, refine, ziegler_nichols};
 use frsba_plant::PlantConfig;
 use frsba_signal::Trajectory;
 
@@ -75,4 +73,3 @@ pub fn relay_tuning(configs: &ConfigSet, plant: &PlantConfig) -> Result<RelayTun
         log,
     })
 }
-

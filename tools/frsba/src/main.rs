@@ -15,7 +15,11 @@ use frsba_study::study::{Progress, plant_with_seed, run_study, tracking_run};
 use frsba_study::{ConfigSet, identification, outputs, tuning};
 
 #[derive(Debug, Parser)]
-#[command(name = "frsba", version, about = "Fiber-reinforced soft bending actuator control with on/off valves (Chen et al., RA-L 2020)")]
+#[command(
+    name = "frsba",
+    version,
+    about = "Fiber-reinforced soft bending actuator control with on/off valves (Chen et al., RA-L 2020)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -176,13 +180,21 @@ fn study(args: &StudyArgs) -> Result<()> {
         started: Instant::now(),
     };
     let quiet = frsba_study::study::Quiet;
-    let progress: &dyn Progress = if std::io::stderr().is_terminal() { &tty } else { &quiet };
+    let progress: &dyn Progress = if std::io::stderr().is_terminal() {
+        &tty
+    } else {
+        &quiet
+    };
     let result = run_study(&configs, seeds, &outputs::timestamp(), progress)?;
     println!("{}", report::table_i(&result));
     println!("{}", report::table_iii(&result, &configs));
     println!("{}", report::table_iv(&result));
     print!("{}", report::claims_text(&result));
-    println!("study: {} seeds in {:.1} s wall", result.seeds.len(), result.wall_s);
+    println!(
+        "study: {} seeds in {:.1} s wall",
+        result.seeds.len(),
+        result.wall_s
+    );
     let json = StudyJson::new(&result)?;
     if let Some(dir) = &args.out {
         outputs::write_study(dir, &result, &json)?;
@@ -236,7 +248,9 @@ fn run(args: &RunArgs) -> Result<()> {
     let model = identification::controller_model(&model_file, &study.prior);
     let tuning = tuning::relay_tuning(&configs, &plant)?;
     let duration_s = args.duration_s.unwrap_or_else(|| trajectory.duration_s());
-    let run = tracking_run(kind, &configs, &plant, &model, &tuning, trajectory, duration_s)?;
+    let run = tracking_run(
+        kind, &configs, &plant, &model, &tuning, trajectory, duration_s,
+    )?;
     println!("{}", report::run_text(kind, &run));
     let json = RunJson::new(kind, &run);
     if let Some(dir) = &args.out {
@@ -252,8 +266,13 @@ fn identify(args: &IdentifyArgs) -> Result<()> {
     let dir = args.config.clone().unwrap_or_else(default_config_dir);
     let ident: frsba_study::config::IdentConfig = frsba_config::load(&dir.join("ident.toml"))?;
     let log = frsba_study::bench_log::BenchLog::read(&args.input)?;
-    let id = frsba_ident::identify(&log.pressure_kpa, &log.angle_deg, log.sample_time_s, &ident.srivc)
-        .with_context(|| format!("{}: identification failed", args.input.display()))?;
+    let id = frsba_ident::identify(
+        &log.pressure_kpa,
+        &log.angle_deg,
+        log.sample_time_s,
+        &ident.srivc,
+    )
+    .with_context(|| format!("{}: identification failed", args.input.display()))?;
     let json = IdentifyJson::new(&id, log.sample_time_s);
     println!(
         "{}: {} samples at {:.6} s",
@@ -261,8 +280,16 @@ fn identify(args: &IdentifyArgs) -> Result<()> {
         log.time_s.len(),
         log.sample_time_s
     );
-    for (name, p) in [("a0", &json.a0), ("a1", &json.a1), ("b0", &json.b0), ("d", &json.offset_deg)] {
-        println!("  {name:<3} {:>12.4}   99.7 % [{:>12.4}, {:>12.4}]", p.value, p.ci_low, p.ci_high);
+    for (name, p) in [
+        ("a0", &json.a0),
+        ("a1", &json.a1),
+        ("b0", &json.b0),
+        ("d", &json.offset_deg),
+    ] {
+        println!(
+            "  {name:<3} {:>12.4}   99.7 % [{:>12.4}, {:>12.4}]",
+            p.value, p.ci_low, p.ci_high
+        );
     }
     println!("  fit {:.2} %", json.fit_pct);
     if let Some(path) = &args.json {
@@ -274,7 +301,10 @@ fn identify(args: &IdentifyArgs) -> Result<()> {
 fn bench(args: &BenchArgs) -> Result<()> {
     let configs = args.config.load()?;
     if !(args.duration_s.is_finite() && args.duration_s > 0.0) {
-        bail!("--duration-s {}: must be a positive number of seconds", args.duration_s);
+        bail!(
+            "--duration-s {}: must be a positive number of seconds",
+            args.duration_s
+        );
     }
     let results = outputs::closed_loop_bench(&configs, args.duration_s)?;
     for r in &results.runs {

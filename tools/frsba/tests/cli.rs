@@ -1,5 +1,6 @@
 //! The `frsba` binary end to end: bad input is rejected with the file, the field and the value
 //! and a non-zero exit code; the commands write the JSON shapes scripts depend on.
+#![allow(clippy::unwrap_used)] // Tests panic on failure by design.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -99,14 +100,22 @@ fn negative_volume_names_file_field_and_value() {
     let out = run_with(&c);
     assert_fails_naming(
         &out,
-        &[c.path("plant.toml").to_str().unwrap(), "chamber.volume_ml", "-60"],
+        &[
+            c.path("plant.toml").to_str().unwrap(),
+            "chamber.volume_ml",
+            "-60",
+        ],
     );
 }
 
 #[test]
 fn bounds_excluding_the_nominal_name_file_field_and_value() {
     let c = TempConfig::new("bounds");
-    c.edit("study.toml", "a0 = [280.0, 400.0, 520.0]", "a0 = [410.0, 400.0, 520.0]");
+    c.edit(
+        "study.toml",
+        "a0 = [280.0, 400.0, 520.0]",
+        "a0 = [410.0, 400.0, 520.0]",
+    );
     let out = run_with(&c);
     assert_fails_naming(
         &out,
@@ -132,7 +141,11 @@ fn model_file_bounds_excluding_the_nominal_are_rejected() {
         "--out",
         c.dir.join("run").to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = std::fs::read_to_string(c.dir.join("run/model.toml")).unwrap();
     let start = text.find("[gamma.gamma1]").unwrap();
     let min_at = start + text[start..].find("min = ").unwrap();
@@ -148,7 +161,10 @@ fn model_file_bounds_excluding_the_nominal_are_rejected() {
         "--duration-s",
         "1",
     ]);
-    assert_fails_naming(&out, &[model.to_str().unwrap(), "gamma.gamma1", "1000000000"]);
+    assert_fails_naming(
+        &out,
+        &[model.to_str().unwrap(), "gamma.gamma1", "1000000000"],
+    );
 }
 
 #[test]
@@ -158,7 +174,11 @@ fn trajectory_outside_the_angle_range_names_file_field_and_value() {
     let out = run_with(&c);
     assert_fails_naming(
         &out,
-        &[c.path("trajectories.toml").to_str().unwrap(), "T1.steps[1].to_deg", "95"],
+        &[
+            c.path("trajectories.toml").to_str().unwrap(),
+            "T1.steps[1].to_deg",
+            "95",
+        ],
     );
 }
 
@@ -166,7 +186,7 @@ fn trajectory_outside_the_angle_range_names_file_field_and_value() {
 fn unknown_trajectory_and_bad_duration_are_rejected() {
     let out = frsba(&["run", "--trajectory", "T9"]);
     assert_fails_naming(&out, &["--trajectory T9", "T1"]);
-    let out = frsba(&["run", "--duration-s", "-3"]);
+    let out = frsba(&["run", "--duration-s=-3"]);
     assert_fails_naming(&out, &["--duration-s -3"]);
 }
 
@@ -187,12 +207,19 @@ fn run_json_has_the_documented_keys() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["controller"], "pid");
     assert_eq!(v["trajectory"], "T1");
     assert_eq!(v["simulated_s"], 3.0);
-    for key in ["L2_e", "eM", "L2_u1", "L2_u2", "C_u1", "C_u2", "L2_qess", "qessM"] {
+    for key in [
+        "L2_e", "eM", "L2_u1", "L2_u2", "C_u1", "C_u2", "L2_qess", "qessM",
+    ] {
         assert!(v["indexes"].get(key).is_some(), "missing indexes.{key}");
     }
     assert!(v["indexes"]["L2_e"].as_f64().unwrap() > 0.0);
@@ -206,10 +233,18 @@ fn identify_reads_a_bench_log_and_rejects_a_bad_one() {
     let mut text = String::from("time_s,pressure_kpa,angle_deg\n");
     // Second-order response to a two-tone pressure, simulated here by explicit Euler at 0.1 ms
     // (a stand-in for a bench recording; a0 = 400, a1 = 28, b0 = 360).
-    let p = |t: f64| 50.0 + 15.0 * (2.0 * std::f64::consts::PI * 0.3 * t).sin() + 10.0 * (2.0 * std::f64::consts::PI * 0.9 * t + 1.0).sin();
+    let p = |t: f64| {
+        50.0 + 15.0 * (2.0 * std::f64::consts::PI * 0.3 * t).sin()
+            + 10.0 * (2.0 * std::f64::consts::PI * 0.9 * t + 1.0).sin()
+    };
     let (mut th, mut om, mut t) = (360.0 / 400.0 * p(0.0), 0.0f64, 0.0f64);
     for k in 0..8000 {
-        text.push_str(&format!("{:.4},{:.6},{:.6}\n", k as f64 * 0.005, p(k as f64 * 0.005), th));
+        text.push_str(&format!(
+            "{:.4},{:.6},{:.6}\n",
+            k as f64 * 0.005,
+            p(k as f64 * 0.005),
+            th
+        ));
         for _ in 0..50 {
             let acc = -400.0 * th - 28.0 * om + 360.0 * p(t);
             th += 1e-4 * om;
@@ -219,9 +254,20 @@ fn identify_reads_a_bench_log_and_rejects_a_bad_one() {
     }
     std::fs::write(&log, text).unwrap();
     let json = c.path("id.json");
-    let out = frsba(&["identify", "--input", log.to_str().unwrap(), "--json", json.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let out = frsba(&[
+        "identify",
+        "--input",
+        log.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for (key, truth) in [("a0", 400.0), ("a1", 28.0), ("b0", 360.0)] {
         let value = v[key]["value"].as_f64().unwrap();
         assert!((value - truth).abs() / truth < 0.02, "{key} = {value}");
@@ -232,7 +278,10 @@ fn identify_reads_a_bench_log_and_rejects_a_bad_one() {
     let bad = c.path("bad.csv");
     std::fs::write(&bad, "time_s,angle_deg\n0,1\n").unwrap();
     let out = frsba(&["identify", "--input", bad.to_str().unwrap()]);
-    assert_fails_naming(&out, &[bad.to_str().unwrap(), "missing column `pressure_kpa`"]);
+    assert_fails_naming(
+        &out,
+        &[bad.to_str().unwrap(), "missing column `pressure_kpa`"],
+    );
 }
 
 #[test]

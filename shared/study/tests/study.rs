@@ -1,0 +1,161 @@
+//! The study's end-to-end properties on the simulated plant: identification recovers a linear
+//! truth, runs are deterministic, and the default study reproduces the paper's fits and claims.
+#![allow(clippy::unwrap_used)] // Tests panic on failure by design.
+
+use std::path::Path;
+
+use frsba_study::ConfigSet;
+use frsba_study::claims::ControllerKind;
+use frsba_study::identification::{identify_plant, valve_bench};
+use frsba_study::report::StudyJson;
+use frsba_study::study::{Quiet, plant_with_seed, run_study, tracking_run};
+use frsba_study::tuning::relay_tuning;
+
+fn configs() -> ConfigSet {
+    ConfigSet::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"),
+        None,
+    )
+    .unwrap()
+}
+
+#[test]
+fn linear_plant_with_noise_is_recovered_inside_the_intervals() {
+    let c = configs();
+    let s = &c.study;
+    let linear = c.plant.linear();
+    assert!(linear.noise.enabled, "noise stays on");
+    let bench = valve_bench(&linear, &s.timing, &s.valve_bench, &c.ident.valve_fit).unwrap();
+    let comp = &bench.compensation;
+    let period = 1.0 / s.timing.carrier_hz;
+    let (t_open, t_close) = (linear.valves.t_open_s, linear.valves.t_close_s);
+    let udz_truth = (t_open - t_close) / period;
+    let step = s.valve_bench.duty_step;
+    assert!((comp.kv.mean - 1.0).abs() < 0.05, "kv {}", comp.kv.mean);
+    assert!(
+        (comp.udz.mean - udz_truth).abs() < 0.05 * udz_truth,
+        "udz {}",
+        comp.udz.mean
+    );
+    assert!(
+        (comp.u_min.mean - t_open / period).abs() <= step + 1e-9,
+        "u_min {}",
+        comp.u_min.mean
+    );
+    assert!(
+        (comp.u_sat.mean - (1.0 - t_close / period)).abs() <= step + 1e-9,
+        "u_sat {}",
+        comp.u_sat.mean
+    );
+    for seed in [1, 2, 3] {
+        let plant = plant_with_seed(&linear, seed);
+        let id = identify_plant(&c, &plant, &bench, "test").unwrap();
+        let e = &id.estimate;
+        let a = &linear.actuator;
+        for (name, interval, truth) in [
+            ("a0", &e.a0, a.a0),
+            ("a1", &e.a1, a.a1),
+            ("b0", &e.b0, a.b0),
+        ] {
+            assert!(
+                interval.contains(truth),
+                "seed {seed}: {name} {interval:?} misses {truth}"
+            );
+            assert!(
+                (interval.value - truth).abs() < 0.02 * truth,
+                "seed {seed}: {name} = {} not within 2 % of {truth}",
+                interval.value
+            );
+        }
+        assert!(id.fit_data1_validation_pct > 99.0);
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_run_bit_for_bit() {
+    let c = configs();
+    let s = &c.study;
+    let plant = plant_with_seed(&c.plant, 7);
+    let bench = valve_bench(&c.plant, &s.timing, &s.valve_bench, &c.ident.valve_fit).unwrap();
+    let id = identify_plant(&c, &plant, &bench, "test").unwrap();
+    let tuning = relay_tuning(&c, &plant).unwrap();
+    let t1 = c.trajectories.get("T1").unwrap();
+    for kind in ControllerKind::ALL {
+        let a = tracking_run(kind, &c, &plant, &id.model, &tuning, t1, 5.0).unwrap();
+        let b = tracking_run(kind, &c, &plant, &id.model, &tuning, t1, 5.0).unwrap();
+        assert_eq!(a.indexes, b.indexes);
+        assert!(
+            a.log
+                .iter()
+                .zip(&b.log)
+                .all(|(x, y)| x.angle_deg.to_bits() == y.angle_deg.to_bits())
+        );
+    }
+    let other = plant_with_seed(&c.plant, 8);
+    let a = tracking_run(ControllerKind::Arc, &c, &plant, &id.model, &tuning, t1, 5.0).unwrap();
+    let b = tracking_run(ControllerKind::Arc, &c, &other, &id.model, &tuning, t1, 5.0).unwrap();
+    assert_ne!(a.indexes, b.indexes, "the seed must matter");
+}
+
+/// The default study over 20 seeds: the paper's fits, and the claims that hold on this plant
+/// (eM on T3/T4 is reported, not required: ARC's largest error there is at the bottom of the
+/// trajectory, where the exhaust is slow and the linear model worst; docs/tuning.md).
+#[test]
+fn default_study_reproduces_the_papers_fits_and_claims() {
+    let c = configs();
+    let r = run_study(&c, 20, "test", &Quiet).unwrap();
+    let json = StudyJson::new(&r).unwrap();
+    let id = &json.identification;
+    assert!(
+        id.fit_data1_validation_pct_min >= 88.44,
+        "{}",
+        id.fit_data1_validation_pct_min
+    );
+    assert!(id.fit_data2_pct_min >= 89.82, "{}", id.fit_data2_pct_min);
+    assert_eq!(json.table_iv.len(), 12);
+    let holds = |claim: &str| {
+        json.claims
+            .iter()
+            .find(|c| c.claim == claim)
+            .unwrap_or_else(|| panic!("no claim `{claim}`"))
+            .holds
+    };
+    for t in ["T1", "T2", "T3", "T4"] {
+        assert!(
+            holds(&format!("ARC < SMC < PID in L2[e] on {t}")),
+            "L2[e] on {t}"
+        );
+    }
+    for t in ["T1", "T2"] {
+        assert!(holds(&format!("ARC < SMC < PID in eM on {t}")), "eM on {t}");
+        assert!(
+            holds(&format!("ARC best in L2[qess] on {t}")),
+            "L2[qess] on {t}"
+        );
+        assert!(holds(&format!("ARC best in qessM on {t}")), "qessM on {t}");
+    }
+}
+
+#[test]
+fn study_json_has_the_documented_shape() {
+    let c = configs();
+    let r = run_study(&c, 2, "test", &Quiet).unwrap();
+    let v = serde_json::to_value(StudyJson::new(&r).unwrap()).unwrap();
+    assert_eq!(v["seeds"], 2);
+    for key in ["a0", "a1", "b0"] {
+        for part in ["value", "ci_low", "ci_high"] {
+            assert!(v["identification"][key][part].is_number(), "{key}.{part}");
+        }
+    }
+    for key in ["fit_data1_validation_pct", "fit_data2_pct", "kv", "udz"] {
+        assert!(v["identification"][key].is_number(), "{key}");
+    }
+    let row = &v["table_iv"][0];
+    for key in ["controller", "trajectory", "simulated_s", "indexes"] {
+        assert!(!row[key].is_null(), "table_iv[0].{key}");
+    }
+    for claim in v["claims"].as_array().unwrap() {
+        assert!(claim["claim"].is_string() && claim["holds"].is_boolean());
+        assert!(claim["share_of_runs"].as_f64().unwrap() <= 1.0);
+    }
+}
