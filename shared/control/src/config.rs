@@ -122,7 +122,7 @@ mod tests {
     #[test]
     fn bad_values_name_their_field() {
         let cases = [
-            ("eps1 = 1.0e7", "eps1 = -1.0", "arc.eps1"),
+            ("eps1 = 3.0e9", "eps1 = -1.0", "arc.eps1"),
             (
                 "r_out_kpa_s = 5.0",
                 "r_out_kpa_s = 1.0",
