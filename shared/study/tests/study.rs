@@ -97,9 +97,7 @@ fn the_same_seed_gives_the_same_run_bit_for_bit() {
     assert_ne!(a.indexes, b.indexes, "the seed must matter");
 }
 
-/// The default study over 20 seeds: the paper's fits, and the claims that hold on this plant
-/// (eM on T3/T4 is reported, not required: ARC's largest error there is at the bottom of the
-/// trajectory, where the exhaust is slow and the linear model worst; docs/tuning.md).
+/// The default study over 20 seeds: the paper's fits and every claim the issue requires.
 #[test]
 fn default_study_reproduces_the_papers_fits_and_claims() {
     let c = configs();
