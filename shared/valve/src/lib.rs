@@ -1,4 +1,10 @@
-//! Valve driver core: 60 Hz PWM generation (and, later, the driver's own safety limits).
+//! Valve driver core: 60 Hz PWM generation and the driver's own safety limits.
+//!
+//! Two parts, both pure (time comes in, nothing is read from a clock, nothing allocates per
+//! step): [`safety::ValveSafety`] decides, once per control period, which duties may reach the
+//! valves (command watchdog, stale and malformed commands, chamber pressure limit), and
+//! [`PwmGenerator`] turns those duties into coil on/off instants. A valve driver service runs
+//! `safety.step(..)` and then `pwm.window_cut(k, out.duty, out.cut)`.
 //!
 //! The controller runs at 200 Hz and commands a duty per valve; the valves are switched by a
 //! 60 Hz carrier. The two clocks are not commensurate within one sample, so a control window
@@ -17,6 +23,13 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 use serde::{Deserialize, Serialize};
+
+pub mod safety;
+
+pub use safety::{
+    Command, MODE_CHARGE, MODE_EXHAUST, MODE_HOLD, Reject, SafeOutput, SafetyConfig, SafetyState,
+    SafetyStats, ValveSafety,
+};
 
 /// Index of the charging valve (supply → chamber) in every `[_; 2]`.
 pub const CHARGE: usize = 0;
@@ -255,6 +268,18 @@ impl PwmGenerator {
     /// The coil schedule of control window `k` with the duties `duty` (index 0 = charging,
     /// 1 = exhaust). Duties are clamped to `[0, 1]`; a non-finite duty means 0.
     pub fn window(&mut self, k: u64, duty: [f64; 2]) -> CoilSchedule {
+        self.window_cut(k, duty, [false; 2])
+    }
+
+    /// Like [`window`](Self::window), but every valve with `cut[v] == true` is switched off
+    /// at the start of the window, whatever pulse it is in, and stays off for the whole window
+    /// (its duty is ignored).
+    ///
+    /// Why: a duty of 0 only takes effect at the next carrier edge, and a pulse latched just
+    /// before can last up to one carrier period (16.7 ms at 60 Hz). When the safety core
+    /// imposes a closed valve (watchdog, fault, over-pressure: [`SafeOutput::cut`]) the coil
+    /// must drop now, not when the pulse would have ended.
+    pub fn window_cut(&mut self, k: u64, duty: [f64; 2], cut: [bool; 2]) -> CoilSchedule {
         if self.last_k.is_some_and(|last| k <= last) {
             self.channels = [Channel::default(); 2];
         }
@@ -265,7 +290,6 @@ impl PwmGenerator {
         let n_first = self.first_carrier_edge_at_or_after(t_start_s);
 
         for v in 0..2 {
-            let d = sanitize_duty(duty[v]);
             let mut ch = self.channels[v];
             // A pulse that ended before this window (e.g. inside a skipped gap) is over.
             if let Some(fall) = ch.fall_s
@@ -275,6 +299,22 @@ impl PwmGenerator {
                 ch.fall_s = None;
             }
             schedule.initial_on[v] = ch.on;
+            let d = if cut[v] {
+                if ch.on {
+                    schedule.push_edge(
+                        v,
+                        CoilEdge {
+                            time_s: t_start_s,
+                            on: false,
+                        },
+                    );
+                    ch.on = false;
+                }
+                ch.fall_s = None;
+                0.0
+            } else {
+                sanitize_duty(duty[v])
+            };
 
             let mut n = n_first;
             loop {
@@ -662,6 +702,74 @@ mod tests {
         assert_eq!(again.initial_on, [false, false]);
         let mut fresh = PwmGenerator::new(CARRIER_HZ, SAMPLE_HZ).unwrap();
         assert_eq!(again, fresh.window(1, [0.0, 0.0]));
+    }
+
+    #[test]
+    fn cut_ends_a_pulse_at_the_window_start() {
+        let mut pwm = PwmGenerator::new(CARRIER_HZ, SAMPLE_HZ).unwrap();
+        // Edge 0 at t = 0 latches 0.9 on the charging valve: the pulse would last until
+        // 0.9/60 = 15 ms, i.e. into window 3. Exhaust 0.5 would end at 8.33 ms.
+        pwm.window(0, [0.9, 0.5]);
+        let w1 = pwm.window_cut(1, [0.9, 0.5], [true, false]);
+        assert_eq!(w1.initial_on, [true, true]);
+        assert_eq!(
+            w1.valve_edges(CHARGE),
+            &[CoilEdge {
+                time_s: 0.005,
+                on: false
+            }]
+        );
+        assert_eq!(w1.on_time_s(CHARGE), 0.0);
+        // The other valve is untouched: its pulse ends where it was latched to.
+        assert_eq!(
+            w1.valve_edges(EXHAUST),
+            &[CoilEdge {
+                time_s: 0.5 / 60.0,
+                on: false
+            }]
+        );
+        // Without the cut the charging coil would still be on through window 2.
+        let mut plain = PwmGenerator::new(CARRIER_HZ, SAMPLE_HZ).unwrap();
+        plain.window(0, [0.9, 0.5]);
+        assert!(plain.window(1, [0.0, 0.0]).valve_edges(CHARGE).is_empty());
+        assert!(plain.window(2, [0.0, 0.0]).final_on(CHARGE));
+        // After the cut nothing is pending: window 2 has no edge, window 3 latches edge 1
+        // (16.667 ms) again as usual.
+        let w2 = pwm.window(2, [0.0, 0.0]);
+        assert_eq!(w2.initial_on, [false, false]);
+        assert!(w2.valve_edges(CHARGE).is_empty());
+        let w3 = pwm.window(3, [0.3, 0.0]);
+        assert_eq!(
+            w3.valve_edges(CHARGE),
+            &[CoilEdge {
+                time_s: 1.0 / 60.0,
+                on: true
+            }]
+        );
+    }
+
+    #[test]
+    fn cut_overrides_duty_one_and_a_carrier_edge_in_the_window() {
+        let mut pwm = PwmGenerator::new(CARRIER_HZ, SAMPLE_HZ).unwrap();
+        for k in 0..3 {
+            pwm.window(k, [1.0, 0.0]);
+        }
+        // Window 3 = [15, 20 ms) holds carrier edge 1; the cut wins over duty 1.
+        let w3 = pwm.window_cut(3, [1.0, 1.0], [true, true]);
+        assert_eq!(w3.initial_on, [true, false]);
+        assert_eq!(
+            w3.valve_edges(CHARGE),
+            &[CoilEdge {
+                time_s: 0.015,
+                on: false
+            }]
+        );
+        assert!(w3.valve_edges(EXHAUST).is_empty());
+        assert_eq!(w3.on_time_s(CHARGE) + w3.on_time_s(EXHAUST), 0.0);
+        // A cut of coils that are already off emits nothing.
+        let w4 = pwm.window_cut(4, [0.5, 0.5], [true, true]);
+        assert_eq!(w4.initial_on, [false, false]);
+        assert_eq!(w4.n_edges, [0, 0]);
     }
 
     proptest! {
