@@ -123,7 +123,7 @@ pub fn track(
             quasi_steady: trajectory.is_quasi_steady(m.time_s),
         });
         log.push(LogRow::new(rig, &m, sample.angle_deg, &out));
-        rig.apply(out.duty);
+        rig.apply(out.duty, out.mode.as_u8());
     }
     TrackingRun {
         controller: controller.name().to_string(),
@@ -151,7 +151,7 @@ pub fn excite(
     for _ in 0..n_pre {
         let m = rig.measure();
         let out = pressure_loop.step(m.chamber_kpa, m.supply_kpa, initial_kpa, 0.0);
-        rig.apply(out.duty);
+        rig.apply(out.duty, out.mode.as_u8());
     }
     let n = sample_count(duration_s, sample_hz);
     let mut log = Vec::with_capacity(n);
@@ -161,7 +161,7 @@ pub fn excite(
         let [pvd, pvd_rate, _, _] = signal.derivatives(m.time_s);
         let out = pressure_loop.step(m.chamber_kpa, m.supply_kpa, pvd, pvd_rate);
         log.push(LogRow::new(rig, &m, 0.0, &out));
-        rig.apply(out.duty);
+        rig.apply(out.duty, out.mode.as_u8());
     }
     log
 }

@@ -12,6 +12,7 @@ use frsba_ident::{SrivcOptions, ValveFitOptions};
 use frsba_plant::PlantConfig;
 use frsba_sensor::RateEstimatorConfig;
 use frsba_signal::{MultisineSpec, TrajectorySet};
+use frsba_valve::SafetyConfig;
 use serde::{Deserialize, Serialize};
 
 /// Sampling and PWM timing shared by every run.
@@ -185,6 +186,8 @@ pub struct StudyConfig {
     pub comparison: ComparisonConfig,
     /// The sensor service's angular-rate estimator (SPEC §7.4: 2nd-order low-pass at ≈ 30 Hz).
     pub acquisition: RateEstimatorConfig,
+    /// The valve driver's own safety limits (watchdog, pressure limit, command checks).
+    pub valve_safety: SafetyConfig,
 }
 
 impl Validate for StudyConfig {

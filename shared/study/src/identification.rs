@@ -194,7 +194,12 @@ pub fn excitation_run(
 ) -> Result<Excitation, StudyError> {
     let timing = &configs.study.timing;
     let signal = Multisine::design(&data.signal)?;
-    let mut rig = SimulatedRig::new(plant, timing, &configs.study.acquisition)?;
+    let mut rig = SimulatedRig::new(
+        plant,
+        timing,
+        &configs.study.acquisition,
+        &configs.study.valve_safety,
+    )?;
     let mut pressure_loop = PressureLoop::new(
         configs.control.pressure_loop.clone(),
         model.clone(),

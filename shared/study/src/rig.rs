@@ -6,7 +6,7 @@
 
 use frsba_plant::{Plant, PlantConfig, SensorModel, TruthState};
 use frsba_sensor::{Acquisition, AcquisitionConfig, Measurement, RateEstimatorConfig};
-use frsba_valve::PwmGenerator;
+use frsba_valve::{Command, PwmGenerator, SafetyConfig, SafetyStats, ValveSafety};
 
 use crate::StudyError;
 use crate::config::TimingConfig;
@@ -18,6 +18,9 @@ pub struct SimulatedRig {
     sensors: SensorModel,
     acquisition: Acquisition,
     pwm: PwmGenerator,
+    safety: ValveSafety,
+    /// Chamber pressure of the last measurement: the valve driver's over-pressure check.
+    chamber_kpa: f64,
     sample_hz: f64,
     k: u64,
     truth: TruthState,
@@ -28,6 +31,7 @@ impl SimulatedRig {
         config: &PlantConfig,
         timing: &TimingConfig,
         rate: &RateEstimatorConfig,
+        safety: &SafetyConfig,
     ) -> Result<Self, StudyError> {
         let plant = Plant::new(config)?;
         let truth = *plant.state();
@@ -39,6 +43,8 @@ impl SimulatedRig {
             sensors: SensorModel::new(&config.sensors, &config.noise)?,
             acquisition: Acquisition::new(&acquisition, timing.sample_hz)?,
             pwm: PwmGenerator::new(timing.carrier_hz, timing.sample_hz)?,
+            safety: ValveSafety::new(safety.clone()),
+            chamber_kpa: f64::NAN,
             sample_hz: timing.sample_hz,
             k: 0,
             truth,
@@ -65,13 +71,31 @@ impl SimulatedRig {
     /// before [`SimulatedRig::apply`].
     pub fn measure(&mut self) -> Measurement {
         let raw = self.sensors.sample(&self.truth);
-        self.acquisition.step(&raw)
+        let m = self.acquisition.step(&raw);
+        self.chamber_kpa = m.chamber_kpa;
+        m
     }
 
-    /// Apply the duty command for the current period and advance the plant to the next sample.
-    pub fn apply(&mut self, duty: [f64; 2]) {
-        let schedule = self.pwm.window(self.k, duty);
+    /// Apply the controller's duties and mode for the current period through the valve
+    /// driver's safety core and PWM (exactly what the `valve-driver` service does), then
+    /// advance the plant to the next sample.
+    pub fn apply(&mut self, duty: [f64; 2], mode: u8) {
+        let now_s = self.time_s();
+        let command = Command {
+            source_id: 1,
+            seq: self.k,
+            sample_time_s: now_s,
+            duty,
+            mode,
+        };
+        let safe = self.safety.step(now_s, Some(&command), self.chamber_kpa);
+        let schedule = self.pwm.window_cut(self.k, safe.duty, safe.cut);
         self.truth = self.plant.advance(&schedule);
         self.k += 1;
+    }
+
+    /// What the valve driver's safety core did so far (rejections, watchdog trips).
+    pub fn safety_stats(&self) -> &SafetyStats {
+        self.safety.stats()
     }
 }

@@ -3,7 +3,7 @@
 //! with that seed's model. Seeds run on all cores; each seed's work is independent and the
 //! results are put back in seed order, so the numbers do not depend on the thread count.
 
-use frsba_control::{Arc, Controller, ControllerModel, Pid};
+use frsba_control::{Arc, Controller, ControllerModel, Pid, PidGains};
 use frsba_plant::PlantConfig;
 use frsba_signal::{Indexes, Trajectory};
 use serde::Serialize;
@@ -23,20 +23,16 @@ pub fn plant_with_seed(plant: &PlantConfig, seed: u64) -> PlantConfig {
     p
 }
 
-/// Build a controller of the comparison for a trajectory.
+/// Build a controller of the comparison; `pid_gains` are used by the PID only.
 pub fn build_controller(
     kind: ControllerKind,
     configs: &ConfigSet,
     model: &ControllerModel,
-    tuning: &RelayTuning,
-    trajectory: &Trajectory,
+    pid_gains: PidGains,
 ) -> Result<Box<dyn Controller + Send>, StudyError> {
     let ts = configs.study.timing.sample_time_s();
     Ok(match kind {
-        ControllerKind::Pid => Box::new(Pid::new(
-            configs.control.pid.with_gains(tuning.gains_for(trajectory)),
-            ts,
-        )?),
+        ControllerKind::Pid => Box::new(Pid::new(configs.control.pid.with_gains(pid_gains), ts)?),
         ControllerKind::Smc => Box::new(Arc::smc(configs.control.smc.clone(), model.clone(), ts)?),
         ControllerKind::Arc => Box::new(Arc::new(configs.control.arc.clone(), model.clone(), ts)?),
     })
@@ -61,8 +57,13 @@ pub fn tracking_run(
     duration_s: f64,
 ) -> Result<TrackingRun, StudyError> {
     let study = &configs.study;
-    let mut controller = build_controller(kind, configs, model, tuning, trajectory)?;
-    let mut rig = SimulatedRig::new(plant, &study.timing, &study.acquisition)?;
+    let mut controller = build_controller(kind, configs, model, tuning.gains_for(trajectory))?;
+    let mut rig = SimulatedRig::new(
+        plant,
+        &study.timing,
+        &study.acquisition,
+        &study.valve_safety,
+    )?;
     Ok(track(
         &mut rig,
         controller.as_mut(),

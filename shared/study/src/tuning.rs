@@ -40,7 +40,12 @@ impl RelayTuning {
 pub fn relay_tuning(configs: &ConfigSet, plant: &PlantConfig) -> Result<RelayTuning, StudyError> {
     let timing = &configs.study.timing;
     let relay = &configs.control.relay;
-    let mut rig = SimulatedRig::new(plant, timing, &configs.study.acquisition)?;
+    let mut rig = SimulatedRig::new(
+        plant,
+        timing,
+        &configs.study.acquisition,
+        &configs.study.valve_safety,
+    )?;
     let mut tuner = RelayTuner::new(relay.clone());
     let reference = Reference {
         angle_deg: relay.setpoint_deg,
@@ -51,7 +56,7 @@ pub fn relay_tuning(configs: &ConfigSet, plant: &PlantConfig) -> Result<RelayTun
         let m = rig.measure();
         let out = tuner.step(&control_input(&m, reference));
         log.push(LogRow::new(&rig, &m, relay.setpoint_deg, &out));
-        rig.apply(out.duty);
+        rig.apply(out.duty, out.mode.as_u8());
         if let Some(result) = tuner.result() {
             break result;
         }

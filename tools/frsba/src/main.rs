@@ -9,10 +9,14 @@ use std::time::Instant;
 
 use anyhow::{Context as _, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use frsba_pipeline::local;
+use frsba_pipeline::orchestrator::Orchestrator;
 use frsba_study::claims::ControllerKind;
 use frsba_study::report::{self, IdentifyJson, RunJson, StudyJson};
 use frsba_study::study::{Progress, plant_with_seed, run_study, tracking_run};
 use frsba_study::{ConfigSet, identification, outputs, tuning};
+use frsba_wire::Bus;
+use iceoryx2::service::ipc;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -51,13 +55,23 @@ struct ConfigArgs {
 }
 
 impl ConfigArgs {
-    fn load(&self) -> Result<ConfigSet> {
-        let dir = match &self.config {
-            Some(dir) => dir.clone(),
-            None => default_config_dir(),
-        };
-        Ok(ConfigSet::load(&dir, self.plant.as_deref())?)
+    fn dir(&self) -> PathBuf {
+        self.config.clone().unwrap_or_else(default_config_dir)
     }
+
+    fn load(&self) -> Result<ConfigSet> {
+        Ok(ConfigSet::load(&self.dir(), self.plant.as_deref())?)
+    }
+}
+
+/// Where the samples of a run travel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Transport {
+    /// One process: the pure cores called in order (`SimulatedRig`).
+    InProcess,
+    /// Separate processes (plant-sim, sensor, controller, valve-driver) over iceoryx2, in
+    /// lockstep: the plant simulator is the time master and every period completes the chain.
+    Ipc,
 }
 
 /// `./config` when it exists, else the repository's `config/` (so the binary works from any
@@ -121,6 +135,9 @@ struct RunArgs {
     /// Sensor-noise seed (default: study.toml's comparison.first_seed).
     #[arg(long)]
     seed: Option<u64>,
+    /// in-process, or ipc: the services as separate processes over iceoryx2 (lockstep).
+    #[arg(long, value_enum, default_value = "in-process")]
+    transport: Transport,
     /// Directory for run.csv, run.json and the model file used.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
@@ -248,9 +265,31 @@ fn run(args: &RunArgs) -> Result<()> {
     let model = identification::controller_model(&model_file, &study.prior);
     let tuning = tuning::relay_tuning(&configs, &plant)?;
     let duration_s = args.duration_s.unwrap_or_else(|| trajectory.duration_s());
-    let run = tracking_run(
-        kind, &configs, &plant, &model, &tuning, trajectory, duration_s,
-    )?;
+    let run = match args.transport {
+        Transport::InProcess => tracking_run(
+            kind, &configs, &plant, &model, &tuning, trajectory, duration_s,
+        )?,
+        Transport::Ipc => {
+            let domain = local::unique_domain("run");
+            let _services = local::LocalPipeline::spawn(
+                &local::own_bin_dir(),
+                &args.config.dir(),
+                args.config.plant.as_deref(),
+                &domain,
+            )?;
+            let bus = Bus::<ipc::Service>::new(&domain, "orchestrator")?;
+            let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz)?;
+            orchestrator.track(
+                kind,
+                &model,
+                tuning.gains_for(trajectory),
+                trajectory,
+                duration_s,
+                seed,
+                study.comparison.skip_s,
+            )?
+        }
+    };
     println!("{}", report::run_text(kind, &run));
     let json = RunJson::new(kind, &run);
     if let Some(dir) = &args.out {

@@ -1,0 +1,85 @@
+//! The services' logic: each service is a loop that blocks on its doorbell, drains its inboxes
+//! and runs the same pure cores as the in-process rig (`frsba_study::rig::SimulatedRig`) in the
+//! same order, so a lockstep episode over IPC gives exactly the in-process numbers.
+//!
+//! Lockstep chain of one control period k (the plant simulator is the time master):
+//!
+//! ```text
+//! plant-sim ──Raw(k), Truth(k)──► sensor ──Measurement(k)──► controller ──Command(k)──►
+//!     ▲                                                                   valve-driver
+//!     └──────────────────────────────Coils(k)─────────────────────────────────┘
+//! ```
+//!
+//! An episode (`frsba/run/episode`) resets every service; data samples carry their episode and
+//! are dropped when they belong to another one. Services print `ready` once their ports exist
+//! (process-compose's `ready_log_line`).
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod convert;
+pub mod local;
+pub mod orchestrator;
+pub mod services;
+
+/// Process (and doorbell) names.
+pub mod names {
+    pub const PLANT_SIM: &str = "plant-sim";
+    pub const SENSOR: &str = "sensor";
+    pub const CONTROLLER: &str = "controller";
+    pub const VALVE_DRIVER: &str = "valve-driver";
+    pub const ORCHESTRATOR: &str = "orchestrator";
+    /// Every process an episode must reach.
+    pub const ALL_SERVICES: [&str; 4] = [PLANT_SIM, SENSOR, CONTROLLER, VALVE_DRIVER];
+}
+
+/// Why a service or the orchestrator stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Bus(#[from] frsba_wire::BusError),
+    #[error(transparent)]
+    Study(#[from] frsba_study::StudyError),
+    #[error("episode {episode}: {message}")]
+    Episode { episode: u64, message: String },
+}
+
+/// Command line shared by every service binary.
+#[derive(Debug, clap::Parser)]
+pub struct ServiceArgs {
+    /// Directory holding plant.toml, control.toml, ident.toml, trajectories.toml, study.toml.
+    #[arg(long, value_name = "DIR", default_value = "config")]
+    pub config: std::path::PathBuf,
+    /// Plant file replacing <config>/plant.toml.
+    #[arg(long, value_name = "FILE")]
+    pub plant: Option<std::path::PathBuf>,
+    /// iceoryx2 domain (resource prefix): every process of one run uses the same one.
+    #[arg(long, default_value = "frsba")]
+    pub domain: String,
+}
+
+/// A service loop: joins the domain, loads the configuration, runs until SIGINT/SIGTERM.
+pub type ServiceLoop = fn(
+    &frsba_wire::Bus<iceoryx2::service::ipc::Service>,
+    &frsba_study::ConfigSet,
+) -> Result<(), PipelineError>;
+
+/// The whole `main` of a service binary: parse, load, join, run, map the error to an exit code.
+pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
+    use clap::Parser as _;
+    let args = ServiceArgs::parse();
+    let result = (|| -> Result<(), String> {
+        let configs = frsba_study::ConfigSet::load(&args.config, args.plant.as_deref())
+            .map_err(|e| e.to_string())?;
+        let bus = frsba_wire::Bus::new(&args.domain, name).map_err(|e| e.to_string())?;
+        run(&bus, &configs).map_err(|e| e.to_string())
+    })();
+    match result {
+        Ok(()) => {
+            eprintln!("{name}: stopped");
+            std::process::ExitCode::SUCCESS
+        }
+        Err(message) => {
+            eprintln!("{name}: error: {message}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,182 @@
+//! Start the four lockstep services as child processes of the caller (what `frsba run
+//! --transport ipc` and the cross-process tests use), wait until each reports `ready`, and stop
+//! and reap them all when dropped — also when the caller fails.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use crate::names::ALL_SERVICES;
+
+/// How long a service may take to report `ready`.
+pub const READY_TIMEOUT: Duration = Duration::from_secs(20);
+
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error("service binary {} not found (build with `cargo build --release`)", path.display())]
+    MissingBinary { path: PathBuf },
+    #[error("{name}: cannot start {}: {error}", path.display())]
+    Spawn {
+        name: String,
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("{name}: exited before it was ready ({status})")]
+    ExitedAtStart { name: String, status: String },
+    #[error("{name}: not ready within {READY_TIMEOUT:?}")]
+    NotReady { name: String },
+}
+
+/// A unique iceoryx2 domain for one run of this process.
+pub fn unique_domain(tag: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    format!("frsba_{tag}_{}_{nanos}", std::process::id())
+}
+
+/// The directory of the running executable (where cargo puts the service binaries too).
+pub fn own_bin_dir() -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_else(|| PathBuf::from("target/release"))
+}
+
+/// The running services of one domain; dropping it stops and reaps them.
+#[derive(Debug)]
+pub struct LocalPipeline {
+    domain: String,
+    children: Vec<(String, Child)>,
+}
+
+impl LocalPipeline {
+    /// Start every lockstep service from `bin_dir` in `domain`, in chain order.
+    pub fn spawn(
+        bin_dir: &Path,
+        config_dir: &Path,
+        plant: Option<&Path>,
+        domain: &str,
+    ) -> Result<Self, LaunchError> {
+        let mut pipeline = Self {
+            domain: domain.to_string(),
+            children: Vec::new(),
+        };
+        for name in ALL_SERVICES {
+            let path = bin_dir.join(format!("frsba-{name}"));
+            if !path.is_file() {
+                return Err(LaunchError::MissingBinary { path });
+            }
+            let mut cmd = Command::new(&path);
+            cmd.arg("--config")
+                .arg(config_dir)
+                .arg("--domain")
+                .arg(domain);
+            if let Some(p) = plant {
+                cmd.arg("--plant").arg(p);
+            }
+            let mut child = cmd
+                .stdout(Stdio::piped())
+                .stderr(Stdio::inherit())
+                .stdin(Stdio::null())
+                .spawn()
+                .map_err(|error| LaunchError::Spawn {
+                    name: name.to_string(),
+                    path: path.clone(),
+                    error,
+                })?;
+            let stdout = child.stdout.take();
+            pipeline.children.push((name.to_string(), child));
+            let (tx, rx) = mpsc::channel();
+            if let Some(out) = stdout {
+                std::thread::Builder::new()
+                    .name(format!("{name}-stdout"))
+                    .spawn(move || {
+                        for line in BufReader::new(out).lines().map_while(Result::ok) {
+                            if line.trim() == "ready" {
+                                let _ = tx.send(());
+                            } else {
+                                println!("[{name}] {line}");
+                            }
+                        }
+                    })
+                    .map_err(|error| LaunchError::Spawn {
+                        name: name.to_string(),
+                        path: path.clone(),
+                        error,
+                    })?;
+            }
+            pipeline.wait_ready(name, &rx)?;
+        }
+        Ok(pipeline)
+    }
+
+    fn wait_ready(&mut self, name: &str, rx: &mpsc::Receiver<()>) -> Result<(), LaunchError> {
+        let started = Instant::now();
+        loop {
+            if rx.recv_timeout(Duration::from_millis(50)).is_ok() {
+                return Ok(());
+            }
+            if let Some((_, child)) = self.children.iter_mut().find(|(n, _)| n == name)
+                && let Ok(Some(status)) = child.try_wait()
+            {
+                return Err(LaunchError::ExitedAtStart {
+                    name: name.to_string(),
+                    status: status.to_string(),
+                });
+            }
+            if started.elapsed() > READY_TIMEOUT {
+                return Err(LaunchError::NotReady {
+                    name: name.to_string(),
+                });
+            }
+        }
+    }
+
+    pub fn domain(&self) -> &str {
+        &self.domain
+    }
+
+    /// Process id of a service (for fault-injection tests).
+    pub fn pid(&self, name: &str) -> Option<u32> {
+        self.children
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, c)| c.id())
+    }
+
+    /// Stop every service in reverse start order (SIGTERM, then SIGKILL after 5 s) and reap it.
+    pub fn stop(&mut self) {
+        while let Some((_, mut child)) = self.children.pop() {
+            terminate(&mut child);
+        }
+    }
+}
+
+fn terminate(child: &mut Child) {
+    if let Ok(Some(_)) = child.try_wait() {
+        return;
+    }
+    // SIGTERM: the services leave their loops and drop their iceoryx2 ports cleanly.
+    let _ = Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+impl Drop for LocalPipeline {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}

@@ -1,0 +1,279 @@
+//! The service loops. Each blocks on its doorbell (with a short timeout only to notice
+//! termination), applies a new episode before any data, and processes its inbox in order.
+
+use core::time::Duration;
+
+use frsba_control::{Controller, PidGains};
+use frsba_plant::{Plant, SensorModel};
+use frsba_sensor::{Acquisition, AcquisitionConfig};
+use frsba_signal::Trajectory;
+use frsba_study::ConfigSet;
+use frsba_study::claims::ControllerKind;
+use frsba_study::closed_loop::{control_input, reference_from};
+use frsba_study::study::{build_controller, plant_with_seed};
+use frsba_valve::{Command, PwmGenerator, ValveSafety};
+use frsba_wire::{
+    Bus, CoilSample, CommandSample, ControllerCode, EpisodeKind, EpisodeSample, Inbox,
+    MeasurementSample, RawSample, SourceId, TruthSample, topic,
+};
+use iceoryx2::service::Service;
+
+use crate::PipelineError;
+use crate::convert::{
+    coils_from_wire, coils_to_wire, command_to_wire, header, measurement_from_wire,
+    measurement_to_wire, model_from_wire, raw_from_wire, raw_to_wire, truth_to_wire,
+};
+use crate::names::{CONTROLLER, ORCHESTRATOR, PLANT_SIM, SENSOR, VALVE_DRIVER};
+
+/// How long a service sleeps on its doorbell before it checks for termination.
+const IDLE_WAIT: Duration = Duration::from_millis(100);
+
+/// The newest episode in `inbox`, if any arrived.
+fn newest_episode<S: Service>(
+    inbox: &Inbox<S, EpisodeSample>,
+) -> Result<Option<EpisodeSample>, PipelineError> {
+    Ok(inbox.latest()?)
+}
+
+fn episode_error(e: &EpisodeSample, message: impl Into<String>) -> PipelineError {
+    PipelineError::Episode {
+        episode: e.header.episode,
+        message: message.into(),
+    }
+}
+
+/// Print the readiness line process-compose waits for.
+fn announce_ready(name: &str) {
+    println!("ready");
+    eprintln!("{name}: ports up, waiting for episodes");
+}
+
+/// `plant-sim`: the simulated hardware. Time master of the lockstep chain.
+pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), PipelineError> {
+    let sample_hz = configs.study.timing.sample_hz;
+    let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE)?;
+    let coils = bus.inbox::<CoilSample>(topic::COILS)?;
+    let raw_out = bus.outbox::<RawSample>(topic::RAW, &[SENSOR])?;
+    let truth_out = bus.outbox::<TruthSample>(topic::TRUTH, &[])?;
+    let doorbell = bus.doorbell(PLANT_SIM)?;
+    announce_ready(PLANT_SIM);
+    struct Run {
+        episode: u64,
+        n: u64,
+        k: u64,
+        plant: Plant,
+        sensors: SensorModel,
+    }
+    let mut run: Option<Run> = None;
+    let publish = |r: &mut Run| -> Result<(), PipelineError> {
+        let truth = *r.plant.state();
+        let raw = r.sensors.sample(&truth);
+        truth_out.send(truth_to_wire(
+            header(r.k, r.episode, sample_hz, SourceId::PlantSim),
+            &truth,
+        ))?;
+        raw_out.send(raw_to_wire(
+            header(r.k, r.episode, sample_hz, SourceId::PlantSim),
+            &raw,
+        ))?;
+        Ok(())
+    };
+    while !bus.termination_requested() {
+        doorbell.wait(IDLE_WAIT)?;
+        if let Some(e) = newest_episode(&episodes)? {
+            run = None;
+            if e.kind == EpisodeKind::Tracking as u8 && e.n_samples > 0 {
+                let plant_cfg = plant_with_seed(&configs.plant, e.seed);
+                let plant = Plant::new(&plant_cfg).map_err(|x| episode_error(&e, x.to_string()))?;
+                let sensors = SensorModel::new(&plant_cfg.sensors, &plant_cfg.noise)
+                    .map_err(|x| episode_error(&e, x.to_string()))?;
+                let mut r = Run {
+                    episode: e.header.episode,
+                    n: e.n_samples,
+                    k: 0,
+                    plant,
+                    sensors,
+                };
+                publish(&mut r)?;
+                run = Some(r);
+            }
+        }
+        while let Some(c) = coils.receive()? {
+            let Some(r) = run.as_mut() else { continue };
+            if c.header.episode != r.episode || c.header.seq != r.k {
+                continue;
+            }
+            r.plant.advance(&coils_from_wire(&c));
+            r.k += 1;
+            if r.k < r.n {
+                publish(r)?;
+            } else {
+                run = None;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `sensor`: acquisition (calibration and the angular-rate estimate).
+pub fn sensor<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), PipelineError> {
+    let sample_hz = configs.study.timing.sample_hz;
+    let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE)?;
+    let raw_in = bus.inbox::<RawSample>(topic::RAW)?;
+    let out = bus.outbox::<MeasurementSample>(topic::MEASUREMENT, &[CONTROLLER])?;
+    let doorbell = bus.doorbell(SENSOR)?;
+    let config = AcquisitionConfig {
+        calibration: configs.plant.sensors.calibration(),
+        rate: configs.study.acquisition,
+    };
+    announce_ready(SENSOR);
+    let mut run: Option<(u64, Acquisition)> = None;
+    while !bus.termination_requested() {
+        doorbell.wait(IDLE_WAIT)?;
+        if let Some(e) = newest_episode(&episodes)? {
+            let acquisition = Acquisition::new(&config, sample_hz)
+                .map_err(|x| episode_error(&e, x.to_string()))?;
+            run = Some((e.header.episode, acquisition));
+        }
+        while let Some(raw) = raw_in.receive()? {
+            let Some((episode, acquisition)) = run.as_mut() else {
+                continue;
+            };
+            if raw.header.episode != *episode {
+                continue;
+            }
+            let m = acquisition.step(&raw_from_wire(&raw));
+            out.send(measurement_to_wire(
+                header(raw.header.seq, *episode, sample_hz, SourceId::Sensor),
+                &m,
+            ))?;
+        }
+    }
+    Ok(())
+}
+
+/// The controller of an episode.
+fn episode_controller(
+    e: &EpisodeSample,
+    configs: &ConfigSet,
+) -> Result<(Box<dyn Controller + Send>, Trajectory), PipelineError> {
+    let kind = match e.controller {
+        c if c == ControllerCode::Pid as u8 => ControllerKind::Pid,
+        c if c == ControllerCode::Smc as u8 => ControllerKind::Smc,
+        c if c == ControllerCode::Arc as u8 => ControllerKind::Arc,
+        other => return Err(episode_error(e, format!("unknown controller code {other}"))),
+    };
+    let trajectory = configs
+        .trajectories
+        .get(e.trajectory_name())
+        .cloned()
+        .ok_or_else(|| episode_error(e, format!("unknown trajectory `{}`", e.trajectory_name())))?;
+    let gains = PidGains {
+        kp: e.pid_gains[0],
+        ki: e.pid_gains[1],
+        kd: e.pid_gains[2],
+    };
+    let controller = build_controller(kind, configs, &model_from_wire(&e.model), gains)?;
+    Ok((controller, trajectory))
+}
+
+/// `controller`: ARC, SMC or PID tracking the episode's trajectory.
+pub fn controller<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), PipelineError> {
+    let sample_hz = configs.study.timing.sample_hz;
+    let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE)?;
+    let measurements = bus.inbox::<MeasurementSample>(topic::MEASUREMENT)?;
+    let out = bus.outbox::<CommandSample>(topic::COMMAND, &[VALVE_DRIVER, ORCHESTRATOR])?;
+    let doorbell = bus.doorbell(CONTROLLER)?;
+    announce_ready(CONTROLLER);
+    let mut run: Option<(u64, Box<dyn Controller + Send>, Trajectory)> = None;
+    while !bus.termination_requested() {
+        doorbell.wait(IDLE_WAIT)?;
+        if let Some(e) = newest_episode(&episodes)? {
+            run = None;
+            if e.kind == EpisodeKind::Tracking as u8 {
+                let (c, t) = episode_controller(&e, configs)?;
+                run = Some((e.header.episode, c, t));
+            }
+        }
+        while let Some(ms) = measurements.receive()? {
+            let Some((episode, ctrl, trajectory)) = run.as_mut() else {
+                continue;
+            };
+            if ms.header.episode != *episode {
+                continue;
+            }
+            let m = measurement_from_wire(&ms);
+            let reference = reference_from(&trajectory.sample(m.time_s));
+            let output = ctrl.step(&control_input(&m, reference));
+            out.send(command_to_wire(
+                header(ms.header.seq, *episode, sample_hz, SourceId::Controller),
+                ms.header.seq,
+                &output,
+                &reference,
+            ))?;
+        }
+    }
+    Ok(())
+}
+
+/// `valve-driver`: duties → 60 Hz PWM coil schedules, through the driver's own safety core
+/// (the same calls, in the same order, as `SimulatedRig::apply`).
+pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), PipelineError> {
+    let timing = &configs.study.timing;
+    let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE)?;
+    let commands = bus.inbox::<CommandSample>(topic::COMMAND)?;
+    let measurements = bus.inbox::<MeasurementSample>(topic::MEASUREMENT)?;
+    let out = bus.outbox::<CoilSample>(topic::COILS, &[PLANT_SIM])?;
+    let doorbell = bus.doorbell(VALVE_DRIVER)?;
+    announce_ready(VALVE_DRIVER);
+    struct Run {
+        episode: u64,
+        pwm: PwmGenerator,
+        safety: ValveSafety,
+        chamber_kpa: f64,
+    }
+    let mut run: Option<Run> = None;
+    while !bus.termination_requested() {
+        doorbell.wait(IDLE_WAIT)?;
+        if let Some(e) = newest_episode(&episodes)? {
+            let pwm = PwmGenerator::new(timing.carrier_hz, timing.sample_hz)
+                .map_err(|x| episode_error(&e, x.to_string()))?;
+            run = Some(Run {
+                episode: e.header.episode,
+                pwm,
+                safety: ValveSafety::new(configs.study.valve_safety.clone()),
+                chamber_kpa: f64::NAN,
+            });
+        }
+        while let Some(c) = commands.receive()? {
+            let Some(r) = run.as_mut() else { continue };
+            if c.header.episode != r.episode {
+                continue;
+            }
+            // The newest chamber pressure up to this command's sample.
+            while let Some(m) = measurements.receive()? {
+                if m.header.episode == r.episode && m.header.seq <= c.header.seq {
+                    r.chamber_kpa = m.chamber_kpa;
+                }
+            }
+            let k = c.header.seq;
+            let now_s = k as f64 / timing.sample_hz;
+            let command = Command {
+                source_id: 1,
+                seq: k,
+                sample_time_s: now_s,
+                duty: c.duty,
+                mode: c.mode,
+            };
+            let safe = r.safety.step(now_s, Some(&command), r.chamber_kpa);
+            let schedule = r.pwm.window_cut(k, safe.duty, safe.cut);
+            out.send(coils_to_wire(
+                header(k, r.episode, timing.sample_hz, SourceId::ValveDriver),
+                &schedule,
+                safe.duty,
+                safe.state.code(),
+            ))?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,265 @@
+//! Ports over iceoryx2, generic in the transport (`ipc::Service` across processes,
+//! `local::Service` within one).
+//!
+//! Wake-ups use doorbells: every process that consumes samples owns one event service,
+//! `frsba/wake/<name>`, and every [`Outbox`] that feeds it rings that doorbell after each sample.
+//! A process therefore blocks on exactly one listener ([`Doorbell::wait`]) and then drains its
+//! inboxes — no busy polling, and an idle pipeline uses no CPU.
+//!
+//! All services of one run live in one iceoryx2 domain (`config.global.prefix`), so two runs
+//! (or two tests) never see each other's samples.
+
+use core::fmt::Debug;
+use core::time::Duration;
+
+use iceoryx2::node::NodeWaitFailure;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::Service;
+
+/// Samples a subscriber keeps before the oldest is overwritten (20 s at 200 Hz): in lockstep the
+/// chain waits on every hop, so only a consumer that is not in the chain (orchestrator,
+/// recorder) can fall behind, and it checks sequence numbers.
+pub const SUBSCRIBER_BUFFER: usize = 4096;
+/// Publishers per topic: two, so a replacement controller can start before the old one is gone.
+const MAX_PUBLISHERS: usize = 4;
+const MAX_SUBSCRIBERS: usize = 16;
+const MAX_NODES: usize = 32;
+
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    #[error("iceoryx2 domain `{domain}`: {message}")]
+    Setup { domain: String, message: String },
+    #[error("topic `{topic}`: {message}")]
+    Port { topic: String, message: String },
+    #[error("termination requested")]
+    Terminated,
+}
+
+fn port_error(topic: &str, e: impl Debug) -> BusError {
+    BusError::Port {
+        topic: topic.to_string(),
+        message: format!("{e:?}"),
+    }
+}
+
+/// The doorbell service of a process.
+pub fn doorbell_name(process: &str) -> String {
+    format!("frsba/wake/{process}")
+}
+
+/// One process's connection to the domain.
+#[derive(Debug)]
+pub struct Bus<S: Service> {
+    node: Node<S>,
+    domain: String,
+}
+
+impl<S: Service> Bus<S> {
+    /// Join domain `domain` as node `name`.
+    pub fn new(domain: &str, name: &str) -> Result<Self, BusError> {
+        let setup = |e: &dyn Debug| BusError::Setup {
+            domain: domain.to_string(),
+            message: format!("{e:?}"),
+        };
+        // iceoryx2 reports at warn level that it runs on its built-in defaults; that is intended.
+        set_log_level(LogLevel::Error);
+        let mut config = Config::global_config().clone();
+        config.global.prefix = FileName::new(domain.as_bytes()).map_err(|e| setup(&e))?;
+        let node_name = NodeName::new(name).map_err(|e| setup(&e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .create::<S>()
+            .map_err(|e| setup(&e))?;
+        Ok(Self {
+            node,
+            domain: domain.to_string(),
+        })
+    }
+
+    pub fn domain(&self) -> &str {
+        &self.domain
+    }
+
+    pub fn node(&self) -> &Node<S> {
+        &self.node
+    }
+
+    /// True once SIGINT or SIGTERM arrived.
+    pub fn termination_requested(&self) -> bool {
+        matches!(
+            self.node.wait(Duration::ZERO),
+            Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt)
+        )
+    }
+
+    fn service_name(topic: &str) -> Result<ServiceName, BusError> {
+        ServiceName::new(topic).map_err(|e| port_error(topic, e))
+    }
+
+    fn event_notifier(&self, name: &str) -> Result<Notifier<S>, BusError> {
+        let service = self
+            .node
+            .service_builder(&Self::service_name(name)?)
+            .event()
+            .max_nodes(MAX_NODES)
+            .max_notifiers(MAX_SUBSCRIBERS)
+            .max_listeners(2)
+            .open_or_create()
+            .map_err(|e| port_error(name, e))?;
+        service
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_error(name, e))
+    }
+
+    /// A publisher of `T` on `topic` that rings the doorbells of `consumers` after each sample.
+    pub fn outbox<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        topic: &str,
+        consumers: &[&str],
+    ) -> Result<Outbox<S, T>, BusError> {
+        let service = self
+            .node
+            .service_builder(&Self::service_name(topic)?)
+            .publish_subscribe::<T>()
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .history_size(0)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| port_error(topic, e))?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_error(topic, e))?;
+        let doorbells = consumers
+            .iter()
+            .map(|c| self.event_notifier(&doorbell_name(c)))
+            .collect::<Result<_, _>>()?;
+        Ok(Outbox {
+            topic: topic.to_string(),
+            publisher,
+            doorbells,
+        })
+    }
+
+    /// A subscriber of `T` on `topic` (wake-ups come through the process's [`Doorbell`]).
+    pub fn inbox<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        topic: &str,
+    ) -> Result<Inbox<S, T>, BusError> {
+        let service = self
+            .node
+            .service_builder(&Self::service_name(topic)?)
+            .publish_subscribe::<T>()
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .history_size(0)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| port_error(topic, e))?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_error(topic, e))?;
+        Ok(Inbox {
+            topic: topic.to_string(),
+            subscriber,
+        })
+    }
+
+    /// This process's doorbell.
+    pub fn doorbell(&self, process: &str) -> Result<Doorbell<S>, BusError> {
+        let name = doorbell_name(process);
+        let service = self
+            .node
+            .service_builder(&Self::service_name(&name)?)
+            .event()
+            .max_nodes(MAX_NODES)
+            .max_notifiers(MAX_SUBSCRIBERS)
+            .max_listeners(2)
+            .open_or_create()
+            .map_err(|e| port_error(&name, e))?;
+        let listener = service
+            .listener_builder()
+            .create()
+            .map_err(|e| port_error(&name, e))?;
+        Ok(Doorbell { name, listener })
+    }
+}
+
+/// Publisher + the doorbells of its consumers.
+#[derive(Debug)]
+pub struct Outbox<S: Service, T: Debug + Copy + ZeroCopySend + 'static> {
+    topic: String,
+    publisher: Publisher<S, T, ()>,
+    doorbells: Vec<Notifier<S>>,
+}
+
+impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Outbox<S, T> {
+    /// Publish a copy of `value` and ring every consumer's doorbell.
+    pub fn send(&self, value: T) -> Result<(), BusError> {
+        self.publisher
+            .send_copy(value)
+            .map_err(|e| port_error(&self.topic, e))?;
+        for d in &self.doorbells {
+            d.notify().map_err(|e| port_error(&self.topic, e))?;
+        }
+        Ok(())
+    }
+}
+
+/// Subscriber of one topic.
+#[derive(Debug)]
+pub struct Inbox<S: Service, T: Debug + Copy + ZeroCopySend + 'static> {
+    topic: String,
+    subscriber: Subscriber<S, T, ()>,
+}
+
+impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Inbox<S, T> {
+    /// The oldest unread sample, copied out.
+    pub fn receive(&self) -> Result<Option<T>, BusError> {
+        Ok(self
+            .subscriber
+            .receive()
+            .map_err(|e| port_error(&self.topic, e))?
+            .map(|s| *s))
+    }
+
+    /// The newest unread sample, dropping older ones.
+    pub fn latest(&self) -> Result<Option<T>, BusError> {
+        let mut last = None;
+        while let Some(v) = self.receive()? {
+            last = Some(v);
+        }
+        Ok(last)
+    }
+}
+
+/// The event a process blocks on.
+#[derive(Debug)]
+pub struct Doorbell<S: Service> {
+    name: String,
+    listener: Listener<S>,
+}
+
+impl<S: Service> Doorbell<S> {
+    /// Block until rung or `timeout`; returns whether it was rung. All pending rings are
+    /// consumed.
+    /// A signal (SIGINT, SIGTERM) ends the wait early and counts as not rung; the caller sees
+    /// the termination request through [`Bus::termination_requested`].
+    pub fn wait(&self, timeout: Duration) -> Result<bool, BusError> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(port_error(&self.name, e)),
+        }
+    }
+}

@@ -1,0 +1,33 @@
+//! The typed, fixed-size samples frsba's services exchange zero-copy over iceoryx2, their topic
+//! names, and the small port helpers every service uses.
+//!
+//! Every message is `#[repr(C)]`, `Copy`, self-contained (no pointers, no heap) and starts with
+//! a [`Header`]: the sequence number (the control-sample index k), the sample time in ns
+//! (k · Ts), the episode it belongs to and the id of the process that wrote it. Sizes are
+//! asserted at compile time so a layout change is a deliberate act.
+//!
+//! Transport is a type parameter (`iceoryx2::service::Service`): `ipc::Service` between processes,
+//! `local::Service` inside one process (tests).
+
+pub mod bus;
+pub mod types;
+
+pub use bus::{Bus, BusError, Doorbell, Inbox, Outbox};
+pub use types::*;
+
+/// Topic names (iceoryx2 service names). Each topic is a publish–subscribe service and an event
+/// service of the same name; publishers notify the event after each sample.
+pub mod topic {
+    /// `plant-sim` → `sensor`: raw sensor readings of sample k.
+    pub const RAW: &str = "frsba/plant/raw";
+    /// `plant-sim` → recorder, orchestrator: the simulator's true state at sample k (sim only).
+    pub const TRUTH: &str = "frsba/plant/truth";
+    /// `sensor` → `controller`, `ident`, recorder: calibrated measurement of sample k.
+    pub const MEASUREMENT: &str = "frsba/sensor/measurement";
+    /// `controller` → `valve-driver`, recorder: duties and mode for window k, with diagnostics.
+    pub const COMMAND: &str = "frsba/controller/command";
+    /// `valve-driver` → `plant-sim`, recorder: the coil schedule actually applied in window k.
+    pub const COILS: &str = "frsba/valve/coils";
+    /// orchestrator (`frsba run`, `ident`) → every service: what the next episode is.
+    pub const EPISODE: &str = "frsba/run/episode";
+}

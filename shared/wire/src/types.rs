@@ -1,0 +1,202 @@
+//! Message types. Field units are in the names; duties are fractions 0..=1.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Common header of every sample.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("frsba::Header")]
+#[repr(C)]
+pub struct Header {
+    /// Control-sample index k within the episode (the sequence number).
+    pub seq: u64,
+    /// k · Ts in nanoseconds.
+    pub sample_time_ns: u64,
+    /// Episode the sample belongs to (0 = none).
+    pub episode: u64,
+    /// Which process wrote it ([`SourceId`] as u32).
+    pub source_id: u32,
+    pub flags: u32,
+}
+
+/// Writers of samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum SourceId {
+    PlantSim = 1,
+    Sensor = 2,
+    Controller = 3,
+    ValveDriver = 4,
+    Ident = 5,
+    Orchestrator = 6,
+}
+
+/// Raw sensor readings (device counts), as the hardware delivers them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("frsba::RawSample")]
+#[repr(C)]
+pub struct RawSample {
+    pub header: Header,
+    pub time_s: f64,
+    /// WT931 angle counts: deg = counts / 32768 · 180.
+    pub angle_counts: i16,
+    pub chamber_pressure_counts: u16,
+    pub supply_pressure_counts: u16,
+    pub _pad: u16,
+}
+
+/// The simulator's true state (never used for control).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("frsba::TruthSample")]
+#[repr(C)]
+pub struct TruthSample {
+    pub header: Header,
+    pub time_s: f64,
+    pub angle_deg: f64,
+    pub rate_dps: f64,
+    pub pressure_kpa: f64,
+    pub supply_kpa: f64,
+    pub mass_flow_kg_s: [f64; 2],
+    pub valve_open: [u8; 2],
+    pub _pad: [u8; 6],
+}
+
+/// Calibrated measurement with the angular-rate estimate.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("frsba::MeasurementSample")]
+#[repr(C)]
+pub struct MeasurementSample {
+    pub header: Header,
+    pub time_s: f64,
+    pub angle_deg: f64,
+    pub rate_dps: f64,
+    pub chamber_kpa: f64,
+    pub supply_kpa: f64,
+}
+
+/// The controller's command for window k and what it computed on the way.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("frsba::CommandSample")]
+#[repr(C)]
+pub struct CommandSample {
+    pub header: Header,
+    /// Sequence number of the measurement the command answers.
+    pub measurement_seq: u64,
+    pub duty: [f64; 2],
+    pub desired_pressure_kpa: f64,
+    pub s1: f64,
+    pub s2: f64,
+    pub gamma_hat: [f64; 5],
+    /// θd, θ̇d, θ̈d, θd⁽³⁾ (deg, deg/s, deg/s², deg/s³); the desired pressure in pressure mode.
+    pub reference: [f64; 4],
+    /// 1 charge, 2 exhaust, 3 hold.
+    pub mode: u8,
+    pub _pad: [u8; 7],
+}
+
+/// Edges per valve a coil schedule can hold (as `frsba_valve::MAX_EDGES_PER_VALVE`).
+pub const MAX_EDGES: usize = 8;
+
+/// The coil schedule applied in window k, and the driver's safety state.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("frsba::CoilSample")]
+#[repr(C)]
+pub struct CoilSample {
+    pub header: Header,
+    pub t_start_s: f64,
+    pub t_end_s: f64,
+    pub edge_time_s: [[f64; MAX_EDGES]; 2],
+    pub edge_on: [[u8; MAX_EDGES]; 2],
+    pub initial_on: [u8; 2],
+    pub n_edges: [u8; 2],
+    /// Duties after the safety limits.
+    pub _pad: [u8; 4],
+    pub applied_duty: [f64; 2],
+    /// 0 normal, 1 watchdog, 2 over-pressure, 3 fault.
+    pub safety_state: u8,
+    pub _pad2: [u8; 7],
+}
+
+/// What an episode runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum EpisodeKind {
+    /// Stop whatever runs; services hold a safe state.
+    Idle = 0,
+    /// A controller tracks a trajectory.
+    Tracking = 1,
+}
+
+/// Which controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum ControllerCode {
+    Pid = 1,
+    Smc = 2,
+    Arc = 3,
+}
+
+/// The controller's plant model, inline (as `frsba_control::ControllerModel`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("frsba::ModelWire")]
+#[repr(C)]
+pub struct ModelWire {
+    pub gamma_nominal: [f64; 5],
+    pub gamma_min: [f64; 5],
+    pub gamma_max: [f64; 5],
+    pub offset_deg: f64,
+    pub udz: f64,
+    pub u_min: f64,
+    pub u_sat: f64,
+    pub charge_cf_av_m2: f64,
+    pub exhaust_cf_av_m2: f64,
+    pub temperature_k: f64,
+}
+
+/// An episode: every service resets and runs it from sample 0.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("frsba::EpisodeSample")]
+#[repr(C)]
+pub struct EpisodeSample {
+    pub header: Header,
+    /// Sensor-noise seed of the simulated plant.
+    pub seed: u64,
+    /// Control samples to run.
+    pub n_samples: u64,
+    pub model: ModelWire,
+    /// PID gains (% duty, deg, s) when the controller is PID.
+    pub pid_gains: [f64; 3],
+    /// Trajectory name, NUL-padded ASCII.
+    pub trajectory: [u8; 16],
+    /// [`EpisodeKind`] as u8.
+    pub kind: u8,
+    /// [`ControllerCode`] as u8.
+    pub controller: u8,
+    pub _pad: [u8; 6],
+}
+
+impl EpisodeSample {
+    /// The trajectory name as text.
+    pub fn trajectory_name(&self) -> &str {
+        let end = self.trajectory.iter().position(|&b| b == 0).unwrap_or(16);
+        core::str::from_utf8(&self.trajectory[..end]).unwrap_or("")
+    }
+
+    /// Store a trajectory name (at most 16 bytes; longer names are cut).
+    pub fn set_trajectory_name(&mut self, name: &str) {
+        self.trajectory = [0; 16];
+        for (slot, b) in self.trajectory.iter_mut().zip(name.bytes()) {
+            *slot = b;
+        }
+    }
+}
+
+const _: () = {
+    assert!(core::mem::size_of::<Header>() == 32);
+    assert!(core::mem::size_of::<RawSample>() == 48);
+    assert!(core::mem::size_of::<TruthSample>() == 96);
+    assert!(core::mem::size_of::<MeasurementSample>() == 72);
+    assert!(core::mem::size_of::<CommandSample>() == 160);
+    assert!(core::mem::size_of::<CoilSample>() == 224);
+    assert!(core::mem::size_of::<ModelWire>() == 176);
+    assert!(core::mem::size_of::<EpisodeSample>() == 272);
+};

@@ -1,0 +1,98 @@
+//! A lockstep run over IPC — plant-sim, sensor, controller and valve-driver as separate
+//! processes — gives exactly the in-process numbers, for every controller and trajectory.
+#![allow(clippy::unwrap_used)] // Tests panic on failure by design.
+
+use std::time::Duration;
+
+use frsba_pipeline::orchestrator::Orchestrator;
+use frsba_study::ConfigSet;
+use frsba_study::claims::ControllerKind;
+use frsba_study::identification::{identify_plant, valve_bench};
+use frsba_study::study::{plant_with_seed, tracking_run};
+use frsba_study::tuning::relay_tuning;
+use frsba_system_tests::{
+    LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
+};
+use frsba_wire::Bus;
+use iceoryx2::service::ipc;
+
+#[test]
+fn ipc_lockstep_equals_in_process_for_every_controller_and_trajectory() {
+    let configs = ConfigSet::load(&config_dir(), None).unwrap();
+    let study = &configs.study;
+    let seed = 3;
+    let plant = plant_with_seed(&configs.plant, seed);
+    let bench = valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )
+    .unwrap();
+    let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
+    let tuning = relay_tuning(&configs, &plant).unwrap();
+
+    let domain = unique_domain("lockstep");
+    {
+        let services = LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain).unwrap();
+        let pids = ["plant-sim", "sensor", "controller", "valve-driver"]
+            .iter()
+            .filter_map(|n| services.pid(n))
+            .collect();
+        let _watchdog = Watchdog::new("lockstep", Duration::from_secs(300), pids);
+        let bus = Bus::<ipc::Service>::new(&domain, "orchestrator").unwrap();
+        let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
+        for name in &study.comparison.trajectories {
+            let trajectory = configs.trajectories.get(name).unwrap();
+            for kind in ControllerKind::ALL {
+                let gains = tuning.gains_for(trajectory);
+                let duration = trajectory.duration_s();
+                let local = tracking_run(
+                    kind, &configs, &plant, &id.model, &tuning, trajectory, duration,
+                )
+                .unwrap();
+                let remote = orchestrator
+                    .track(
+                        kind,
+                        &id.model,
+                        gains,
+                        trajectory,
+                        duration,
+                        seed,
+                        study.comparison.skip_s,
+                    )
+                    .unwrap();
+                assert_eq!(local.indexes, remote.indexes, "{} on {name}", kind.name());
+                assert_eq!(local.log.len(), remote.log.len());
+                for (a, b) in local.log.iter().zip(&remote.log) {
+                    assert_eq!(
+                        a.angle_deg.to_bits(),
+                        b.angle_deg.to_bits(),
+                        "{} {name} t={}",
+                        kind.name(),
+                        a.time_s
+                    );
+                    assert_eq!(a.angle_true_deg.to_bits(), b.angle_true_deg.to_bits());
+                    assert_eq!(a.duty_charge.to_bits(), b.duty_charge.to_bits());
+                    assert_eq!(a.duty_exhaust.to_bits(), b.duty_exhaust.to_bits());
+                    assert_eq!(a.gamma1.to_bits(), b.gamma1.to_bits());
+                }
+            }
+        }
+    }
+    // Every service stopped on SIGTERM and released its ports.
+    assert!(
+        domain_is_clean(&domain),
+        "iceoryx2 resources of {domain} left in /dev/shm"
+    );
+}
+
+#[test]
+fn a_missing_service_binary_is_named() {
+    let empty = std::env::temp_dir().join(format!("frsba-no-bins-{}", std::process::id()));
+    std::fs::create_dir_all(&empty).unwrap();
+    let err =
+        LocalPipeline::spawn(&empty, &config_dir(), None, &unique_domain("missing")).unwrap_err();
+    assert!(err.to_string().contains("frsba-plant-sim"), "{err}");
+    std::fs::remove_dir_all(&empty).unwrap();
+}

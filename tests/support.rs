@@ -1,0 +1,89 @@
+//! Shared support of the cross-process tests: the repository's config, a unique iceoryx2 domain
+//! per test (so tests run in parallel without seeing each other's samples), the service binaries,
+//! and a watchdog that kills everything a test started if the test hangs.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+pub use frsba_pipeline::local::{LocalPipeline, unique_domain};
+
+/// `config/` of the repository.
+pub fn config_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config")
+}
+
+/// Where `cargo build --release` put the service binaries (`tools/test` builds them first).
+pub fn bin_dir() -> PathBuf {
+    // The test executable lives in target/<profile>/deps.
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>")
+        .to_path_buf();
+    assert!(
+        dir.join("frsba-plant-sim").is_file(),
+        "service binaries missing in {}: run `cargo build --release --workspace` first",
+        dir.display()
+    );
+    dir
+}
+
+/// Kills the given processes and aborts the test binary when a test runs longer than its
+/// limit, so a deadlock fails CI instead of hanging it. Disarmed on drop.
+#[derive(Debug)]
+pub struct Watchdog {
+    armed: Arc<AtomicBool>,
+}
+
+impl Watchdog {
+    pub fn new(name: &str, limit: Duration, pids: Vec<u32>) -> Self {
+        let armed = Arc::new(AtomicBool::new(true));
+        let flag = armed.clone();
+        let name = name.to_string();
+        std::thread::spawn(move || {
+            let start = Instant::now();
+            while start.elapsed() < limit {
+                if !flag.load(Ordering::Relaxed) {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            if flag.load(Ordering::Relaxed) {
+                eprintln!("watchdog: test `{name}` exceeded {limit:?}; killing {pids:?}");
+                for pid in &pids {
+                    let _ = std::process::Command::new("kill")
+                        .arg("-KILL")
+                        .arg(pid.to_string())
+                        .status();
+                }
+                std::process::abort();
+            }
+        });
+        Self { armed }
+    }
+}
+
+impl Drop for Watchdog {
+    fn drop(&mut self) {
+        self.armed.store(false, Ordering::Relaxed);
+    }
+}
+
+/// True when no iceoryx2 node of `domain` is left (its node directories are gone).
+pub fn domain_is_clean(domain: &str) -> bool {
+    let leftovers = |dir: &str| {
+        std::fs::read_dir(dir)
+            .map(|entries| {
+                entries
+                    .filter_map(Result::ok)
+                    .filter(|e| e.file_name().to_string_lossy().starts_with(domain))
+                    .filter(|e| !e.file_name().to_string_lossy().ends_with("global_mgmt"))
+                    .count()
+            })
+            .unwrap_or(0)
+    };
+    leftovers("/dev/shm") == 0
+}
