@@ -28,6 +28,26 @@ use crate::names::{CONTROLLER, ORCHESTRATOR, PLANT_SIM, SENSOR, VALVE_DRIVER};
 /// How long a service sleeps on its doorbell before it checks for termination.
 const IDLE_WAIT: Duration = Duration::from_millis(100);
 
+/// Decides when a loop looks for a termination request: asking costs a syscall, so a busy
+/// lockstep chain asks only every [`Wakes::CHECK_EVERY`] wake-ups, an idle one on every timeout.
+#[derive(Debug, Default)]
+struct Wakes {
+    since_check: u32,
+}
+
+impl Wakes {
+    const CHECK_EVERY: u32 = 1024;
+
+    fn should_stop<S: Service>(&mut self, bus: &Bus<S>, rung: bool) -> bool {
+        self.since_check += 1;
+        if rung && self.since_check < Self::CHECK_EVERY {
+            return false;
+        }
+        self.since_check = 0;
+        bus.termination_requested()
+    }
+}
+
 /// The newest episode in `inbox`, if any arrived.
 fn newest_episode<S: Service>(
     inbox: &Inbox<S, EpisodeSample>,
@@ -78,8 +98,8 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
         ))?;
         Ok(())
     };
-    while !bus.termination_requested() {
-        doorbell.wait(IDLE_WAIT)?;
+    let mut wakes = Wakes::default();
+    while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
         if let Some(e) = newest_episode(&episodes)? {
             run = None;
             if e.kind == EpisodeKind::Tracking as u8 && e.n_samples > 0 {
@@ -128,8 +148,8 @@ pub fn sensor<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pipel
     };
     announce_ready(SENSOR);
     let mut run: Option<(u64, Acquisition)> = None;
-    while !bus.termination_requested() {
-        doorbell.wait(IDLE_WAIT)?;
+    let mut wakes = Wakes::default();
+    while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
         if let Some(e) = newest_episode(&episodes)? {
             let acquisition = Acquisition::new(&config, sample_hz)
                 .map_err(|x| episode_error(&e, x.to_string()))?;
@@ -186,8 +206,8 @@ pub fn controller<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), P
     let doorbell = bus.doorbell(CONTROLLER)?;
     announce_ready(CONTROLLER);
     let mut run: Option<(u64, Box<dyn Controller + Send>, Trajectory)> = None;
-    while !bus.termination_requested() {
-        doorbell.wait(IDLE_WAIT)?;
+    let mut wakes = Wakes::default();
+    while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
         if let Some(e) = newest_episode(&episodes)? {
             run = None;
             if e.kind == EpisodeKind::Tracking as u8 {
@@ -233,8 +253,8 @@ pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(),
         chamber_kpa: f64,
     }
     let mut run: Option<Run> = None;
-    while !bus.termination_requested() {
-        doorbell.wait(IDLE_WAIT)?;
+    let mut wakes = Wakes::default();
+    while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
         if let Some(e) = newest_episode(&episodes)? {
             let pwm = PwmGenerator::new(timing.carrier_hz, timing.sample_hz)
                 .map_err(|x| episode_error(&e, x.to_string()))?;
