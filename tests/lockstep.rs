@@ -34,7 +34,8 @@ fn ipc_lockstep_equals_in_process_for_every_controller_and_trajectory() {
 
     let domain = unique_domain("lockstep");
     {
-        let services = LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain).unwrap();
+        let services =
+            LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
         let pids = ["plant-sim", "sensor", "controller", "valve-driver"]
             .iter()
             .filter_map(|n| services.pid(n))
@@ -91,8 +92,8 @@ fn ipc_lockstep_equals_in_process_for_every_controller_and_trajectory() {
 fn a_missing_service_binary_is_named() {
     let empty = std::env::temp_dir().join(format!("frsba-no-bins-{}", std::process::id()));
     std::fs::create_dir_all(&empty).unwrap();
-    let err =
-        LocalPipeline::spawn(&empty, &config_dir(), None, &unique_domain("missing")).unwrap_err();
+    let err = LocalPipeline::spawn(&empty, &config_dir(), None, &unique_domain("missing"), None)
+        .unwrap_err();
     assert!(err.to_string().contains("frsba-plant-sim"), "{err}");
     std::fs::remove_dir_all(&empty).unwrap();
 }

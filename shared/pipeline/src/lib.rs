@@ -16,6 +16,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod convert;
+pub mod hop;
 pub mod local;
 pub mod orchestrator;
 pub mod services;
@@ -54,6 +55,18 @@ pub struct ServiceArgs {
     /// iceoryx2 domain (resource prefix): every process of one run uses the same one.
     #[arg(long, default_value = "frsba")]
     pub domain: String,
+    /// Pin this process to one CPU. A lockstep chain is sequential: on one CPU each hop is a
+    /// same-core wake-up (≈ 4 µs here) instead of an inter-processor one (≈ 30–40 µs).
+    #[arg(long, value_name = "CPU")]
+    pub cpu: Option<usize>,
+}
+
+/// Pin the calling process (all its threads created afterwards) to `cpu`.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    let mut set = nix::sched::CpuSet::new();
+    set.set(cpu).map_err(|e| format!("cpu {cpu}: {e}"))?;
+    nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set)
+        .map_err(|e| format!("cannot pin to cpu {cpu}: {e}"))
 }
 
 /// A service loop: joins the domain, loads the configuration, runs until SIGINT/SIGTERM.
@@ -67,6 +80,9 @@ pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
     use clap::Parser as _;
     let args = ServiceArgs::parse();
     let result = (|| -> Result<(), String> {
+        if let Some(cpu) = args.cpu {
+            pin_to_cpu(cpu)?;
+        }
         let configs = frsba_study::ConfigSet::load(&args.config, args.plant.as_deref())
             .map_err(|e| e.to_string())?;
         let bus = frsba_wire::Bus::new(&args.domain, name).map_err(|e| e.to_string())?;

@@ -37,6 +37,12 @@ pub fn unique_domain(tag: &str) -> String {
     format!("frsba_{tag}_{}_{nanos}", std::process::id())
 }
 
+/// The CPU a lockstep pipeline runs on: the last one (the first is where the OS tends to put
+/// interrupts and other work).
+pub fn lockstep_cpu() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get) - 1
+}
+
 /// The directory of the running executable (where cargo puts the service binaries too).
 pub fn own_bin_dir() -> PathBuf {
     std::env::current_exe()
@@ -59,6 +65,7 @@ impl LocalPipeline {
         config_dir: &Path,
         plant: Option<&Path>,
         domain: &str,
+        cpu: Option<usize>,
     ) -> Result<Self, LaunchError> {
         let mut pipeline = Self {
             domain: domain.to_string(),
@@ -76,6 +83,9 @@ impl LocalPipeline {
                 .arg(domain);
             if let Some(p) = plant {
                 cmd.arg("--plant").arg(p);
+            }
+            if let Some(c) = cpu {
+                cmd.arg("--cpu").arg(c.to_string());
             }
             let mut child = cmd
                 .stdout(Stdio::piped())

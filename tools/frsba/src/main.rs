@@ -40,8 +40,15 @@ enum Command {
     /// Identify θ = b0/(s² + a1 s + a0)·Pv + d from a bench log (CSV with the columns
     /// time_s,pressure_kpa,angle_deg, uniformly sampled).
     Identify(IdentifyArgs),
-    /// In-process closed-loop speed: simulated seconds per wall second on one core.
+    /// In-process closed-loop speed: simulated seconds per wall second on one core; with
+    /// --ipc-hop, the bare two-process iceoryx2 publish + notify hop.
     Bench(BenchArgs),
+    /// The echo side of `frsba bench --ipc-hop` (started by it).
+    #[command(hide = true)]
+    IpcPong {
+        #[arg(long)]
+        domain: String,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -169,6 +176,16 @@ struct BenchArgs {
     /// Write the results (JSON) here, e.g. benchmarks/closed-loop.json.
     #[arg(long, value_name = "FILE")]
     write: Option<PathBuf>,
+    /// Measure the bare two-process publish + doorbell hop instead (this many round trips).
+    #[arg(long, value_name = "ROUNDS")]
+    ipc_hop: Option<usize>,
+    /// With --ipc-hop: pin both processes to this CPU.
+    #[arg(long, value_name = "CPU")]
+    cpu: Option<usize>,
+    /// ipc: the lockstep pipeline's speed (ARC on T3 over the four services) and, measured
+    /// right after on the same CPU, the bare hop that bounds it.
+    #[arg(long, value_enum, default_value = "in-process")]
+    transport: Transport,
 }
 
 /// Seeds done, on a terminal only: pipes and CI stay quiet.
@@ -271,11 +288,15 @@ fn run(args: &RunArgs) -> Result<()> {
         )?,
         Transport::Ipc => {
             let domain = local::unique_domain("run");
+            // The chain is sequential: every process on one CPU, this one included.
+            let cpu = local::lockstep_cpu();
+            frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
             let _services = local::LocalPipeline::spawn(
                 &local::own_bin_dir(),
                 &args.config.dir(),
                 args.config.plant.as_deref(),
                 &domain,
+                Some(cpu),
             )?;
             let bus = Bus::<ipc::Service>::new(&domain, "orchestrator")?;
             let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz)?;
@@ -337,7 +358,136 @@ fn identify(args: &IdentifyArgs) -> Result<()> {
     Ok(())
 }
 
+/// Lockstep over IPC against its floor: wall time per control period over (wake-ups per
+/// period × bare hop p50), both measured here, pinned to the same CPU.
+fn lockstep_bench(args: &BenchArgs) -> Result<()> {
+    let configs = args.config.load()?;
+    let study = &configs.study;
+    let seed = study.comparison.first_seed;
+    let plant = plant_with_seed(&configs.plant, seed);
+    let bench = identification::valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )?;
+    let id = identification::identify_plant(&configs, &plant, &bench, &outputs::timestamp())?;
+    let tuning = tuning::relay_tuning(&configs, &plant)?;
+    let trajectory = configs
+        .trajectories
+        .get("T3")
+        .context("trajectories.toml has no T3")?;
+    let cpu = local::lockstep_cpu();
+    frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
+    let domain = local::unique_domain("bench");
+    let services = local::LocalPipeline::spawn(
+        &local::own_bin_dir(),
+        &args.config.dir(),
+        args.config.plant.as_deref(),
+        &domain,
+        Some(cpu),
+    )?;
+    let bus = Bus::<ipc::Service>::new(&domain, "orchestrator")?;
+    let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz)?;
+    let started = Instant::now();
+    let run = orchestrator.track(
+        ControllerKind::Arc,
+        &id.model,
+        tuning.gains_for(trajectory),
+        trajectory,
+        args.duration_s,
+        seed,
+        study.comparison.skip_s,
+    )?;
+    let wall_s = started.elapsed().as_secs_f64();
+    drop(services);
+    let hops = hop_samples(20_000, Some(cpu))?;
+    let hop_p50_us = hops[hops.len() / 2];
+    let periods = run.log.len() as f64;
+    let period_us = wall_s / periods * 1e6;
+    // plant-sim → sensor → controller → valve-driver → plant-sim, plus the orchestrator's
+    // wake-up on the command (on one CPU it is serialized with the chain).
+    let wakeups_per_period = 5.0;
+    let json = serde_json::json!({
+        "created": outputs::timestamp(),
+        "what": "lockstep over IPC: ARC on T3, plant-sim + sensor + controller + valve-driver + orchestrator, all pinned to one CPU",
+        "cpu": cpu,
+        "simulated_s": run.simulated_s,
+        "wall_s": wall_s,
+        "speedup": run.simulated_s / wall_s,
+        "wall_per_period_us": period_us,
+        "hop_p50_us": hop_p50_us,
+        "wakeups_per_period": wakeups_per_period,
+        "ratio_to_floor": period_us / (wakeups_per_period * hop_p50_us),
+    });
+    println!("{}", serde_json::to_string_pretty(&json)?);
+    if let Some(path) = &args.write {
+        write_json_file(path, &json)?;
+    }
+    Ok(())
+}
+
+fn ipc_hop(rounds: usize, cpu: Option<usize>, write: Option<&Path>) -> Result<()> {
+    let hops = hop_samples(rounds, cpu)?;
+    let q = |p: f64| hops[((hops.len() - 1) as f64 * p).round() as usize];
+    let json = serde_json::json!({
+        "created": outputs::timestamp(),
+        "what": "bare two-process iceoryx2 publish + doorbell notify -> wake-up hop (half a round trip), the ports the services use",
+        "rounds": hops.len(),
+        "pinned_cpu": cpu,
+        "hop_us": {"p50": q(0.5), "p99": q(0.99), "p999": q(0.999), "max": q(1.0)},
+    });
+    println!("{}", serde_json::to_string_pretty(&json)?);
+    if let Some(path) = write {
+        write_json_file(path, &json)?;
+    }
+    Ok(())
+}
+
+/// Sorted one-way hop latencies (µs) against a pong child process.
+fn hop_samples(rounds: usize, cpu: Option<usize>) -> Result<Vec<f64>> {
+    let domain = local::unique_domain("hop");
+    let exe = std::env::current_exe()?;
+    let mut cmd = match cpu {
+        Some(c) => {
+            let mut t = std::process::Command::new("taskset");
+            t.arg("-c").arg(c.to_string()).arg(&exe);
+            t
+        }
+        None => std::process::Command::new(&exe),
+    };
+    let mut child = cmd
+        .args(["ipc-pong", "--domain", &domain])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .context("start the pong process")?;
+    let mut line = String::new();
+    if let Some(out) = child.stdout.as_mut() {
+        std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line)?;
+    }
+    if let Some(c) = cpu {
+        // Pin this process too (taskset on our own pid).
+        let _ = std::process::Command::new("taskset")
+            .args(["-p", "-c", &c.to_string(), &std::process::id().to_string()])
+            .stdout(std::process::Stdio::null())
+            .status();
+    }
+    let bus = Bus::<ipc::Service>::new(&domain, "bench-ping")?;
+    let result = frsba_pipeline::hop::ping(&bus, rounds);
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+    Ok(result?)
+}
+
 fn bench(args: &BenchArgs) -> Result<()> {
+    if let Some(rounds) = args.ipc_hop {
+        return ipc_hop(rounds.max(1), args.cpu, args.write.as_deref());
+    }
+    if args.transport == Transport::Ipc {
+        return lockstep_bench(args);
+    }
     let configs = args.config.load()?;
     if !(args.duration_s.is_finite() && args.duration_s > 0.0) {
         bail!(
@@ -359,6 +509,12 @@ fn bench(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+fn ipc_pong(domain: &str) -> Result<()> {
+    let bus = Bus::<ipc::Service>::new(domain, "bench-pong")?;
+    frsba_pipeline::hop::pong(&bus)?;
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
@@ -366,6 +522,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run(a),
         Command::Identify(a) => identify(a),
         Command::Bench(a) => bench(a),
+        Command::IpcPong { domain } => ipc_pong(domain),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

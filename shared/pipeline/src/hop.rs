@@ -1,0 +1,66 @@
+//! The floor of a lockstep chain: a bare two-process publish + doorbell hop, measured with the
+//! same ports the services use (`frsba bench --ipc-hop`).
+
+use core::time::Duration;
+use std::time::Instant;
+
+use frsba_wire::{Bus, Header, MeasurementSample};
+use iceoryx2::service::Service;
+
+use crate::PipelineError;
+
+const PING: &str = "frsba/bench/ping";
+const PONG: &str = "frsba/bench/pong";
+
+/// The echo side: answer every ping with a pong until terminated.
+pub fn pong<S: Service>(bus: &Bus<S>) -> Result<(), PipelineError> {
+    let inbox = bus.inbox::<MeasurementSample>(PING)?;
+    let outbox = bus.outbox::<MeasurementSample>(PONG, &["bench-ping"])?;
+    let doorbell = bus.doorbell("bench-pong")?;
+    println!("ready");
+    loop {
+        if !doorbell.wait(Duration::from_millis(100))? && bus.termination_requested() {
+            return Ok(());
+        }
+        while let Some(s) = inbox.receive()? {
+            outbox.send(s)?;
+        }
+    }
+}
+
+/// One-way hop latencies (half a round trip), in µs, sorted.
+pub fn ping<S: Service>(bus: &Bus<S>, rounds: usize) -> Result<Vec<f64>, PipelineError> {
+    let outbox = bus.outbox::<MeasurementSample>(PING, &["bench-pong"])?;
+    let inbox = bus.inbox::<MeasurementSample>(PONG)?;
+    let doorbell = bus.doorbell("bench-ping")?;
+    let mut hops = Vec::with_capacity(rounds);
+    for k in 0..rounds as u64 + 100 {
+        let started = Instant::now();
+        outbox.send(MeasurementSample {
+            header: Header {
+                seq: k,
+                ..Header::default()
+            },
+            ..MeasurementSample::default()
+        })?;
+        loop {
+            if let Some(s) = inbox.receive()?
+                && s.header.seq == k
+            {
+                break;
+            }
+            if !doorbell.wait(Duration::from_secs(5))? {
+                return Err(PipelineError::Episode {
+                    episode: 0,
+                    message: format!("no pong for ping {k} within 5 s"),
+                });
+            }
+        }
+        // The first 100 rounds warm up caches and page tables.
+        if k >= 100 {
+            hops.push(started.elapsed().as_secs_f64() * 1e6 / 2.0);
+        }
+    }
+    hops.sort_by(f64::total_cmp);
+    Ok(hops)
+}
