@@ -97,3 +97,39 @@ fn a_missing_service_binary_is_named() {
     assert!(err.to_string().contains("frsba-plant-sim"), "{err}");
     std::fs::remove_dir_all(&empty).unwrap();
 }
+
+/// The whole study (identification excitations, relay tuning, the twelve runs) over IPC gives
+/// the in-process result to the last bit.
+#[test]
+fn study_over_ipc_equals_in_process() {
+    use frsba_pipeline::runner::IpcRunnerSpec;
+    use frsba_study::report::StudyJson;
+    use frsba_study::study::{Quiet, run_study, run_study_with};
+
+    let configs = ConfigSet::load(&config_dir(), None).unwrap();
+    let _watchdog = Watchdog::new("study-ipc", Duration::from_secs(300), Vec::new());
+    let local = run_study(&configs, 2, "test", &Quiet).unwrap();
+    let spec = IpcRunnerSpec {
+        bin_dir: bin_dir(),
+        config_dir: config_dir(),
+        plant: None,
+        sample_hz: configs.study.timing.sample_hz,
+    };
+    let remote = run_study_with(&configs, 2, "test", &Quiet, &|t| spec.start(t)).unwrap();
+    let mut a = serde_json::to_value(StudyJson::new(&local).unwrap()).unwrap();
+    let mut b = serde_json::to_value(StudyJson::new(&remote).unwrap()).unwrap();
+    a.as_object_mut().unwrap().remove("wall_s");
+    b.as_object_mut().unwrap().remove("wall_s");
+    assert_eq!(a, b);
+    assert!(!local.seeds[0].identification.data1.log.is_empty());
+    for (x, y) in local.seeds[0]
+        .identification
+        .data1
+        .log
+        .iter()
+        .zip(&remote.seeds[0].identification.data1.log)
+    {
+        assert_eq!(x.pressure_kpa.to_bits(), y.pressure_kpa.to_bits());
+        assert_eq!(x.angle_deg.to_bits(), y.angle_deg.to_bits());
+    }
+}

@@ -19,6 +19,7 @@ pub mod convert;
 pub mod hop;
 pub mod local;
 pub mod orchestrator;
+pub mod runner;
 pub mod services;
 
 /// Process (and doorbell) names.

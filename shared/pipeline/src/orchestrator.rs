@@ -5,10 +5,10 @@ use core::time::Duration;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use frsba_control::{ControllerModel, PidGains};
+use frsba_control::{ControllerModel, PidGains, Reference, RelayConfig, RelayResult, RelayTuner};
 use frsba_signal::{IndexAccumulator, IndexSample, Trajectory};
 use frsba_study::claims::ControllerKind;
-use frsba_study::closed_loop::{LogRow, TrackingRun, sample_count};
+use frsba_study::closed_loop::{LogRow, TrackingRun, control_input, sample_count};
 use frsba_wire::{
     Bus, CommandSample, ControllerCode, Doorbell, EpisodeKind, EpisodeSample, Inbox,
     MeasurementSample, Outbox, SourceId, TruthSample, topic,
@@ -16,7 +16,7 @@ use frsba_wire::{
 use iceoryx2::service::Service;
 
 use crate::PipelineError;
-use crate::convert::{header, model_to_wire};
+use crate::convert::{header, measurement_from_wire, model_to_wire};
 use crate::names::{ALL_SERVICES, ORCHESTRATOR};
 
 /// No sample for this long means a service is gone.
@@ -75,49 +75,36 @@ impl<S: Service> Orchestrator<S> {
         Ok(())
     }
 
-    /// One tracking run, in lockstep: the same numbers as `frsba_study::study::tracking_run`.
-    pub fn track(
-        &mut self,
-        kind: ControllerKind,
-        model: &ControllerModel,
-        pid_gains: PidGains,
-        trajectory: &Trajectory,
-        duration_s: f64,
-        seed: u64,
-        skip_s: f64,
-    ) -> Result<TrackingRun, PipelineError> {
+    fn next_episode(&mut self, kind: EpisodeKind, seed: u64, n: usize) -> EpisodeSample {
         self.next_episode += 1;
-        let episode = self.next_episode;
-        let n = sample_count(duration_s, self.sample_hz);
-        let mut e = EpisodeSample {
-            header: header(0, episode, self.sample_hz, SourceId::Orchestrator),
+        EpisodeSample {
+            header: header(0, self.next_episode, self.sample_hz, SourceId::Orchestrator),
             seed,
             n_samples: n as u64,
-            model: model_to_wire(model),
-            pid_gains: [pid_gains.kp, pid_gains.ki, pid_gains.kd],
-            kind: EpisodeKind::Tracking as u8,
-            controller: code(kind) as u8,
+            kind: kind as u8,
             ..EpisodeSample::default()
-        };
-        e.set_trajectory_name(trajectory.name());
+        }
+    }
+
+    /// Publish `e` and hand every completed sample (k, truth, measurement, command) to `on_row`
+    /// in order, until `n` samples or `on_row` returns false; then stop the episode.
+    fn run_episode(
+        &mut self,
+        e: EpisodeSample,
+        n: usize,
+        mut on_row: impl FnMut(u64, &TruthSample, &MeasurementSample, &CommandSample) -> bool,
+    ) -> Result<(), PipelineError> {
+        let episode = e.header.episode;
         // Drop anything left from earlier episodes.
         while self.truth.receive()?.is_some() {}
         while self.measurements.receive()?.is_some() {}
         while self.commands.receive()?.is_some() {}
         self.episodes.send(e)?;
-
         let mut truth = BTreeMap::new();
         let mut meas = BTreeMap::new();
-        let mut log = Vec::with_capacity(n);
-        let mut indexes = IndexAccumulator::new(skip_s);
+        let mut done = 0u64;
         let mut last_progress = Instant::now();
-        let stalled = |what: &str, k: usize| PipelineError::Episode {
-            episode,
-            message: format!(
-                "no {what} for sample {k} within {STALL_TIMEOUT:?}: is every service running?"
-            ),
-        };
-        while log.len() < n {
+        'episode: while done < n as u64 {
             self.doorbell.wait(Duration::from_millis(100))?;
             self.drain(episode, &mut truth, &mut meas)?;
             while let Some(c) = self.commands.receive()? {
@@ -125,13 +112,10 @@ impl<S: Service> Orchestrator<S> {
                     continue;
                 }
                 let k = c.header.seq;
-                if k != log.len() as u64 {
+                if k != done {
                     return Err(PipelineError::Episode {
                         episode,
-                        message: format!(
-                            "command {k} arrived, expected {}: samples were lost",
-                            log.len()
-                        ),
+                        message: format!("command {k} arrived, expected {done}: samples were lost"),
                     });
                 }
                 // Truth(k) and Measurement(k) were published before Command(k); a sample that
@@ -145,37 +129,56 @@ impl<S: Service> Orchestrator<S> {
                         message: format!("command {k} arrived before its truth/measurement"),
                     });
                 };
-                indexes.push(&IndexSample {
-                    time_s: m.time_s,
-                    error_deg: m.angle_deg - c.reference[0],
-                    duty: c.duty,
-                    quasi_steady: trajectory.is_quasi_steady(m.time_s),
-                });
-                log.push(LogRow {
-                    time_s: m.time_s,
-                    reference_deg: c.reference[0],
-                    angle_deg: m.angle_deg,
-                    angle_true_deg: t.angle_deg,
-                    rate_dps: m.rate_dps,
-                    pressure_kpa: m.chamber_kpa,
-                    pressure_true_kpa: t.pressure_kpa,
-                    supply_kpa: m.supply_kpa,
-                    desired_pressure_kpa: c.desired_pressure_kpa,
-                    duty_charge: c.duty[0],
-                    duty_exhaust: c.duty[1],
-                    mode: c.mode,
-                    gamma1: c.gamma_hat[0],
-                    gamma2: c.gamma_hat[1],
-                    gamma3: c.gamma_hat[2],
-                    gamma4: c.gamma_hat[3],
-                    gamma5: c.gamma_hat[4],
-                });
+                done += 1;
                 last_progress = Instant::now();
+                if !on_row(k, &t, &m, &c) || done >= n as u64 {
+                    break 'episode;
+                }
             }
             if last_progress.elapsed() > STALL_TIMEOUT {
-                return Err(stalled("command", log.len()));
+                return Err(PipelineError::Episode {
+                    episode,
+                    message: format!(
+                        "no command for sample {done} within {STALL_TIMEOUT:?}: is every service running?"
+                    ),
+                });
             }
         }
+        // Stop the chain where this episode ended (a relay ends before its sample budget).
+        let idle = self.next_episode(EpisodeKind::Idle, 0, 0);
+        self.episodes.send(idle)?;
+        Ok(())
+    }
+
+    /// One tracking run, in lockstep: the same numbers as `frsba_study::study::tracking_run`.
+    pub fn track(
+        &mut self,
+        kind: ControllerKind,
+        model: &ControllerModel,
+        pid_gains: PidGains,
+        trajectory: &Trajectory,
+        duration_s: f64,
+        seed: u64,
+        skip_s: f64,
+    ) -> Result<TrackingRun, PipelineError> {
+        let n = sample_count(duration_s, self.sample_hz);
+        let mut e = self.next_episode(EpisodeKind::Tracking, seed, n);
+        e.model = model_to_wire(model);
+        e.pid_gains = [pid_gains.kp, pid_gains.ki, pid_gains.kd];
+        e.controller = code(kind) as u8;
+        e.set_trajectory_name(trajectory.name());
+        let mut log = Vec::with_capacity(n);
+        let mut indexes = IndexAccumulator::new(skip_s);
+        self.run_episode(e, n, |_, t, m, c| {
+            indexes.push(&IndexSample {
+                time_s: m.time_s,
+                error_deg: m.angle_deg - c.reference[0],
+                duty: c.duty,
+                quasi_steady: trajectory.is_quasi_steady(m.time_s),
+            });
+            log.push(row(m.time_s, c.reference[0], t, m, c));
+            true
+        })?;
         Ok(TrackingRun {
             controller: kind.label().to_string(),
             trajectory: trajectory.name().to_string(),
@@ -183,5 +186,98 @@ impl<S: Service> Orchestrator<S> {
             indexes: indexes.finish(),
             log,
         })
+    }
+
+    /// The pressure loop tracking Data `signal` (1 or 2): the same rows as
+    /// `frsba_study::closed_loop::excite` (precharge not logged, time from the record start).
+    pub fn excite(
+        &mut self,
+        model: &ControllerModel,
+        signal: u8,
+        precharge_s: f64,
+        duration_s: f64,
+        seed: u64,
+    ) -> Result<Vec<LogRow>, PipelineError> {
+        let n_pre = sample_count(precharge_s, self.sample_hz);
+        let n = sample_count(duration_s, self.sample_hz);
+        let mut e = self.next_episode(EpisodeKind::Excitation, seed, n_pre + n);
+        e.model = model_to_wire(model);
+        e.signal = signal;
+        e.precharge_samples = n_pre as u64;
+        let sample_hz = self.sample_hz;
+        let mut log = Vec::with_capacity(n);
+        self.run_episode(e, n_pre + n, |k, t, m, c| {
+            if k >= n_pre as u64 {
+                let time_s = (k - n_pre as u64) as f64 / sample_hz;
+                log.push(row(time_s, 0.0, t, m, c));
+            }
+            true
+        })?;
+        Ok(log)
+    }
+
+    /// The relay experiment: runs until a replica of the tuner, fed the same measurements,
+    /// has its result (the service's tuner, on the same inputs, produced the same commands).
+    pub fn relay(
+        &mut self,
+        relay: &RelayConfig,
+        seed: u64,
+    ) -> Result<(RelayResult, Vec<LogRow>), PipelineError> {
+        let n = sample_count(relay.timeout_s, self.sample_hz) + 1;
+        let e = self.next_episode(EpisodeKind::Relay, seed, n);
+        let episode = e.header.episode;
+        let mut replica = RelayTuner::new(relay.clone());
+        let reference = Reference {
+            angle_deg: relay.setpoint_deg,
+            ..Reference::default()
+        };
+        let mut log = Vec::new();
+        let mut outcome = None;
+        self.run_episode(e, n, |_, t, m, c| {
+            replica.step(&control_input(&measurement_from_wire(m), reference));
+            log.push(row(m.time_s, relay.setpoint_deg, t, m, c));
+            if let Some(r) = replica.result() {
+                outcome = Some(r);
+                return false;
+            }
+            !replica.timed_out()
+        })?;
+        let result = outcome.ok_or_else(|| PipelineError::Episode {
+            episode,
+            message: format!(
+                "relay: no sustained oscillation within relay.timeout_s = {} s",
+                relay.timeout_s
+            ),
+        })?;
+        Ok((result, log))
+    }
+}
+
+/// A log row as the in-process loops write it.
+fn row(
+    time_s: f64,
+    reference_deg: f64,
+    t: &TruthSample,
+    m: &MeasurementSample,
+    c: &CommandSample,
+) -> LogRow {
+    LogRow {
+        time_s,
+        reference_deg,
+        angle_deg: m.angle_deg,
+        angle_true_deg: t.angle_deg,
+        rate_dps: m.rate_dps,
+        pressure_kpa: m.chamber_kpa,
+        pressure_true_kpa: t.pressure_kpa,
+        supply_kpa: m.supply_kpa,
+        desired_pressure_kpa: c.desired_pressure_kpa,
+        duty_charge: c.duty[0],
+        duty_exhaust: c.duty[1],
+        mode: c.mode,
+        gamma1: c.gamma_hat[0],
+        gamma2: c.gamma_hat[1],
+        gamma3: c.gamma_hat[2],
+        gamma4: c.gamma_hat[3],
+        gamma5: c.gamma_hat[4],
     }
 }

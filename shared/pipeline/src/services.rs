@@ -3,10 +3,10 @@
 
 use core::time::Duration;
 
-use frsba_control::{Controller, PidGains};
+use frsba_control::{ControlOutput, Controller, PidGains, PressureLoop, Reference, RelayTuner};
 use frsba_plant::{Plant, SensorModel};
-use frsba_sensor::{Acquisition, AcquisitionConfig};
-use frsba_signal::Trajectory;
+use frsba_sensor::{Acquisition, AcquisitionConfig, Measurement};
+use frsba_signal::{Multisine, Trajectory};
 use frsba_study::ConfigSet;
 use frsba_study::claims::ControllerKind;
 use frsba_study::closed_loop::{control_input, reference_from};
@@ -102,7 +102,7 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
     while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
         if let Some(e) = newest_episode(&episodes)? {
             run = None;
-            if e.kind == EpisodeKind::Tracking as u8 && e.n_samples > 0 {
+            if e.kind != EpisodeKind::Idle as u8 && e.n_samples > 0 {
                 let plant_cfg = plant_with_seed(&configs.plant, e.seed);
                 let plant = Plant::new(&plant_cfg).map_err(|x| episode_error(&e, x.to_string()))?;
                 let sensors = SensorModel::new(&plant_cfg.sensors, &plant_cfg.noise)
@@ -197,7 +197,103 @@ fn episode_controller(
     Ok((controller, trajectory))
 }
 
-/// `controller`: ARC, SMC or PID tracking the episode's trajectory.
+/// What the controller service runs in an episode.
+enum Active {
+    Track(Box<dyn Controller + Send>, Trajectory),
+    Excite {
+        pressure_loop: PressureLoop,
+        signal: Multisine,
+        precharge: u64,
+    },
+    Relay(RelayTuner),
+}
+
+fn episode_active(e: &EpisodeSample, configs: &ConfigSet) -> Result<Option<Active>, PipelineError> {
+    let ts = configs.study.timing.sample_time_s();
+    Ok(match e.kind {
+        k if k == EpisodeKind::Tracking as u8 => {
+            let (c, t) = episode_controller(e, configs)?;
+            Some(Active::Track(c, t))
+        }
+        k if k == EpisodeKind::Excitation as u8 => {
+            let data = match e.signal {
+                1 => &configs.study.data1,
+                2 => &configs.study.data2,
+                other => {
+                    return Err(episode_error(
+                        e,
+                        format!("unknown excitation signal {other}"),
+                    ));
+                }
+            };
+            let signal =
+                Multisine::design(&data.signal).map_err(|x| episode_error(e, x.to_string()))?;
+            let pressure_loop = PressureLoop::new(
+                configs.control.pressure_loop.clone(),
+                model_from_wire(&e.model),
+                ts,
+            )
+            .map_err(|x| episode_error(e, x.to_string()))?;
+            Some(Active::Excite {
+                pressure_loop,
+                signal,
+                precharge: e.precharge_samples,
+            })
+        }
+        k if k == EpisodeKind::Relay as u8 => Some(Active::Relay(RelayTuner::new(
+            configs.control.relay.clone(),
+        ))),
+        _ => None,
+    })
+}
+
+/// The controller's output and the reference it used for sample `k` (the same calls as the
+/// in-process `track`, `excite` and `relay_tuning` loops).
+fn control_step(
+    active: &mut Active,
+    configs: &ConfigSet,
+    k: u64,
+    m: &Measurement,
+) -> (ControlOutput, Reference) {
+    match active {
+        Active::Track(ctrl, trajectory) => {
+            let reference = reference_from(&trajectory.sample(m.time_s));
+            (ctrl.step(&control_input(m, reference)), reference)
+        }
+        Active::Excite {
+            pressure_loop,
+            signal,
+            precharge,
+        } => {
+            let (pvd, rate) = if k < *precharge {
+                (signal.value(0.0), 0.0)
+            } else {
+                let t = (k - *precharge) as f64 / configs.study.timing.sample_hz;
+                let [pvd, rate, _, _] = signal.derivatives(t);
+                (pvd, rate)
+            };
+            let reference = Reference {
+                angle_deg: pvd,
+                rate_dps: rate,
+                ..Reference::default()
+            };
+            (
+                pressure_loop.step(m.chamber_kpa, m.supply_kpa, pvd, rate),
+                reference,
+            )
+        }
+        Active::Relay(tuner) => {
+            let reference = Reference {
+                angle_deg: configs.control.relay.setpoint_deg,
+                ..Reference::default()
+            };
+            (tuner.step(&control_input(m, reference)), reference)
+        }
+    }
+}
+
+/// `controller`: ARC, SMC or PID tracking the episode's trajectory; the inner pressure loop in
+/// excitation episodes; the relay tuner in relay episodes.
 pub fn controller<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), PipelineError> {
     let sample_hz = configs.study.timing.sample_hz;
     let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE)?;
@@ -205,26 +301,21 @@ pub fn controller<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), P
     let out = bus.outbox::<CommandSample>(topic::COMMAND, &[VALVE_DRIVER, ORCHESTRATOR])?;
     let doorbell = bus.doorbell(CONTROLLER)?;
     announce_ready(CONTROLLER);
-    let mut run: Option<(u64, Box<dyn Controller + Send>, Trajectory)> = None;
+    let mut run: Option<(u64, Active)> = None;
     let mut wakes = Wakes::default();
     while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
         if let Some(e) = newest_episode(&episodes)? {
-            run = None;
-            if e.kind == EpisodeKind::Tracking as u8 {
-                let (c, t) = episode_controller(&e, configs)?;
-                run = Some((e.header.episode, c, t));
-            }
+            run = episode_active(&e, configs)?.map(|a| (e.header.episode, a));
         }
         while let Some(ms) = measurements.receive()? {
-            let Some((episode, ctrl, trajectory)) = run.as_mut() else {
+            let Some((episode, active)) = run.as_mut() else {
                 continue;
             };
             if ms.header.episode != *episode {
                 continue;
             }
             let m = measurement_from_wire(&ms);
-            let reference = reference_from(&trajectory.sample(m.time_s));
-            let output = ctrl.step(&control_input(&m, reference));
+            let (output, reference) = control_step(active, configs, ms.header.seq, &m);
             out.send(command_to_wire(
                 header(ms.header.seq, *episode, sample_hz, SourceId::Controller),
                 ms.header.seq,

@@ -259,12 +259,29 @@ pub fn identify_plant(
     bench: &ValveBench,
     created: &str,
 ) -> Result<Identification, StudyError> {
+    identify_plant_with(
+        &mut crate::runner::InProcess,
+        configs,
+        plant,
+        bench,
+        created,
+    )
+}
+
+/// [`identify_plant`] with the excitation runs going through `runner`.
+pub fn identify_plant_with(
+    runner: &mut dyn crate::runner::Runner,
+    configs: &ConfigSet,
+    plant: &PlantConfig,
+    bench: &ValveBench,
+    created: &str,
+) -> Result<Identification, StudyError> {
     let study = &configs.study;
     let ts = study.timing.sample_time_s();
     let opts = &configs.ident.srivc;
     let prior = prior_model(&study.prior, &bench.compensation);
-    let data1 = excitation_run(configs, plant, &prior, &study.data1)?;
-    let data2 = excitation_run(configs, plant, &prior, &study.data2)?;
+    let data1 = runner.excite(configs, plant, &prior, &study.data1)?;
+    let data2 = runner.excite(configs, plant, &prior, &study.data2)?;
     // The inclinometer reports the angle `latency` samples late relative to the pressure
     // sensor (a known property of the sensors, in the plant/sensor config): align the records
     // so the model is identified between simultaneous pressure and angle.

@@ -19,6 +19,7 @@ pub mod identification;
 pub mod outputs;
 pub mod report;
 pub mod rig;
+pub mod runner;
 pub mod study;
 pub mod tuning;
 

@@ -12,9 +12,10 @@ use crate::StudyError;
 use crate::claims::{ClaimResult, ControllerKind, Triple, judge};
 use crate::closed_loop::{TrackingRun, track};
 use crate::config::ConfigSet;
-use crate::identification::{Identification, ValveBench, identify_plant, valve_bench};
+use crate::identification::{Identification, ValveBench, identify_plant_with, valve_bench};
 use crate::rig::SimulatedRig;
-use crate::tuning::{RelayTuning, relay_tuning};
+use crate::runner::{InProcess, Runner, RunnerFactory};
+use crate::tuning::RelayTuning;
 
 /// The plant of one noise seed.
 pub fn plant_with_seed(plant: &PlantConfig, seed: u64) -> PlantConfig {
@@ -166,6 +167,7 @@ impl Progress for Quiet {
 }
 
 fn run_seed(
+    runner: &mut dyn Runner,
     configs: &ConfigSet,
     bench: &ValveBench,
     tuning: &RelayTuning,
@@ -175,11 +177,11 @@ fn run_seed(
     created: &str,
 ) -> Result<SeedResult, StudyError> {
     let plant = plant_with_seed(&configs.plant, seed);
-    let mut identification = identify_plant(configs, &plant, bench, created)?;
+    let mut identification = identify_plant_with(runner, configs, &plant, bench, created)?;
     let mut runs = Vec::with_capacity(trajectories.len() * 3);
     for trajectory in trajectories {
         for kind in ControllerKind::ALL {
-            let mut run = tracking_run(
+            let mut run = runner.track(
                 kind,
                 configs,
                 &plant,
@@ -214,6 +216,20 @@ pub fn run_study(
     created: &str,
     progress: &dyn Progress,
 ) -> Result<StudyResult, StudyError> {
+    run_study_with(configs, seeds, created, progress, &|_| {
+        Ok(Box::new(InProcess))
+    })
+}
+
+/// [`run_study`] with every experiment going through a runner made by `make_runner` (one per
+/// worker thread).
+pub fn run_study_with(
+    configs: &ConfigSet,
+    seeds: u32,
+    created: &str,
+    progress: &dyn Progress,
+    make_runner: &RunnerFactory,
+) -> Result<StudyResult, StudyError> {
     let started = std::time::Instant::now();
     let study = &configs.study;
     let first_seed = study.comparison.first_seed;
@@ -223,7 +239,7 @@ pub fn run_study(
         &study.valve_bench,
         &configs.ident.valve_fit,
     )?;
-    let tuning = relay_tuning(configs, &plant_with_seed(&configs.plant, first_seed))?;
+    let tuning = make_runner(0)?.relay(configs, &plant_with_seed(&configs.plant, first_seed))?;
     let trajectories: Vec<Trajectory> = study
         .comparison
         .trajectories
@@ -244,9 +260,27 @@ pub fn run_study(
                     (&bench, &tuning, &trajectories, &seed_list, &done);
                 scope.spawn(move || {
                     let mut out = Vec::new();
-                    for (i, &seed) in seed_list.iter().enumerate().skip(t).step_by(threads) {
-                        let r =
-                            run_seed(configs, bench, tuning, trajectories, seed, i == 0, created);
+                    let mut mine = seed_list.iter().enumerate().skip(t).step_by(threads);
+                    let mut runner = match make_runner(t) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            if let Some((i, _)) = mine.next() {
+                                out.push((i, Err(e)));
+                            }
+                            return out;
+                        }
+                    };
+                    for (i, &seed) in mine {
+                        let r = run_seed(
+                            runner.as_mut(),
+                            configs,
+                            bench,
+                            tuning,
+                            trajectories,
+                            seed,
+                            i == 0,
+                            created,
+                        );
                         let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                         progress.seed_done(n, seed_list.len());
                         out.push((i, r));
@@ -260,6 +294,13 @@ pub fn run_study(
             .flat_map(|h| h.join().unwrap_or_default())
             .collect()
     });
+    if let Some(pos) = results.iter().position(|(_, r)| r.is_err()) {
+        return Err(results
+            .swap_remove(pos)
+            .1
+            .err()
+            .unwrap_or_else(|| StudyError::Other("a seed failed".into())));
+    }
     if results.len() != seed_list.len() {
         return Err(StudyError::Other("a study worker thread panicked".into()));
     }

@@ -68,13 +68,20 @@ pub fn relay_tuning(configs: &ConfigSet, plant: &PlantConfig) -> Result<RelayTun
             )));
         }
     };
-    let zn = ziegler_nichols(&result);
-    let refinement = &configs.control.pid.refinement;
-    Ok(RelayTuning {
-        result,
-        ziegler_nichols: zn,
-        steps: refine(zn, &refinement.steps),
-        tracking: refine(zn, &refinement.tracking),
-        log,
-    })
+    Ok(RelayTuning::from_result(result, configs, log))
+}
+
+impl RelayTuning {
+    /// The gains that follow from a relay result: Ziegler–Nichols, then the refinement.
+    pub fn from_result(result: RelayResult, configs: &ConfigSet, log: Vec<LogRow>) -> Self {
+        let zn = ziegler_nichols(&result);
+        let refinement = &configs.control.pid.refinement;
+        Self {
+            result,
+            ziegler_nichols: zn,
+            steps: refine(zn, &refinement.steps),
+            tracking: refine(zn, &refinement.tracking),
+            log,
+        }
+    }
 }

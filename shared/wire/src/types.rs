@@ -124,6 +124,10 @@ pub enum EpisodeKind {
     Idle = 0,
     /// A controller tracks a trajectory.
     Tracking = 1,
+    /// The inner pressure loop tracks an identification multi-sine (Data 1 or Data 2).
+    Excitation = 2,
+    /// Relay auto-tuning of the PID.
+    Relay = 3,
 }
 
 /// Which controller.
@@ -171,7 +175,11 @@ pub struct EpisodeSample {
     pub kind: u8,
     /// [`ControllerCode`] as u8.
     pub controller: u8,
-    pub _pad: [u8; 6],
+    /// Excitation: 1 = Data 1, 2 = Data 2 (the multi-sines of `study.toml`).
+    pub signal: u8,
+    pub _pad: [u8; 5],
+    /// Excitation: samples the loop holds the signal's initial value before the record.
+    pub precharge_samples: u64,
 }
 
 impl EpisodeSample {
@@ -198,5 +206,5 @@ const _: () = {
     assert!(core::mem::size_of::<CommandSample>() == 160);
     assert!(core::mem::size_of::<CoilSample>() == 224);
     assert!(core::mem::size_of::<ModelWire>() == 176);
-    assert!(core::mem::size_of::<EpisodeSample>() == 272);
+    assert!(core::mem::size_of::<EpisodeSample>() == 280);
 };

@@ -13,7 +13,7 @@ use frsba_pipeline::local;
 use frsba_pipeline::orchestrator::Orchestrator;
 use frsba_study::claims::ControllerKind;
 use frsba_study::report::{self, IdentifyJson, RunJson, StudyJson};
-use frsba_study::study::{Progress, plant_with_seed, run_study, tracking_run};
+use frsba_study::study::{Progress, plant_with_seed, run_study, run_study_with, tracking_run};
 use frsba_study::{ConfigSet, identification, outputs, tuning};
 use frsba_wire::Bus;
 use iceoryx2::service::ipc;
@@ -104,6 +104,10 @@ struct StudyArgs {
     /// Number of sensor-noise seeds (default: study.toml's comparison.seeds).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1000))]
     seeds: Option<u32>,
+    /// in-process, or ipc: every experiment through the services over iceoryx2 (lockstep; one
+    /// pipeline per worker thread, each on its own CPU).
+    #[arg(long, value_enum, default_value = "in-process")]
+    transport: Transport,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -219,7 +223,19 @@ fn study(args: &StudyArgs) -> Result<()> {
     } else {
         &quiet
     };
-    let result = run_study(&configs, seeds, &outputs::timestamp(), progress)?;
+    let created = outputs::timestamp();
+    let result = match args.transport {
+        Transport::InProcess => run_study(&configs, seeds, &created, progress)?,
+        Transport::Ipc => {
+            let spec = frsba_pipeline::runner::IpcRunnerSpec {
+                bin_dir: local::own_bin_dir(),
+                config_dir: args.config.dir(),
+                plant: args.config.plant.clone(),
+                sample_hz: configs.study.timing.sample_hz,
+            };
+            run_study_with(&configs, seeds, &created, progress, &|t| spec.start(t))?
+        }
+    };
     println!("{}", report::table_i(&result));
     println!("{}", report::table_iii(&result, &configs));
     println!("{}", report::table_iv(&result));

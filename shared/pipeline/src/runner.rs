@@ -1,0 +1,161 @@
+//! The study's [`Runner`] over IPC: every excitation, relay and tracking run of
+//! `frsba study --transport ipc` goes through the four services of one pipeline.
+
+use std::path::{Path, PathBuf};
+
+use frsba_control::ControllerModel;
+use frsba_plant::PlantConfig;
+use frsba_signal::{Multisine, Trajectory};
+use frsba_study::claims::ControllerKind;
+use frsba_study::closed_loop::TrackingRun;
+use frsba_study::config::ExcitationConfig;
+use frsba_study::identification::{Excitation, PRECHARGE_S};
+use frsba_study::runner::Runner;
+use frsba_study::study::plant_with_seed;
+use frsba_study::tuning::RelayTuning;
+use frsba_study::{ConfigSet, StudyError};
+use frsba_wire::Bus;
+use iceoryx2::service::ipc;
+
+use crate::local::{LocalPipeline, unique_domain};
+use crate::orchestrator::Orchestrator;
+
+fn other(e: impl std::fmt::Display) -> StudyError {
+    StudyError::Other(e.to_string())
+}
+
+/// A pipeline of its own (one domain, one CPU) and the orchestrator that drives it.
+#[derive(Debug)]
+pub struct IpcRunner {
+    orchestrator: Orchestrator<ipc::Service>,
+    _bus: Bus<ipc::Service>,
+    _services: LocalPipeline,
+}
+
+impl IpcRunner {
+    /// Start the services from `bin_dir` with `config_dir` (and `plant`), pinned with the
+    /// calling thread to `cpu`.
+    pub fn start(
+        bin_dir: &Path,
+        config_dir: &Path,
+        plant: Option<&Path>,
+        sample_hz: f64,
+        cpu: Option<usize>,
+    ) -> Result<Self, StudyError> {
+        if let Some(c) = cpu {
+            crate::pin_to_cpu(c).map_err(other)?;
+        }
+        let domain = unique_domain("study");
+        let services =
+            LocalPipeline::spawn(bin_dir, config_dir, plant, &domain, cpu).map_err(other)?;
+        let bus = Bus::<ipc::Service>::new(&domain, "orchestrator").map_err(other)?;
+        let orchestrator = Orchestrator::new(&bus, sample_hz).map_err(other)?;
+        Ok(Self {
+            orchestrator,
+            _bus: bus,
+            _services: services,
+        })
+    }
+
+    /// The services simulate the configured plant; only its noise seed travels in an episode.
+    fn seed_of(configs: &ConfigSet, plant: &PlantConfig) -> Result<u64, StudyError> {
+        let seed = plant.noise.seed;
+        if plant_with_seed(&configs.plant, seed) != *plant {
+            return Err(StudyError::Other(
+                "the IPC transport runs the configured plant (with any noise seed); pass a different plant with --plant".into(),
+            ));
+        }
+        Ok(seed)
+    }
+}
+
+/// Arguments to start one [`IpcRunner`] per study worker thread.
+#[derive(Debug, Clone)]
+pub struct IpcRunnerSpec {
+    pub bin_dir: PathBuf,
+    pub config_dir: PathBuf,
+    pub plant: Option<PathBuf>,
+    pub sample_hz: f64,
+}
+
+impl IpcRunnerSpec {
+    /// Worker `t` gets its own pipeline on CPU `t` (modulo the CPUs there are).
+    pub fn start(&self, t: usize) -> Result<Box<dyn Runner>, StudyError> {
+        let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+        Ok(Box::new(IpcRunner::start(
+            &self.bin_dir,
+            &self.config_dir,
+            self.plant.as_deref(),
+            self.sample_hz,
+            Some(t % cpus),
+        )?))
+    }
+}
+
+impl Runner for IpcRunner {
+    fn excite(
+        &mut self,
+        configs: &ConfigSet,
+        plant: &PlantConfig,
+        model: &ControllerModel,
+        data: &ExcitationConfig,
+    ) -> Result<Excitation, StudyError> {
+        let seed = Self::seed_of(configs, plant)?;
+        let selector = if data.signal == configs.study.data1.signal
+            && data.duration_s == configs.study.data1.duration_s
+        {
+            1
+        } else if data.signal == configs.study.data2.signal
+            && data.duration_s == configs.study.data2.duration_s
+        {
+            2
+        } else {
+            return Err(StudyError::Other(
+                "the IPC transport excites with study.toml's data1 or data2 only".into(),
+            ));
+        };
+        let signal = Multisine::design(&data.signal)?;
+        let log = self
+            .orchestrator
+            .excite(model, selector, PRECHARGE_S, data.duration_s, seed)
+            .map_err(other)?;
+        Ok(Excitation { signal, log })
+    }
+
+    fn relay(
+        &mut self,
+        configs: &ConfigSet,
+        plant: &PlantConfig,
+    ) -> Result<RelayTuning, StudyError> {
+        let seed = Self::seed_of(configs, plant)?;
+        let (result, log) = self
+            .orchestrator
+            .relay(&configs.control.relay, seed)
+            .map_err(other)?;
+        Ok(RelayTuning::from_result(result, configs, log))
+    }
+
+    fn track(
+        &mut self,
+        kind: ControllerKind,
+        configs: &ConfigSet,
+        plant: &PlantConfig,
+        model: &ControllerModel,
+        tuning: &RelayTuning,
+        trajectory: &Trajectory,
+        duration_s: f64,
+    ) -> Result<TrackingRun, StudyError> {
+        let seed = Self::seed_of(configs, plant)?;
+        self.orchestrator
+            .track(
+                kind,
+                model,
+                tuning.gains_for(trajectory),
+                trajectory,
+                duration_s,
+                seed,
+                configs.study.comparison.skip_s,
+            )
+            .map_err(other)
+    }
+}
