@@ -201,11 +201,11 @@ fn episode_controller(
 enum Active {
     Track(Box<dyn Controller + Send>, Trajectory),
     Excite {
-        pressure_loop: PressureLoop,
-        signal: Multisine,
+        pressure_loop: Box<PressureLoop>,
+        signal: Box<Multisine>,
         precharge: u64,
     },
-    Relay(RelayTuner),
+    Relay(Box<RelayTuner>),
 }
 
 fn episode_active(e: &EpisodeSample, configs: &ConfigSet) -> Result<Option<Active>, PipelineError> {
@@ -235,8 +235,8 @@ fn episode_active(e: &EpisodeSample, configs: &ConfigSet) -> Result<Option<Activ
             )
             .map_err(|x| episode_error(e, x.to_string()))?;
             Some(Active::Excite {
-                pressure_loop,
-                signal,
+                pressure_loop: Box::new(pressure_loop),
+                signal: Box::new(signal),
                 precharge: e.precharge_samples,
             })
         }
