@@ -240,9 +240,9 @@ fn episode_active(e: &EpisodeSample, configs: &ConfigSet) -> Result<Option<Activ
                 precharge: e.precharge_samples,
             })
         }
-        k if k == EpisodeKind::Relay as u8 => Some(Active::Relay(RelayTuner::new(
+        k if k == EpisodeKind::Relay as u8 => Some(Active::Relay(Box::new(RelayTuner::new(
             configs.control.relay.clone(),
-        ))),
+        )))),
         _ => None,
     })
 }
