@@ -17,6 +17,7 @@
 
 pub mod convert;
 pub mod hop;
+pub mod job;
 pub mod local;
 pub mod orchestrator;
 pub mod runner;

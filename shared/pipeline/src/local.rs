@@ -43,6 +43,22 @@ pub fn lockstep_cpu() -> usize {
     std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get) - 1
 }
 
+/// Remove what processes of `domain` killed without cleanup left in /dev/shm (iceoryx2's small
+/// per-domain management file stays: iceoryx2 keeps it by design). Returns how many were removed.
+pub fn remove_domain_leftovers(domain: &str) -> usize {
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return 0;
+    };
+    entries
+        .filter_map(Result::ok)
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.starts_with(domain) && !name.ends_with("global_mgmt")
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
+}
+
 /// The directory of the running executable (where cargo puts the service binaries too).
 pub fn own_bin_dir() -> PathBuf {
     std::env::current_exe()

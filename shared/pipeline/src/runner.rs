@@ -24,12 +24,13 @@ fn other(e: impl std::fmt::Display) -> StudyError {
     StudyError::Other(e.to_string())
 }
 
-/// A pipeline of its own (one domain, one CPU) and the orchestrator that drives it.
+/// The orchestrator of a pipeline — one it started itself (one domain, one CPU), or one that
+/// runs already (`frsba up`, where the `ident` service drives it).
 #[derive(Debug)]
 pub struct IpcRunner {
     orchestrator: Orchestrator<ipc::Service>,
-    _bus: Bus<ipc::Service>,
-    _services: LocalPipeline,
+    _bus: Option<Bus<ipc::Service>>,
+    _services: Option<LocalPipeline>,
 }
 
 impl IpcRunner {
@@ -52,8 +53,17 @@ impl IpcRunner {
         let orchestrator = Orchestrator::new(&bus, sample_hz).map_err(other)?;
         Ok(Self {
             orchestrator,
-            _bus: bus,
-            _services: services,
+            _bus: Some(bus),
+            _services: Some(services),
+        })
+    }
+
+    /// Drive services that already run in `bus`'s domain.
+    pub fn attach(bus: &Bus<ipc::Service>, sample_hz: f64) -> Result<Self, StudyError> {
+        Ok(Self {
+            orchestrator: Orchestrator::new(bus, sample_hz).map_err(other)?,
+            _bus: None,
+            _services: None,
         })
     }
 

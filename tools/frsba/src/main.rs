@@ -40,6 +40,9 @@ enum Command {
     /// Identify θ = b0/(s² + a1 s + a0)·Pv + d from a bench log (CSV with the columns
     /// time_s,pressure_kpa,angle_deg, uniformly sampled).
     Identify(IdentifyArgs),
+    /// The main job on the pipeline: start the services of process-compose.yaml, identify the
+    /// plant through them, track a trajectory (default T3 with ARC), print the indexes.
+    Up(UpArgs),
     /// In-process closed-loop speed: simulated seconds per wall second on one core; with
     /// --ipc-hop, the bare two-process iceoryx2 publish + notify hop.
     Bench(BenchArgs),
@@ -150,6 +153,33 @@ struct RunArgs {
     #[arg(long, value_enum, default_value = "in-process")]
     transport: Transport,
     /// Directory for run.csv, run.json and the model file used.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write the run JSON here.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct UpArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// The process-compose file to supervise.
+    #[arg(long, value_name = "FILE")]
+    compose: Option<PathBuf>,
+    /// Controller of the tracking run: arc (C3), smc (C2) or pid (C1, relay-tuned first).
+    #[arg(long, value_enum, default_value = "arc")]
+    controller: ControllerArg,
+    /// Trajectory of the tracking run.
+    #[arg(long, default_value = "T3")]
+    trajectory: String,
+    /// Tracking duration, s (default: the trajectory's own).
+    #[arg(long, value_name = "S")]
+    duration_s: Option<f64>,
+    /// Sensor-noise seed of the simulated plant.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Directory for run.csv, run.json, run.png and the model file.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Write the run JSON here.
@@ -336,6 +366,94 @@ fn run(args: &RunArgs) -> Result<()> {
         write_json_file(path, &json)?;
     }
     Ok(())
+}
+
+/// `process-compose.yaml` of the repository (or of the working directory).
+fn default_compose_file() -> PathBuf {
+    let here = PathBuf::from("process-compose.yaml");
+    if here.is_file() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../process-compose.yaml")
+}
+
+fn up(args: &UpArgs) -> Result<ExitCode> {
+    use frsba_launch::{StopSignal, Supervisor, Vars, install_signal_handlers};
+    // Validate the configuration before any process starts: a bad file is named here.
+    let configs = args.config.load()?;
+    if configs.trajectories.get(&args.trajectory).is_none() {
+        bail!(
+            "--trajectory {}: no such trajectory (known: {})",
+            args.trajectory,
+            configs.trajectories.names().collect::<Vec<_>>().join(", ")
+        );
+    }
+    if let Some(d) = args.duration_s
+        && !(d.is_finite() && d > 0.0 && d <= 86_400.0)
+    {
+        bail!("--duration-s {d}: must be a number of seconds in (0, 86400]");
+    }
+    let compose = args.compose.clone().unwrap_or_else(default_compose_file);
+    let loaded = frsba_launch::load(&compose)?;
+    for key in &loaded.ignored {
+        eprintln!(
+            "frsba up: note: {}:{}: `{}` is process-compose's, ignored by frsba up",
+            compose.display(),
+            key.line,
+            key.field
+        );
+    }
+    let domain = local::unique_domain("up");
+    let quote = |p: &Path| format!("'{}'", p.display().to_string().replace('\'', "'\\''"));
+    let mut job = format!(
+        "--controller {} --trajectory {}",
+        ControllerKind::from(args.controller).name(),
+        args.trajectory
+    );
+    if let Some(d) = args.duration_s {
+        job.push_str(&format!(" --duration-s {d}"));
+    }
+    if let Some(s) = args.seed {
+        job.push_str(&format!(" --seed {s}"));
+    }
+    if let Some(o) = &args.out {
+        job.push_str(&format!(" --out {}", quote(o)));
+    }
+    if let Some(j) = &args.json {
+        job.push_str(&format!(" --json {}", quote(j)));
+    }
+    let mut service_args = format!("--cpu {}", local::lockstep_cpu());
+    if let Some(p) = &args.config.plant {
+        service_args.push_str(&format!(" --plant {}", quote(p)));
+    }
+    let mut vars = Vars::new();
+    vars.insert(
+        "FRSBA_BIN_DIR".into(),
+        local::own_bin_dir().display().to_string(),
+    );
+    vars.insert(
+        "FRSBA_CONFIG".into(),
+        args.config.dir().display().to_string(),
+    );
+    vars.insert("FRSBA_DOMAIN".into(), domain.clone());
+    vars.insert("FRSBA_SERVICE_ARGS".into(), service_args);
+    vars.insert("FRSBA_JOB_ARGS".into(), job);
+    let plan = loaded.plan(&vars)?;
+    let stop = StopSignal::new();
+    let _guard = install_signal_handlers(&stop).context("install signal handlers")?;
+    let mut supervisor = Supervisor::new(plan).with_stop_signal(stop);
+    let cleanup_domain = domain.clone();
+    supervisor.on_all_stopped(Box::new(move || {
+        let removed = frsba_pipeline::local::remove_domain_leftovers(&cleanup_domain);
+        if removed > 0 {
+            eprintln!("frsba up: removed {removed} stale iceoryx2 files of {cleanup_domain}");
+        }
+    }));
+    let report = supervisor.run()?;
+    eprintln!("frsba up: {}", report.summary());
+    Ok(ExitCode::from(
+        u8::try_from(report.exit_code()).unwrap_or(1),
+    ))
 }
 
 fn identify(args: &IdentifyArgs) -> Result<()> {
@@ -531,9 +649,32 @@ fn ipc_pong(domain: &str) -> Result<()> {
     Ok(())
 }
 
+/// Library errors often repeat their source in their own message; each cause once.
+fn error_text(e: &anyhow::Error) -> String {
+    let mut message = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !message.contains(&text) {
+            message.push_str(": ");
+            message.push_str(&text);
+        }
+    }
+    message
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Command::Up(a) = &cli.command {
+        return match up(a) {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("frsba: error: {}", error_text(&e));
+                ExitCode::FAILURE
+            }
+        };
+    }
     let result = match &cli.command {
+        Command::Up(_) => unreachable!("handled above"),
         Command::Study(a) => study(a),
         Command::Run(a) => run(a),
         Command::Identify(a) => identify(a),
@@ -543,17 +684,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // Library errors often repeat their source in their own message; print each cause
-            // once.
-            let mut message = e.to_string();
-            for cause in e.chain().skip(1) {
-                let text = cause.to_string();
-                if !message.contains(&text) {
-                    message.push_str(": ");
-                    message.push_str(&text);
-                }
-            }
-            eprintln!("frsba: error: {message}");
+            eprintln!("frsba: error: {}", error_text(&e));
             ExitCode::FAILURE
         }
     }

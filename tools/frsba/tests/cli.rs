@@ -292,3 +292,91 @@ fn every_command_has_help() {
         assert!(String::from_utf8_lossy(&out.stdout).contains("Usage: frsba"));
     }
 }
+
+#[test]
+fn up_runs_identification_then_tracking_and_cleans_up() {
+    let dir = TempConfig::new("up");
+    let json = dir.path("up.json");
+    let out = frsba(&[
+        "up",
+        "--config",
+        dir.dir.to_str().unwrap(),
+        "--trajectory",
+        "T1",
+        "--duration-s",
+        "4",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "stdout: {stdout}\nstderr: {stderr}");
+    for line in [
+        "[ident] ident: a0",
+        "[ident] C3 ARC on T1",
+        "stopped `plant-sim`",
+    ] {
+        assert!(
+            stdout.contains(line) || stderr.contains(line),
+            "missing `{line}`: {stdout}"
+        );
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["controller"], "arc");
+    assert_eq!(v["simulated_s"], 4.0);
+    // Reverse shutdown order: the job's controller first, the time master last.
+    let text = format!("{stdout}{stderr}");
+    let stop_of = |name: &str| text.find(&format!("stopping `{name}`")).unwrap();
+    assert!(stop_of("controller") < stop_of("valve-driver"));
+    assert!(stop_of("sensor") < stop_of("plant-sim"));
+}
+
+#[test]
+fn up_with_a_bad_config_starts_nothing() {
+    let c = TempConfig::new("upbad");
+    c.edit(
+        "study.toml",
+        "sample_hz = 200.0    # Ts",
+        "sample_hz = -5.0    # Ts",
+    );
+    let out = frsba(&["up", "--config", c.dir.to_str().unwrap()]);
+    assert_fails_naming(
+        &out,
+        &[
+            c.path("study.toml").to_str().unwrap(),
+            "timing.sample_hz",
+            "-5",
+        ],
+    );
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("started `"));
+}
+
+#[test]
+fn up_with_a_missing_service_binary_names_it_and_stops_the_rest() {
+    let c = TempConfig::new("upmissing");
+    let compose = c.path("pc.yaml");
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../process-compose.yaml"),
+    )
+    .unwrap();
+    std::fs::write(
+        &compose,
+        text.replace("frsba-controller ", "frsba-no-such-controller "),
+    )
+    .unwrap();
+    let out = frsba(&[
+        "up",
+        "--config",
+        c.dir.to_str().unwrap(),
+        "--compose",
+        compose.to_str().unwrap(),
+    ]);
+    assert_fails_naming(&out, &["frsba-no-such-controller"]);
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("stopped `plant-sim`"), "{text}");
+}

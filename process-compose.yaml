@@ -1,0 +1,95 @@
+# The frsba pipeline: the simulated rig split into processes that exchange fixed-size samples
+# over iceoryx2 (see ARCHITECTURE.md, "the pipeline").
+#
+# Run it with process-compose (`process-compose up`) or, where that is not installed, with
+# `frsba up`, which reads this same file (crate frsba-launch). The file must validate against
+# process-compose's schema (test `pipeline_file_validates_against_the_upstream_schema`), and
+# `frsba up` rejects keys the schema does not know, with their line.
+#
+# Variables: `${NAME:-default}` is filled in by both tools. process-compose takes the values
+# from the environment; `frsba up` from the values it passes (FRSBA_BIN_DIR, FRSBA_CONFIG,
+# FRSBA_DOMAIN, FRSBA_SERVICE_ARGS — e.g. `--cpu 1` to pin every process of the lockstep
+# chain to one CPU — and FRSBA_JOB_ARGS, the ident job's `--controller … --trajectory …`);
+# without a value the default after `:-` applies. FRSBA_DOMAIN is the iceoryx2 domain (prefix), so several runs, such
+# as parallel tests, do not see each other's services.
+#
+# Readiness: every service prints a line `ready` on stdout once its iceoryx2 ports exist; a
+# service that depends on another starts only after that line (`process_log_ready`), so no
+# subscriber waits on a publisher that is not there yet. Start order (dependencies first, ties
+# by name): plant-sim, sensor, valve-driver, controller, ident; shutdown goes in reverse.
+#
+# Shutdown: SIGTERM (15) to each process group, SIGKILL after 5 s.
+version: "0.5"
+
+processes:
+  # The simulated hardware: truth model, valves with their delays, sensor models. It owns the
+  # simulation clock; without it nothing can run, so a failure ends the run.
+  plant-sim:
+    command: "${FRSBA_BIN_DIR:-target/release}/frsba-plant-sim --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
+    ready_log_line: "ready"
+    availability:
+      restart: exit_on_failure
+    shutdown:
+      signal: 15
+      timeout_seconds: 5
+
+  # Acquisition: raw counts -> calibrated angle, pressures and rate estimate. Stateless apart
+  # from its filters, but the controller has no measurement without it: a failure ends the run.
+  sensor:
+    command: "${FRSBA_BIN_DIR:-target/release}/frsba-sensor --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
+    ready_log_line: "ready"
+    depends_on:
+      plant-sim:
+        condition: process_log_ready
+    availability:
+      restart: exit_on_failure
+    shutdown:
+      signal: 15
+      timeout_seconds: 5
+
+  # 60 Hz PWM and valve safety. Restarted after a failing exit, without limit (restart:
+  # on_failure, max_restarts 0), 1 s apart (the default backoff).
+  valve-driver:
+    command: "${FRSBA_BIN_DIR:-target/release}/frsba-valve-driver --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
+    ready_log_line: "ready"
+    depends_on:
+      plant-sim:
+        condition: process_log_ready
+    availability:
+      restart: on_failure
+    shutdown:
+      signal: 15
+      timeout_seconds: 5
+
+  # ARC / SMC / PID. Restarted after a failing exit, 1 s apart, at most 5 times in a run; after
+  # that it stays down and the run goes on until ident ends or Ctrl-C.
+  controller:
+    command: "${FRSBA_BIN_DIR:-target/release}/frsba-controller --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
+    ready_log_line: "ready"
+    depends_on:
+      sensor:
+        condition: process_log_ready
+      valve-driver:
+        condition: process_log_ready
+    availability:
+      restart: on_failure
+      backoff_seconds: 1
+      max_restarts: 5
+    shutdown:
+      signal: 15
+      timeout_seconds: 5
+
+  # Identification and then tracking: it drives the experiment, and when it is done the run is
+  # done (exit_on_end); its exit status is the run's.
+  ident:
+    command: "${FRSBA_BIN_DIR:-target/release}/frsba-ident --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-} ${FRSBA_JOB_ARGS:-}"
+    ready_log_line: "ready"
+    depends_on:
+      controller:
+        condition: process_log_ready
+    availability:
+      restart: exit_on_failure
+      exit_on_end: true
+    shutdown:
+      signal: 15
+      timeout_seconds: 5

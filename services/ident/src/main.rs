@@ -1,0 +1,81 @@
+//! `frsba-ident`: identification through the running pipeline, then one tracking run
+//! (`frsba_pipeline::job`). It ends when the job is done: process-compose's `exit_on_end`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use frsba_study::claims::ControllerKind;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "frsba-ident",
+    about = "Identify the plant through the pipeline, then track a trajectory"
+)]
+struct Args {
+    #[command(flatten)]
+    service: frsba_pipeline::ServiceArgs,
+    /// Controller of the tracking run: arc, smc or pid.
+    #[arg(long, default_value = "arc")]
+    controller: String,
+    /// Trajectory of the tracking run.
+    #[arg(long, default_value = "T3")]
+    trajectory: String,
+    /// Tracking duration, s (default: the trajectory's own).
+    #[arg(long, value_name = "S")]
+    duration_s: Option<f64>,
+    /// Sensor-noise seed of the simulated plant (default: study.toml's first_seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Directory for run.csv, run.json, run.png and the model file.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write the run JSON here.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let result = (|| -> Result<(), String> {
+        let Some(controller) = ControllerKind::parse(&args.controller) else {
+            return Err(format!(
+                "--controller {}: must be arc, smc or pid",
+                args.controller
+            ));
+        };
+        if let Some(d) = args.duration_s
+            && !(d.is_finite() && d > 0.0)
+        {
+            return Err(format!(
+                "--duration-s {d}: must be a positive number of seconds"
+            ));
+        }
+        let s = &args.service;
+        let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
+            .map_err(|e| e.to_string())?;
+        if let Some(cpu) = s.cpu {
+            frsba_pipeline::pin_to_cpu(cpu)?;
+        }
+        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(&s.domain, "ident")
+            .map_err(|e| e.to_string())?;
+        println!("ready");
+        let job = frsba_pipeline::job::Job {
+            controller,
+            trajectory: args.trajectory.clone(),
+            duration_s: args.duration_s,
+            seed: args.seed.unwrap_or(configs.study.comparison.first_seed),
+            out: args.out.clone(),
+            json: args.json.clone(),
+        };
+        frsba_pipeline::job::run(&bus, &configs, &job).map_err(|e| e.to_string())?;
+        Ok(())
+    })();
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("ident: error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,595 @@
+//! A run plan: the enabled processes of a file, substituted, resolved and in start order.
+//!
+//! Everything that can be decided before a process is spawned is decided here, so that the
+//! supervisor's loop only carries out a fixed list: commands with variables filled in,
+//! dependencies as indices of earlier processes, defaults applied.
+
+use std::collections::BTreeMap;
+use std::ffi::OsString;
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+
+use frsba_config::Invalid;
+
+use crate::compose::{ComposeError, ComposeFile, Condition, Loaded};
+use crate::order::start_order;
+use crate::policy::RestartPolicy;
+use crate::schema::join;
+use crate::subst::{Vars, substitute};
+
+/// How a process is run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Program {
+    /// `sh -c command`, as process-compose runs `command`.
+    Shell { command: String },
+    /// A program and its arguments, without a shell.
+    Exec {
+        executable: String,
+        args: Vec<String>,
+    },
+}
+
+impl Program {
+    /// The command line as a user would type it, for messages.
+    pub fn display(&self) -> String {
+        match self {
+            Program::Shell { command } => command.clone(),
+            Program::Exec { executable, args } => {
+                let mut line = executable.clone();
+                for arg in args {
+                    line.push(' ');
+                    line.push_str(arg);
+                }
+                line
+            }
+        }
+    }
+}
+
+/// An exec readiness probe with its defaults applied.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ProbeSpec {
+    /// Run as `sh -c command`; exit status 0 is a success.
+    pub command: String,
+    pub working_dir: Option<PathBuf>,
+    pub initial_delay_s: u64,
+    pub period_s: u64,
+    /// A probe still running after this long is killed and counts as a failure.
+    pub timeout_s: u64,
+    /// Successes in a row that make the process healthy.
+    pub success_threshold: u32,
+    /// Failures in a row after which the process is reported as never becoming healthy.
+    pub failure_threshold: u32,
+}
+
+/// How a process is stopped: `signal` to its process group, SIGKILL after `timeout_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ShutdownSpec {
+    pub signal: i32,
+    pub timeout_s: u64,
+}
+
+/// One process of the plan.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ProcessSpec {
+    pub name: String,
+    pub program: Program,
+    pub working_dir: Option<PathBuf>,
+    /// Added to the inherited environment (the file's entries, then the process's).
+    pub environment: BTreeMap<String, String>,
+    /// (index of an earlier process in the plan, condition).
+    pub depends_on: Vec<(usize, Condition)>,
+    pub readiness: Option<ProbeSpec>,
+    pub ready_log_line: Option<String>,
+    pub policy: RestartPolicy,
+    pub shutdown: ShutdownSpec,
+}
+
+/// The enabled processes in start order.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Plan {
+    processes: Vec<ProcessSpec>,
+}
+
+impl Plan {
+    /// Build the plan of a validated file with `vars` substituted into commands, executables,
+    /// arguments, working directories, environment entries and probe commands.
+    pub fn new(file: &ComposeFile, vars: &Vars) -> Result<Self, Invalid> {
+        let graph: BTreeMap<String, Vec<String>> = file
+            .processes
+            .iter()
+            .filter(|(_, p)| !p.disabled)
+            .map(|(name, p)| (name.clone(), p.depends_on.keys().cloned().collect()))
+            .collect();
+        let order = start_order(&graph).map_err(|cycle| {
+            let first = cycle.0.first().cloned().unwrap_or_default();
+            Invalid::new(
+                format!("processes.{first}.depends_on"),
+                cycle.0.join(" -> "),
+                "dependency cycle",
+            )
+        })?;
+        let index_of: BTreeMap<&str, usize> = order
+            .iter()
+            .enumerate()
+            .map(|(i, name)| (name.as_str(), i))
+            .collect();
+        let mut processes = Vec::with_capacity(order.len());
+        for name in &order {
+            let field = join("processes", name);
+            let Some(config) = file.processes.get(name) else {
+                continue;
+            };
+            let sub = |key: &str, text: &str| {
+                substitute(text, vars).map_err(|e| {
+                    Invalid::new(join(&field, key), format!("{text:?}"), e.to_string())
+                })
+            };
+            let program = match (&config.command, &config.executable) {
+                (Some(command), _) => Program::Shell {
+                    command: sub("command", command)?,
+                },
+                (None, Some(executable)) => {
+                    let mut args = Vec::with_capacity(config.args.len());
+                    for (i, arg) in config.args.iter().enumerate() {
+                        args.push(sub(&format!("args[{i}]"), arg)?);
+                    }
+                    Program::Exec {
+                        executable: sub("executable", executable)?,
+                        args,
+                    }
+                }
+                (None, None) => {
+                    return Err(Invalid::new(
+                        join(&field, "command"),
+                        "missing",
+                        "give either `command` or `executable`",
+                    ));
+                }
+            };
+            let working_dir = match &config.working_dir {
+                Some(dir) => Some(PathBuf::from(sub("working_dir", dir)?)),
+                None => None,
+            };
+            let mut environment = BTreeMap::new();
+            for (key, entries) in [
+                ("environment", &file.environment),
+                (&*join(&field, "environment"), &config.environment),
+            ] {
+                for (i, entry) in entries.iter().enumerate() {
+                    let entry = substitute(entry, vars).map_err(|e| {
+                        Invalid::new(format!("{key}[{i}]"), format!("{entry:?}"), e.to_string())
+                    })?;
+                    if let Some((k, v)) = entry.split_once('=') {
+                        environment.insert(k.to_string(), v.to_string());
+                    }
+                }
+            }
+            let mut depends_on = Vec::with_capacity(config.depends_on.len());
+            for (target, dependency) in &config.depends_on {
+                match index_of.get(target.as_str()) {
+                    Some(&i) => depends_on.push((i, dependency.condition)),
+                    None => {
+                        return Err(Invalid::new(
+                            format!("{field}.depends_on.{target}"),
+                            target,
+                            "no enabled process of that name",
+                        ));
+                    }
+                }
+            }
+            let readiness = match &config.readiness_probe {
+                Some(probe) => {
+                    let Some(exec) = &probe.exec else {
+                        return Err(Invalid::new(
+                            join(&field, "readiness_probe.exec"),
+                            "missing",
+                            "frsba up runs `exec` readiness probes only",
+                        ));
+                    };
+                    Some(ProbeSpec {
+                        command: sub("readiness_probe.exec.command", &exec.command)?,
+                        working_dir: match &exec.working_dir {
+                            Some(dir) => {
+                                Some(PathBuf::from(sub("readiness_probe.exec.working_dir", dir)?))
+                            }
+                            None => working_dir.clone(),
+                        },
+                        initial_delay_s: probe.initial_delay_seconds,
+                        period_s: probe.period_seconds.max(1),
+                        timeout_s: probe.timeout_seconds.max(1),
+                        success_threshold: probe.success_threshold.max(1),
+                        failure_threshold: probe.failure_threshold.max(1),
+                    })
+                }
+                None => None,
+            };
+            processes.push(ProcessSpec {
+                name: name.clone(),
+                program,
+                working_dir,
+                environment,
+                depends_on,
+                readiness,
+                ready_log_line: config.ready_log_line.clone(),
+                policy: RestartPolicy {
+                    restart: config.availability.restart,
+                    backoff_s: config.availability.backoff_seconds,
+                    max_restarts: config.availability.max_restarts,
+                    exit_on_end: config.availability.exit_on_end,
+                },
+                shutdown: ShutdownSpec {
+                    signal: config.shutdown.signal,
+                    timeout_s: config.shutdown.timeout_seconds,
+                },
+            });
+        }
+        Ok(Self { processes })
+    }
+
+    /// The processes in start order.
+    pub fn processes(&self) -> &[ProcessSpec] {
+        &self.processes
+    }
+
+    /// Names in start order.
+    pub fn names(&self) -> Vec<&str> {
+        self.processes.iter().map(|p| p.name.as_str()).collect()
+    }
+}
+
+impl Loaded {
+    /// [`Plan::new`] with file and line on errors.
+    pub fn plan(&self, vars: &Vars) -> Result<Plan, ComposeError> {
+        Plan::new(&self.file, vars).map_err(|invalid| self.source.error(invalid))
+    }
+}
+
+impl ProcessSpec {
+    /// The program this process would run, when it can be known without running a shell:
+    /// `executable`, or the first word of `command` when that word is a path (`./x`, `a/b`,
+    /// `/usr/bin/x`). Bare names in a `command` are left to the shell (status 127 if missing).
+    pub fn program_path(&self) -> Option<String> {
+        match &self.program {
+            Program::Exec { executable, .. } => Some(executable.clone()),
+            Program::Shell { command } => shell_program_path(command),
+        }
+    }
+
+    /// Why the program cannot be started, checked before spawning: it does not exist, is not
+    /// a file, or is not executable. `None` when it looks runnable or cannot be judged.
+    pub fn missing_program(&self) -> Option<String> {
+        let program = self.program_path()?;
+        if program.contains('/') {
+            let path = match &self.working_dir {
+                Some(dir) if Path::new(&program).is_relative() => dir.join(&program),
+                _ => PathBuf::from(&program),
+            };
+            return check_executable(&path).err();
+        }
+        // A bare executable name (only from `executable`): search PATH like execvp.
+        let search = self
+            .environment
+            .get("PATH")
+            .map(OsString::from)
+            .or_else(|| std::env::var_os("PATH"))
+            .unwrap_or_default();
+        let found =
+            std::env::split_paths(&search).any(|dir| check_executable(&dir.join(&program)).is_ok());
+        if found {
+            None
+        } else {
+            Some(format!("executable `{program}` not found in PATH"))
+        }
+    }
+}
+
+fn check_executable(path: &Path) -> Result<(), String> {
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(format!("executable `{}` does not exist", path.display()))
+        }
+        Err(e) => Err(format!("executable `{}`: {e}", path.display())),
+        Ok(meta) if !meta.is_file() => Err(format!("`{}` is not a file", path.display())),
+        Ok(meta) if meta.permissions().mode() & 0o111 == 0 => {
+            Err(format!("`{}` is not executable", path.display()))
+        }
+        Ok(_) => Ok(()),
+    }
+}
+
+impl Program {
+    /// The script given to `sh -c`: `exec command` when the command is one simple command that
+    /// starts with a path (no operators, quotes, expansions or redirections), else the command.
+    ///
+    /// Why: Debian's `sh` (dash) forks even for a single command, so the shell would be the
+    /// process the supervisor waits for, and a service that ends cleanly on SIGTERM would be
+    /// reported as "killed by SIGTERM" (the shell's death). With `exec` the service is the
+    /// process itself, as with process-compose's default `bash -c`, which execs a lone command.
+    pub fn shell_script(command: &str) -> String {
+        let simple = !command.chars().any(|c| {
+            matches!(
+                c,
+                ';' | '&'
+                    | '|'
+                    | '<'
+                    | '>'
+                    | '('
+                    | ')'
+                    | '`'
+                    | '$'
+                    | '\\'
+                    | '\''
+                    | '"'
+                    | '*'
+                    | '?'
+                    | '['
+                    | ']'
+                    | '{'
+                    | '}'
+                    | '!'
+                    | '#'
+                    | '~'
+                    | '='
+                    | '\n'
+            )
+        });
+        let first = command.split_whitespace().next().unwrap_or_default();
+        if simple && first.contains('/') {
+            format!("exec {}", command.trim())
+        } else {
+            command.to_string()
+        }
+    }
+}
+
+/// The first word of a shell command if it is a plain path (no expansions we cannot judge).
+fn shell_program_path(command: &str) -> Option<String> {
+    let mut words = ShellWords { rest: command };
+    let mut word = words.next()?;
+    if word == "exec" {
+        word = words.next()?;
+    }
+    let judgeable = !word
+        .chars()
+        .any(|c| matches!(c, '$' | '`' | '*' | '?' | '[' | '~' | '=' | '\\'));
+    (judgeable && word.contains('/')).then_some(word)
+}
+
+/// Splits the start of a shell command into words: whitespace-separated, with whole-word
+/// single or double quotes removed; stops at an operator.
+struct ShellWords<'a> {
+    rest: &'a str,
+}
+
+impl Iterator for ShellWords<'_> {
+    type Item = String;
+
+    fn next(&mut self) -> Option<String> {
+        let s = self.rest.trim_start();
+        let first = s.chars().next()?;
+        if matches!(first, ';' | '|' | '&' | '<' | '>' | '(' | ')') {
+            return None;
+        }
+        if first == '\'' || first == '"' {
+            let end = s[1..].find(first)? + 1;
+            self.rest = &s[end + 1..];
+            return Some(s[1..end].to_string());
+        }
+        let end = s
+            .find(|c: char| {
+                c.is_whitespace() || matches!(c, ';' | '|' | '&' | '<' | '>' | '(' | ')')
+            })
+            .unwrap_or(s.len());
+        self.rest = &s[end..];
+        Some(s[..end].to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::compose;
+
+    fn plan(text: &str, vars: &Vars) -> Result<Plan, ComposeError> {
+        compose::from_str(text, Path::new("pc.yaml"))?.plan(vars)
+    }
+
+    const FILE: &str = r#"
+environment: ["SHARED=1", "OVER=file"]
+processes:
+  z-last:
+    command: ${BIN:-bin}/z --out ${OUT}
+    environment: ["OVER=proc", "DIR=${OUT}/d"]
+    depends_on:
+      a-first:
+        condition: process_started
+    readiness_probe:
+      exec:
+        command: test -e ${OUT}/ready
+    availability:
+      restart: always
+      max_restarts: 2
+  a-first:
+    executable: ${BIN:-bin}/a
+    args: ["--x", "${OUT}"]
+    working_dir: /tmp
+  off:
+    command: never
+    disabled: true
+"#;
+
+    #[test]
+    fn plan_orders_substitutes_and_skips_disabled() {
+        let vars = Vars::from([("OUT".to_string(), "/o".to_string())]);
+        let plan = plan(FILE, &vars).unwrap();
+        assert_eq!(plan.names(), ["a-first", "z-last"]);
+        let a = &plan.processes()[0];
+        assert_eq!(
+            a.program,
+            Program::Exec {
+                executable: "bin/a".into(),
+                args: vec!["--x".into(), "/o".into()]
+            }
+        );
+        assert_eq!(a.working_dir.as_deref(), Some(Path::new("/tmp")));
+        let z = &plan.processes()[1];
+        assert_eq!(
+            z.program,
+            Program::Shell {
+                command: "bin/z --out /o".into()
+            }
+        );
+        assert_eq!(z.depends_on, [(0, Condition::ProcessStarted)]);
+        assert_eq!(z.environment["SHARED"], "1");
+        assert_eq!(z.environment["OVER"], "proc");
+        assert_eq!(z.environment["DIR"], "/o/d");
+        let probe = z.readiness.as_ref().unwrap();
+        assert_eq!(probe.command, "test -e /o/ready");
+        assert_eq!((probe.period_s, probe.failure_threshold), (10, 3));
+        assert_eq!(z.policy.max_restarts, 2);
+        assert_eq!(
+            z.shutdown,
+            ShutdownSpec {
+                signal: 15,
+                timeout_s: 10
+            }
+        );
+    }
+
+    #[test]
+    fn an_unset_variable_names_field_and_line() {
+        let message = plan(FILE, &Vars::new()).unwrap_err().to_string();
+        // `a-first` comes first in start order; its args[1] is on line 18.
+        assert!(
+            message.starts_with("pc.yaml:18:19: field `processes.a-first.args[1]`"),
+            "{message}"
+        );
+        assert!(message.contains("variable `OUT` is not set"), "{message}");
+    }
+
+    #[test]
+    fn first_words_of_commands() {
+        assert_eq!(
+            shell_program_path("target/release/x --a b").as_deref(),
+            Some("target/release/x")
+        );
+        assert_eq!(
+            shell_program_path("  /bin/sh -c x").as_deref(),
+            Some("/bin/sh")
+        );
+        assert_eq!(
+            shell_program_path("exec ./run.sh").as_deref(),
+            Some("./run.sh")
+        );
+        assert_eq!(
+            shell_program_path("'/opt/my app/x' y").as_deref(),
+            Some("/opt/my app/x")
+        );
+        assert_eq!(shell_program_path("./x;echo").as_deref(), Some("./x"));
+        assert_eq!(shell_program_path("echo ready"), None);
+        assert_eq!(shell_program_path("$HOME/bin/x"), None);
+        assert_eq!(shell_program_path("A=1 ./x"), None);
+        assert_eq!(shell_program_path("~/x"), None);
+        assert_eq!(shell_program_path(""), None);
+        assert_eq!(shell_program_path("(cd /tmp && ./x)"), None);
+    }
+
+    fn spec(program: Program, working_dir: Option<&str>) -> ProcessSpec {
+        ProcessSpec {
+            name: "p".into(),
+            program,
+            working_dir: working_dir.map(PathBuf::from),
+            environment: BTreeMap::new(),
+            depends_on: Vec::new(),
+            readiness: None,
+            ready_log_line: None,
+            policy: RestartPolicy::default(),
+            shutdown: ShutdownSpec {
+                signal: 15,
+                timeout_s: 1,
+            },
+        }
+    }
+
+    #[test]
+    fn missing_programs_are_found_before_spawning() {
+        let shell = |c: &str| Program::Shell { command: c.into() };
+        let exec = |e: &str| Program::Exec {
+            executable: e.into(),
+            args: Vec::new(),
+        };
+        assert_eq!(spec(shell("/bin/sh -c true"), None).missing_program(), None);
+        assert_eq!(spec(shell("echo hi"), None).missing_program(), None);
+        let missing = spec(shell("/nonexistent/frsba-x --a"), None).missing_program();
+        assert_eq!(
+            missing.as_deref(),
+            Some("executable `/nonexistent/frsba-x` does not exist")
+        );
+        assert_eq!(spec(exec("sh"), None).missing_program(), None);
+        assert_eq!(
+            spec(exec("no-such-program-frsba"), None)
+                .missing_program()
+                .as_deref(),
+            Some("executable `no-such-program-frsba` not found in PATH")
+        );
+        // Relative to the working directory.
+        assert_eq!(
+            spec(shell("./sh -c x"), Some("/bin")).missing_program(),
+            None
+        );
+        assert!(
+            spec(shell("./sh"), Some("/nonexistent"))
+                .missing_program()
+                .is_some()
+        );
+        // A directory and a non-executable file.
+        assert_eq!(
+            spec(exec("/tmp"), None).missing_program().as_deref(),
+            Some("`/tmp` is not a file")
+        );
+        let dir = std::env::temp_dir().join(format!("frsba-launch-plan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("data.txt");
+        std::fs::write(&file, "x").unwrap();
+        let message = spec(exec(file.to_str().unwrap()), None)
+            .missing_program()
+            .unwrap();
+        assert!(message.ends_with("is not executable"), "{message}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn lone_commands_with_a_path_are_execed() {
+        assert_eq!(
+            Program::shell_script("target/release/frsba-sensor --config config --domain frsba"),
+            "exec target/release/frsba-sensor --config config --domain frsba"
+        );
+        assert_eq!(Program::shell_script(" /bin/x "), "exec /bin/x");
+        for kept in [
+            "sleep 5",
+            "./a; ./b",
+            "./a && ./b",
+            "./a | ./b",
+            "./a > out",
+            "./a $HOME",
+            "./a 'quoted arg'",
+            "A=1 ./a",
+            "exec ./a",
+            "cd /tmp",
+            "./a &",
+            "./a # comment",
+        ] {
+            assert_eq!(Program::shell_script(kept), kept, "{kept}");
+        }
+    }
+
+    #[test]
+    fn program_display() {
+        let p = Program::Exec {
+            executable: "/bin/echo".into(),
+            args: vec!["a".into(), "b".into()],
+        };
+        assert_eq!(p.display(), "/bin/echo a b");
+    }
+}

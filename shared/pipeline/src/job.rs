@@ -1,0 +1,119 @@
+//! The `ident` service's job, the main job of `frsba up`: identify the plant through the running
+//! pipeline (valve bench, Data 1/Data 2 excitation, SRIVC, the model file), tune the PID by relay,
+//! then track one trajectory with the chosen controller and report the indexes.
+//!
+//! The valve bench is the one experiment that does not run through the pipeline: it holds the
+//! chamber at fixed pressures (a quasi-static test rig, `frsba_plant::ValveRig`), which the
+//! closed-loop services cannot do; it runs here from the same plant configuration.
+
+use std::path::PathBuf;
+
+use frsba_study::claims::ControllerKind;
+use frsba_study::closed_loop::TrackingRun;
+use frsba_study::identification::{Identification, identify_plant_with, valve_bench};
+use frsba_study::report::RunJson;
+use frsba_study::runner::Runner;
+use frsba_study::study::plant_with_seed;
+use frsba_study::tuning::RelayTuning;
+use frsba_study::{ConfigSet, StudyError, outputs};
+use frsba_wire::Bus;
+use iceoryx2::service::ipc;
+
+use crate::runner::IpcRunner;
+
+/// What the job runs.
+#[derive(Debug, Clone)]
+pub struct Job {
+    pub controller: ControllerKind,
+    pub trajectory: String,
+    /// Tracking duration, s (default: the trajectory's own).
+    pub duration_s: Option<f64>,
+    pub seed: u64,
+    pub out: Option<PathBuf>,
+    pub json: Option<PathBuf>,
+}
+
+/// Everything the job produced.
+#[derive(Debug)]
+pub struct JobResult {
+    pub identification: Identification,
+    pub tuning: RelayTuning,
+    pub run: TrackingRun,
+    pub json: RunJson,
+}
+
+/// Run the job against the services of `bus`'s domain.
+pub fn run(
+    bus: &Bus<ipc::Service>,
+    configs: &ConfigSet,
+    job: &Job,
+) -> Result<JobResult, StudyError> {
+    let study = &configs.study;
+    let trajectory = configs.trajectories.get(&job.trajectory).ok_or_else(|| {
+        StudyError::Other(format!(
+            "--trajectory {}: no such trajectory (known: {})",
+            job.trajectory,
+            configs.trajectories.names().collect::<Vec<_>>().join(", ")
+        ))
+    })?;
+    let plant = plant_with_seed(&configs.plant, job.seed);
+    let mut runner = IpcRunner::attach(bus, study.timing.sample_hz)?;
+    eprintln!(
+        "ident: valve bench ({} conditions)",
+        study.valve_bench.conditions_kpa.len()
+    );
+    let bench = valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )?;
+    eprintln!(
+        "ident: Data 1 ({} s) and Data 2 ({} s) through the pipeline",
+        study.data1.duration_s, study.data2.duration_s
+    );
+    let identification =
+        identify_plant_with(&mut runner, configs, &plant, &bench, &outputs::timestamp())?;
+    println!(
+        "ident: a0 {:.2} a1 {:.3} b0 {:.2} d {:.3}; fit Data 1 validation {:.2} %, Data 2 {:.2} %",
+        identification.estimate.a0.value,
+        identification.estimate.a1.value,
+        identification.estimate.b0.value,
+        identification.estimate.offset.value,
+        identification.fit_data1_validation_pct,
+        identification.fit_data2_pct
+    );
+    let tuning = runner.relay(configs, &plant)?;
+    println!(
+        "ident: relay Ku {:.3} %/deg, Tu {:.4} s",
+        tuning.result.ku, tuning.result.tu_s
+    );
+    let duration_s = job.duration_s.unwrap_or_else(|| trajectory.duration_s());
+    let run = runner.track(
+        job.controller,
+        configs,
+        &plant,
+        &identification.model,
+        &tuning,
+        trajectory,
+        duration_s,
+    )?;
+    println!("{}", frsba_study::report::run_text(job.controller, &run));
+    let json = RunJson::new(job.controller, &run);
+    if let Some(dir) = &job.out {
+        outputs::write_run(dir, &run, &json, &identification.model_file)?;
+        println!("ident: wrote {}", dir.display());
+    }
+    if let Some(path) = &job.json {
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            frsba_study::report::create_dir(parent)?;
+        }
+        frsba_study::report::write_json(path, &json)?;
+    }
+    Ok(JobResult {
+        identification,
+        tuning,
+        run,
+        json,
+    })
+}
