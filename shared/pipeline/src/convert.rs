@@ -19,6 +19,7 @@ pub fn header(k: u64, episode: u64, sample_hz: f64, source: SourceId) -> Header 
         episode,
         source_id: source as u32,
         flags: 0,
+        stamp_ns: frsba_wire::monotonic_ns(),
     }
 }
 

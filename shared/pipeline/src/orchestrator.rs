@@ -10,8 +10,8 @@ use frsba_signal::{IndexAccumulator, IndexSample, Trajectory};
 use frsba_study::claims::ControllerKind;
 use frsba_study::closed_loop::{LogRow, TrackingRun, control_input, sample_count};
 use frsba_wire::{
-    Bus, CommandSample, ControllerCode, Doorbell, EpisodeKind, EpisodeSample, Inbox,
-    MeasurementSample, Outbox, SourceId, TruthSample, topic,
+    Bus, CLOCK_REALTIME, CoilSample, CommandSample, ControllerCode, Doorbell, EpisodeKind,
+    EpisodeSample, Inbox, MeasurementSample, Outbox, SourceId, TruthSample, topic,
 };
 use iceoryx2::service::Service;
 
@@ -22,6 +22,43 @@ use crate::names::{ALL_SERVICES, ORCHESTRATOR};
 /// No sample for this long means a service is gone.
 pub const STALL_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// What a real-time run measured.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RealtimeStats {
+    /// Windows the plant had no coil schedule for when their period ended.
+    pub deadline_misses: u64,
+    /// Samples without a command (a dead or late controller).
+    pub missing_commands: u64,
+    /// Raw sample published by plant-sim → coil schedule published by valve-driver, µs.
+    pub latency_us: Latency,
+    pub wall_s: f64,
+}
+
+/// Percentiles of a latency distribution, µs.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Latency {
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+impl Latency {
+    pub fn of(mut samples_us: Vec<f64>) -> Self {
+        if samples_us.is_empty() {
+            return Self::default();
+        }
+        samples_us.sort_by(f64::total_cmp);
+        let q = |p: f64| samples_us[((samples_us.len() - 1) as f64 * p).round() as usize];
+        Self {
+            p50: q(0.5),
+            p99: q(0.99),
+            p999: q(0.999),
+            max: q(1.0),
+        }
+    }
+}
+
 /// Publishes episodes and collects what the pipeline produced.
 #[derive(Debug)]
 pub struct Orchestrator<S: Service> {
@@ -29,6 +66,7 @@ pub struct Orchestrator<S: Service> {
     truth: Inbox<S, TruthSample>,
     measurements: Inbox<S, MeasurementSample>,
     commands: Inbox<S, CommandSample>,
+    coils: Inbox<S, CoilSample>,
     doorbell: Doorbell<S>,
     next_episode: u64,
     sample_hz: f64,
@@ -49,6 +87,7 @@ impl<S: Service> Orchestrator<S> {
             truth: bus.inbox(topic::TRUTH)?,
             measurements: bus.inbox(topic::MEASUREMENT)?,
             commands: bus.inbox(topic::COMMAND)?,
+            coils: bus.inbox(topic::COILS)?,
             doorbell: bus.doorbell(ORCHESTRATOR)?,
             // Episode ids unique across orchestrators of one domain.
             next_episode: u64::from(std::process::id()) << 32,
@@ -250,6 +289,120 @@ impl<S: Service> Orchestrator<S> {
             ),
         })?;
         Ok((result, log))
+    }
+}
+
+impl<S: Service> Orchestrator<S> {
+    /// One tracking run in real time: plant-sim ticks at 200 Hz on CLOCK_MONOTONIC; rows are the
+    /// samples that got a command (a missing one is counted, not invented).
+    pub fn track_realtime(
+        &mut self,
+        kind: ControllerKind,
+        model: &ControllerModel,
+        pid_gains: PidGains,
+        trajectory: &Trajectory,
+        duration_s: f64,
+        seed: u64,
+        skip_s: f64,
+    ) -> Result<(TrackingRun, RealtimeStats), PipelineError> {
+        let n = sample_count(duration_s, self.sample_hz);
+        let mut e = self.next_episode(EpisodeKind::Tracking, seed, n);
+        e.model = model_to_wire(model);
+        e.pid_gains = [pid_gains.kp, pid_gains.ki, pid_gains.kd];
+        e.controller = code(kind) as u8;
+        e.set_trajectory_name(trajectory.name());
+        e.clock = CLOCK_REALTIME;
+        // Sample 0 a little ahead, so every service has reset for the episode.
+        e.start_ns = frsba_wire::monotonic_ns() + 100_000_000;
+        let episode = e.header.episode;
+        while self.truth.receive()?.is_some() {}
+        while self.measurements.receive()?.is_some() {}
+        while self.commands.receive()?.is_some() {}
+        while self.coils.receive()?.is_some() {}
+        self.episodes.send(e)?;
+        let started = Instant::now();
+        let mut truth = BTreeMap::new();
+        let mut meas = BTreeMap::new();
+        let mut cmds = BTreeMap::new();
+        let mut coil_stamp = BTreeMap::new();
+        let mut misses = 0u64;
+        let limit = Duration::from_secs_f64(duration_s + 2.0);
+        while started.elapsed() < limit {
+            self.doorbell.wait(Duration::from_millis(20))?;
+            // A service that restarted mid-run learns the episode from the topic's history.
+            self.episodes.update_connections()?;
+            while let Some(t) = self.truth.receive()? {
+                if t.header.episode == episode {
+                    misses = misses.max(u64::from(t.header.flags));
+                    truth.insert(t.header.seq, t);
+                }
+            }
+            while let Some(m) = self.measurements.receive()? {
+                if m.header.episode == episode {
+                    meas.insert(m.header.seq, m);
+                }
+            }
+            while let Some(c) = self.commands.receive()? {
+                if c.header.episode == episode {
+                    cmds.insert(c.header.seq, c);
+                }
+            }
+            while let Some(c) = self.coils.receive()? {
+                if c.header.episode == episode {
+                    coil_stamp.entry(c.header.seq).or_insert(c.header.stamp_ns);
+                }
+            }
+            if truth.contains_key(&(n as u64 - 1)) && coil_stamp.contains_key(&(n as u64 - 1)) {
+                break;
+            }
+        }
+        let wall_s = started.elapsed().as_secs_f64() - 0.1;
+        let idle = self.next_episode(EpisodeKind::Idle, 0, 0);
+        self.episodes.send(idle)?;
+        let mut log = Vec::with_capacity(n);
+        let mut indexes = IndexAccumulator::new(skip_s);
+        let mut latencies = Vec::with_capacity(n);
+        let mut missing = 0u64;
+        for k in 0..n as u64 {
+            let (Some(t), Some(m)) = (truth.get(&k), meas.get(&k)) else {
+                missing += 1;
+                continue;
+            };
+            if let Some(stamp) = coil_stamp.get(&k) {
+                latencies.push(stamp.saturating_sub(t.header.stamp_ns) as f64 / 1e3);
+            }
+            let Some(c) = cmds.get(&k) else {
+                missing += 1;
+                continue;
+            };
+            indexes.push(&IndexSample {
+                time_s: m.time_s,
+                error_deg: m.angle_deg - c.reference[0],
+                duty: c.duty,
+                quasi_steady: trajectory.is_quasi_steady(m.time_s),
+            });
+            log.push(row(m.time_s, c.reference[0], t, m, c));
+        }
+        if log.is_empty() {
+            return Err(PipelineError::Episode {
+                episode,
+                message: "real-time run produced no sample: is every service running?".into(),
+            });
+        }
+        let run = TrackingRun {
+            controller: kind.label().to_string(),
+            trajectory: trajectory.name().to_string(),
+            simulated_s: n as f64 / self.sample_hz,
+            indexes: indexes.finish(),
+            log,
+        };
+        let stats = RealtimeStats {
+            deadline_misses: misses,
+            missing_commands: missing,
+            latency_us: Latency::of(latencies),
+            wall_s,
+        };
+        Ok((run, stats))
     }
 }
 

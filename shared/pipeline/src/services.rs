@@ -13,8 +13,8 @@ use frsba_study::closed_loop::{control_input, reference_from};
 use frsba_study::study::{build_controller, plant_with_seed};
 use frsba_valve::{Command, PwmGenerator, ValveSafety};
 use frsba_wire::{
-    Bus, CoilSample, CommandSample, ControllerCode, EpisodeKind, EpisodeSample, Inbox,
-    MeasurementSample, RawSample, SourceId, TruthSample, topic,
+    Bus, CLOCK_REALTIME, CoilSample, CommandSample, ControllerCode, EpisodeKind, EpisodeSample,
+    Inbox, MeasurementSample, RawSample, SourceId, TruthSample, topic,
 };
 use iceoryx2::service::Service;
 
@@ -68,9 +68,12 @@ fn announce_ready(name: &str) {
     eprintln!("{name}: ports up, waiting for episodes");
 }
 
-/// `plant-sim`: the simulated hardware. Time master of the lockstep chain.
+/// `plant-sim`: the simulated hardware. Time master of the chain: in lockstep it advances when
+/// the coils of the current window arrive; in real time at every 5 ms tick of CLOCK_MONOTONIC,
+/// with whatever coil schedule arrived for the window (none: a deadline miss, both coils off).
 pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), PipelineError> {
     let sample_hz = configs.study.timing.sample_hz;
+    let period_ns = (1e9 / sample_hz).round() as u64;
     let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE)?;
     let coils = bus.inbox::<CoilSample>(topic::COILS)?;
     let raw_out = bus.outbox::<RawSample>(topic::RAW, &[SENSOR])?;
@@ -83,23 +86,36 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
         k: u64,
         plant: Plant,
         sensors: SensorModel,
+        realtime: bool,
+        start_ns: u64,
+        /// Real time: schedules received for windows ≥ k (early ones after a stall).
+        pending: std::collections::BTreeMap<u64, CoilSample>,
+        misses: u32,
     }
     let mut run: Option<Run> = None;
     let publish = |r: &mut Run| -> Result<(), PipelineError> {
         let truth = *r.plant.state();
         let raw = r.sensors.sample(&truth);
-        truth_out.send(truth_to_wire(
-            header(r.k, r.episode, sample_hz, SourceId::PlantSim),
-            &truth,
-        ))?;
-        raw_out.send(raw_to_wire(
-            header(r.k, r.episode, sample_hz, SourceId::PlantSim),
-            &raw,
-        ))?;
+        let mut h = header(r.k, r.episode, sample_hz, SourceId::PlantSim);
+        h.flags = r.misses;
+        truth_out.send(truth_to_wire(h, &truth))?;
+        raw_out.send(raw_to_wire(h, &raw))?;
         Ok(())
     };
     let mut wakes = Wakes::default();
-    while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
+    loop {
+        // Real time: sleep to the next tick on CLOCK_MONOTONIC (the doorbell's timed wait is
+        // not precise enough to pace 200 Hz; coil schedules wait in the inbox until the tick).
+        let rung = match &run {
+            Some(r) if r.realtime => {
+                sleep_until(r.start_ns + (r.k + 1) * period_ns);
+                true
+            }
+            _ => doorbell.wait(IDLE_WAIT)?,
+        };
+        if wakes.should_stop(bus, rung || run.as_ref().is_some_and(|r| r.realtime)) {
+            break;
+        }
         if let Some(e) = newest_episode(&episodes)? {
             run = None;
             if e.kind != EpisodeKind::Idle as u8 && e.n_samples > 0 {
@@ -107,19 +123,33 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
                 let plant = Plant::new(&plant_cfg).map_err(|x| episode_error(&e, x.to_string()))?;
                 let sensors = SensorModel::new(&plant_cfg.sensors, &plant_cfg.noise)
                     .map_err(|x| episode_error(&e, x.to_string()))?;
+                let realtime = e.clock == CLOCK_REALTIME;
                 let mut r = Run {
                     episode: e.header.episode,
                     n: e.n_samples,
                     k: 0,
                     plant,
                     sensors,
+                    realtime,
+                    start_ns: e.start_ns,
+                    pending: std::collections::BTreeMap::new(),
+                    misses: 0,
                 };
+                if realtime {
+                    sleep_until(r.start_ns);
+                }
                 publish(&mut r)?;
                 run = Some(r);
             }
         }
         while let Some(c) = coils.receive()? {
             let Some(r) = run.as_mut() else { continue };
+            if r.realtime {
+                if c.header.episode == r.episode && c.header.seq >= r.k {
+                    r.pending.insert(c.header.seq, c);
+                }
+                continue;
+            }
             if c.header.episode != r.episode || c.header.seq != r.k {
                 continue;
             }
@@ -131,8 +161,56 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
                 run = None;
             }
         }
+        // Real time: every tick that passed (several after a stall) integrates its window with
+        // what arrived for it and publishes the next sample.
+        while let Some(r) = run.as_mut().filter(|r| r.realtime) {
+            let tick = r.start_ns + (r.k + 1) * period_ns;
+            if frsba_wire::monotonic_ns() < tick {
+                break;
+            }
+            let schedule = match r.pending.remove(&r.k) {
+                Some(c) => coils_from_wire(&c),
+                None => {
+                    r.misses += 1;
+                    if r.misses <= 8 {
+                        eprintln!(
+                            "plant-sim: deadline miss, window {} ({} µs after its tick), pending {:?}",
+                            r.k,
+                            (frsba_wire::monotonic_ns() - tick) / 1000,
+                            r.pending.keys().collect::<Vec<_>>()
+                        );
+                    }
+                    let t0 = r.k as f64 / sample_hz;
+                    frsba_valve::CoilSchedule::constant(
+                        t0,
+                        (r.k + 1) as f64 / sample_hz,
+                        [false; 2],
+                    )
+                }
+            };
+            let k = r.k;
+            r.pending.retain(|&w, _| w > k);
+            r.plant.advance(&schedule);
+            r.k += 1;
+            if r.k < r.n {
+                publish(r)?;
+            } else {
+                run = None;
+            }
+        }
     }
     Ok(())
+}
+
+/// Sleep (interruptibly, in slices) until CLOCK_MONOTONIC reaches `t_ns`.
+fn sleep_until(t_ns: u64) {
+    loop {
+        let now = frsba_wire::monotonic_ns();
+        if now >= t_ns {
+            return;
+        }
+        std::thread::sleep(Duration::from_nanos((t_ns - now).min(50_000_000)));
+    }
 }
 
 /// `sensor`: acquisition (calibration and the angular-rate estimate).
@@ -316,21 +394,23 @@ pub fn controller<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), P
             }
             let m = measurement_from_wire(&ms);
             let (output, reference) = control_step(active, configs, ms.header.seq, &m);
-            out.send(command_to_wire(
-                header(ms.header.seq, *episode, sample_hz, SourceId::Controller),
-                ms.header.seq,
-                &output,
-                &reference,
-            ))?;
+            let mut h = header(ms.header.seq, *episode, sample_hz, SourceId::Controller);
+            // Which controller process wrote it: a restart is a new command source.
+            h.flags = std::process::id();
+            out.send(command_to_wire(h, ms.header.seq, &output, &reference))?;
         }
     }
     Ok(())
 }
 
 /// `valve-driver`: duties → 60 Hz PWM coil schedules, through the driver's own safety core
-/// (the same calls, in the same order, as `SimulatedRig::apply`).
+/// (the same calls, in the same order, as `SimulatedRig::apply`). In real time it also wakes
+/// at every period boundary: a period without a command steps the safety core with none, so
+/// the watchdog closes both valves two periods after the last command even when the
+/// controller is dead.
 pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), PipelineError> {
     let timing = &configs.study.timing;
+    let period_ns = (1e9 / timing.sample_hz).round() as u64;
     let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE)?;
     let commands = bus.inbox::<CommandSample>(topic::COMMAND)?;
     let measurements = bus.inbox::<MeasurementSample>(topic::MEASUREMENT)?;
@@ -342,10 +422,27 @@ pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(),
         pwm: PwmGenerator,
         safety: ValveSafety,
         chamber_kpa: f64,
+        realtime: bool,
+        start_ns: u64,
+        /// The next window the driver has not produced yet.
+        next_k: u64,
+        source: u32,
     }
     let mut run: Option<Run> = None;
     let mut wakes = Wakes::default();
-    while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
+    loop {
+        let wait = match &run {
+            Some(r) if r.realtime => {
+                // Shortly after the boundary that ends window next_k.
+                let due = r.start_ns + (r.next_k + 1) * period_ns + period_ns / 10;
+                Duration::from_nanos(due.saturating_sub(frsba_wire::monotonic_ns()))
+            }
+            _ => IDLE_WAIT,
+        };
+        let rung = doorbell.wait(wait)?;
+        if wakes.should_stop(bus, rung || run.as_ref().is_some_and(|r| r.realtime)) {
+            break;
+        }
         if let Some(e) = newest_episode(&episodes)? {
             let pwm = PwmGenerator::new(timing.carrier_hz, timing.sample_hz)
                 .map_err(|x| episode_error(&e, x.to_string()))?;
@@ -354,25 +451,40 @@ pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(),
                 pwm,
                 safety: ValveSafety::new(configs.study.valve_safety.clone()),
                 chamber_kpa: f64::NAN,
+                realtime: e.clock == CLOCK_REALTIME,
+                start_ns: e.start_ns,
+                next_k: 0,
+                source: 1,
             });
         }
+        let Some(r) = run.as_mut() else {
+            while commands.receive()?.is_some() {}
+            continue;
+        };
+        while let Some(m) = measurements.receive()? {
+            if m.header.episode == r.episode {
+                r.chamber_kpa = m.chamber_kpa;
+            }
+        }
         while let Some(c) = commands.receive()? {
-            let Some(r) = run.as_mut() else { continue };
-            if c.header.episode != r.episode {
+            if c.header.episode != r.episode || c.header.seq < r.next_k {
                 continue;
             }
-            // The newest chamber pressure up to this command's sample.
-            while let Some(m) = measurements.receive()? {
-                if m.header.episode == r.episode && m.header.seq <= c.header.seq {
-                    r.chamber_kpa = m.chamber_kpa;
-                }
-            }
             let k = c.header.seq;
-            let now_s = k as f64 / timing.sample_hz;
+            let now_s = if r.realtime {
+                frsba_wire::monotonic_ns().saturating_sub(r.start_ns) as f64 * 1e-9
+            } else {
+                k as f64 / timing.sample_hz
+            };
+            // Real time: a restarted controller (another pid in `flags`) is a new source, whose
+            // sequencing starts afresh. Lockstep keeps one source, as the in-process rig.
+            if r.realtime && c.header.flags != 0 {
+                r.source = c.header.flags;
+            }
             let command = Command {
-                source_id: 1,
+                source_id: r.source,
                 seq: k,
-                sample_time_s: now_s,
+                sample_time_s: k as f64 / timing.sample_hz,
                 duty: c.duty,
                 mode: c.mode,
             };
@@ -384,6 +496,24 @@ pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(),
                 safe.duty,
                 safe.state.code(),
             ))?;
+            r.next_k = k + 1;
+        }
+        // Real time: a window ended without a command — the safety core decides alone.
+        if r.realtime {
+            let now = frsba_wire::monotonic_ns();
+            while now >= r.start_ns + (r.next_k + 1) * period_ns {
+                let k = r.next_k;
+                let now_s = now.saturating_sub(r.start_ns) as f64 * 1e-9;
+                let safe = r.safety.step(now_s, None, r.chamber_kpa);
+                let schedule = r.pwm.window_cut(k, safe.duty, safe.cut);
+                out.send(coils_to_wire(
+                    header(k, r.episode, timing.sample_hz, SourceId::ValveDriver),
+                    &schedule,
+                    safe.duty,
+                    safe.state.code(),
+                ))?;
+                r.next_k = k + 1;
+            }
         }
     }
     Ok(())

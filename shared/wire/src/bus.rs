@@ -46,6 +46,12 @@ fn port_error(topic: &str, e: impl Debug) -> BusError {
     }
 }
 
+/// The episode topic keeps its last sample, so a service that (re)starts mid-run learns the
+/// episode in progress and picks up from the current sample.
+fn history_of(topic: &str) -> usize {
+    usize::from(topic == crate::topic::EPISODE)
+}
+
 /// The doorbell service of a process.
 pub fn doorbell_name(process: &str) -> String {
     format!("frsba/wake/{process}")
@@ -128,7 +134,7 @@ impl<S: Service> Bus<S> {
             .service_builder(&Self::service_name(topic)?)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .history_size(0)
+            .history_size(history_of(topic))
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
@@ -159,7 +165,7 @@ impl<S: Service> Bus<S> {
             .service_builder(&Self::service_name(topic)?)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .history_size(0)
+            .history_size(history_of(topic))
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
@@ -204,6 +210,14 @@ pub struct Outbox<S: Service, T: Debug + Copy + ZeroCopySend + 'static> {
 }
 
 impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Outbox<S, T> {
+    /// Deliver the history (the last sample) to subscribers that connected since the last send.
+    pub fn update_connections(&self) -> Result<(), BusError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.publisher
+            .update_connections()
+            .map_err(|e| port_error(&self.topic, e))
+    }
+
     /// Publish a copy of `value` and ring every consumer's doorbell.
     pub fn send(&self, value: T) -> Result<(), BusError> {
         self.publisher

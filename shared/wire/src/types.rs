@@ -16,6 +16,9 @@ pub struct Header {
     /// Which process wrote it ([`SourceId`] as u32).
     pub source_id: u32,
     pub flags: u32,
+    /// CLOCK_MONOTONIC when the sample was published, ns (shared by every process of the
+    /// machine; for latency measurement only, never for computation).
+    pub stamp_ns: u64,
 }
 
 /// Writers of samples.
@@ -180,6 +183,26 @@ pub struct EpisodeSample {
     pub _pad: [u8; 5],
     /// Excitation: samples the loop holds the signal's initial value before the record.
     pub precharge_samples: u64,
+    /// 0 = lockstep (simulated time), 1 = real time (200 Hz paced by CLOCK_MONOTONIC).
+    pub clock: u8,
+    pub _pad2: [u8; 7],
+    /// Real time: CLOCK_MONOTONIC of sample 0, ns.
+    pub start_ns: u64,
+}
+
+/// `EpisodeSample::clock` values.
+pub const CLOCK_LOCKSTEP: u8 = 0;
+pub const CLOCK_REALTIME: u8 = 1;
+
+/// `TruthSample::header.flags` in real time: deadline misses so far (windows the plant had no
+/// coil schedule for when their period ended).
+pub const FLAGS_MISSES_MASK: u32 = u32::MAX;
+
+/// CLOCK_MONOTONIC now, ns.
+pub fn monotonic_ns() -> u64 {
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
+        .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
+        .unwrap_or(0)
 }
 
 impl EpisodeSample {
@@ -199,12 +222,12 @@ impl EpisodeSample {
 }
 
 const _: () = {
-    assert!(core::mem::size_of::<Header>() == 32);
-    assert!(core::mem::size_of::<RawSample>() == 48);
-    assert!(core::mem::size_of::<TruthSample>() == 96);
-    assert!(core::mem::size_of::<MeasurementSample>() == 72);
-    assert!(core::mem::size_of::<CommandSample>() == 160);
-    assert!(core::mem::size_of::<CoilSample>() == 224);
+    assert!(core::mem::size_of::<Header>() == 40);
+    assert!(core::mem::size_of::<RawSample>() == 56);
+    assert!(core::mem::size_of::<TruthSample>() == 104);
+    assert!(core::mem::size_of::<MeasurementSample>() == 80);
+    assert!(core::mem::size_of::<CommandSample>() == 168);
+    assert!(core::mem::size_of::<CoilSample>() == 232);
     assert!(core::mem::size_of::<ModelWire>() == 176);
-    assert!(core::mem::size_of::<EpisodeSample>() == 280);
+    assert!(core::mem::size_of::<EpisodeSample>() == 304);
 };

@@ -74,6 +74,28 @@ impl ConfigArgs {
     }
 }
 
+/// How time advances in a run over IPC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Clock {
+    /// Simulated time: the plant simulator advances when the chain has completed the period.
+    Lockstep,
+    /// 200 Hz paced by CLOCK_MONOTONIC; a late command is a deadline miss.
+    Realtime,
+}
+
+/// The run JSON: the shape scripts depend on, plus what the transport measured.
+#[derive(Debug, serde::Serialize)]
+struct RunOutput {
+    #[serde(flatten)]
+    run: RunJson,
+    /// Windows the plant had no valve command for when their period ended (0 in lockstep).
+    deadline_misses: u64,
+    /// Sensor sample published → valve command published, µs (real time only).
+    latency_us: Option<frsba_pipeline::orchestrator::Latency>,
+    /// Wall time of the tracking run, s.
+    wall_s: f64,
+}
+
 /// Where the samples of a run travel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Transport {
@@ -149,9 +171,12 @@ struct RunArgs {
     /// Sensor-noise seed (default: study.toml's comparison.first_seed).
     #[arg(long)]
     seed: Option<u64>,
-    /// in-process, or ipc: the services as separate processes over iceoryx2 (lockstep).
+    /// in-process, or ipc: the services as separate processes over iceoryx2.
     #[arg(long, value_enum, default_value = "in-process")]
     transport: Transport,
+    /// lockstep (simulated time) or realtime (200 Hz paced; ipc only).
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: Clock,
     /// Directory for run.csv, run.json and the model file used.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
@@ -328,33 +353,63 @@ fn run(args: &RunArgs) -> Result<()> {
     let model = identification::controller_model(&model_file, &study.prior);
     let tuning = tuning::relay_tuning(&configs, &plant)?;
     let duration_s = args.duration_s.unwrap_or_else(|| trajectory.duration_s());
-    let run = match args.transport {
-        Transport::InProcess => tracking_run(
-            kind, &configs, &plant, &model, &tuning, trajectory, duration_s,
-        )?,
+    if args.clock == Clock::Realtime && args.transport == Transport::InProcess {
+        bail!("--clock realtime needs --transport ipc (in-process runs are lockstep)");
+    }
+    let started = Instant::now();
+    let (run, deadline_misses, latency_us, wall_s) = match args.transport {
+        Transport::InProcess => {
+            let run = tracking_run(
+                kind, &configs, &plant, &model, &tuning, trajectory, duration_s,
+            )?;
+            (run, 0, None, started.elapsed().as_secs_f64())
+        }
         Transport::Ipc => {
             let domain = local::unique_domain("run");
-            // The chain is sequential: every process on one CPU, this one included.
-            let cpu = local::lockstep_cpu();
-            frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
+            // Lockstep is sequential: every process on one CPU, this one included. Real time
+            // leaves placement to the scheduler (measured: pinning did not help there).
+            let cpu = (args.clock == Clock::Lockstep).then(local::lockstep_cpu);
+            if let Some(c) = cpu {
+                frsba_pipeline::pin_to_cpu(c).map_err(anyhow::Error::msg)?;
+            }
             let _services = local::LocalPipeline::spawn(
                 &local::own_bin_dir(),
                 &args.config.dir(),
                 args.config.plant.as_deref(),
                 &domain,
-                Some(cpu),
+                cpu,
             )?;
             let bus = Bus::<ipc::Service>::new(&domain, "orchestrator")?;
             let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz)?;
-            orchestrator.track(
-                kind,
-                &model,
-                tuning.gains_for(trajectory),
-                trajectory,
-                duration_s,
-                seed,
-                study.comparison.skip_s,
-            )?
+            let gains = tuning.gains_for(trajectory);
+            let skip = study.comparison.skip_s;
+            match args.clock {
+                Clock::Lockstep => {
+                    let t0 = Instant::now();
+                    let run = orchestrator
+                        .track(kind, &model, gains, trajectory, duration_s, seed, skip)?;
+                    (run, 0, None, t0.elapsed().as_secs_f64())
+                }
+                Clock::Realtime => {
+                    let (run, stats) = orchestrator
+                        .track_realtime(kind, &model, gains, trajectory, duration_s, seed, skip)?;
+                    println!(
+                        "realtime: {} deadline misses, {} samples without command, latency µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
+                        stats.deadline_misses,
+                        stats.missing_commands,
+                        stats.latency_us.p50,
+                        stats.latency_us.p99,
+                        stats.latency_us.p999,
+                        stats.latency_us.max
+                    );
+                    (
+                        run,
+                        stats.deadline_misses,
+                        Some(stats.latency_us),
+                        stats.wall_s,
+                    )
+                }
+            }
         }
     };
     println!("{}", report::run_text(kind, &run));
@@ -363,7 +418,13 @@ fn run(args: &RunArgs) -> Result<()> {
         outputs::write_run(dir, &run, &json, &model_file)?;
     }
     if let Some(path) = &args.json {
-        write_json_file(path, &json)?;
+        let output = RunOutput {
+            run: json,
+            deadline_misses,
+            latency_us,
+            wall_s,
+        };
+        write_json_file(path, &output)?;
     }
     Ok(())
 }
