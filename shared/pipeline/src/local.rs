@@ -72,6 +72,10 @@ pub fn own_bin_dir() -> PathBuf {
 pub struct LocalPipeline {
     domain: String,
     children: Vec<(String, Child)>,
+    bin_dir: PathBuf,
+    config_dir: PathBuf,
+    plant: Option<PathBuf>,
+    cpu: Option<usize>,
 }
 
 impl LocalPipeline {
@@ -86,8 +90,28 @@ impl LocalPipeline {
         let mut pipeline = Self {
             domain: domain.to_string(),
             children: Vec::new(),
+            bin_dir: bin_dir.to_path_buf(),
+            config_dir: config_dir.to_path_buf(),
+            plant: plant.map(Path::to_path_buf),
+            cpu,
         };
         for name in ALL_SERVICES {
+            pipeline.start(name)?;
+        }
+        Ok(pipeline)
+    }
+
+    /// Start one service and wait until it is ready.
+    fn start(&mut self, name: &'static str) -> Result<(), LaunchError> {
+        let (bin_dir, config_dir, plant, domain, cpu) = (
+            self.bin_dir.clone(),
+            self.config_dir.clone(),
+            self.plant.clone(),
+            self.domain.clone(),
+            self.cpu,
+        );
+        let pipeline = self;
+        {
             let path = bin_dir.join(format!("frsba-{name}"));
             if !path.is_file() {
                 return Err(LaunchError::MissingBinary { path });
@@ -136,7 +160,27 @@ impl LocalPipeline {
             }
             pipeline.wait_ready(name, &rx)?;
         }
-        Ok(pipeline)
+        Ok(())
+    }
+
+    /// SIGKILL one service (fault injection) and reap it.
+    pub fn kill(&mut self, name: &str) {
+        if let Some(i) = self.children.iter().position(|(n, _)| n == name) {
+            let (_, mut child) = self.children.remove(i);
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+
+    /// Start a service again (after [`LocalPipeline::kill`], or to swap in a new instance).
+    pub fn respawn(&mut self, name: &str) -> Result<(), LaunchError> {
+        let Some(&name) = ALL_SERVICES.iter().find(|n| **n == name) else {
+            return Err(LaunchError::MissingBinary {
+                path: self.bin_dir.join(format!("frsba-{name}")),
+            });
+        };
+        self.kill(name);
+        self.start(name)
     }
 
     fn wait_ready(&mut self, name: &str, rx: &mpsc::Receiver<()>) -> Result<(), LaunchError> {

@@ -32,6 +32,23 @@ pub struct RealtimeStats {
     /// Raw sample published by plant-sim → coil schedule published by valve-driver, µs.
     pub latency_us: Latency,
     pub wall_s: f64,
+    /// Per window: what the valve driver published (first schedule of each window).
+    #[serde(skip)]
+    pub coils: Vec<CoilSummary>,
+    /// Samples that got a command, with the command's publish time (CLOCK_MONOTONIC, ns).
+    #[serde(skip)]
+    pub commands: Vec<(u64, u64)>,
+}
+
+/// One window's coil schedule as the plant got it.
+#[derive(Debug, Clone, Copy)]
+pub struct CoilSummary {
+    pub k: u64,
+    /// 0 normal, 1 watchdog, 2 over-pressure, 3 fault.
+    pub safety_state: u8,
+    /// Either coil on at any time of the window.
+    pub any_on: bool,
+    pub stamp_ns: u64,
 }
 
 /// Percentiles of a latency distribution, µs.
@@ -325,6 +342,7 @@ impl<S: Service> Orchestrator<S> {
         let mut meas = BTreeMap::new();
         let mut cmds = BTreeMap::new();
         let mut coil_stamp = BTreeMap::new();
+        let mut coil_log = BTreeMap::new();
         let mut misses = 0u64;
         let limit = Duration::from_secs_f64(duration_s + 2.0);
         while started.elapsed() < limit {
@@ -350,6 +368,20 @@ impl<S: Service> Orchestrator<S> {
             while let Some(c) = self.coils.receive()? {
                 if c.header.episode == episode {
                     coil_stamp.entry(c.header.seq).or_insert(c.header.stamp_ns);
+                    coil_log.entry(c.header.seq).or_insert_with(|| {
+                        let on = (0..2).any(|v| {
+                            c.initial_on[v] != 0
+                                || c.edge_on[v][..usize::from(c.n_edges[v])]
+                                    .iter()
+                                    .any(|&e| e != 0)
+                        });
+                        CoilSummary {
+                            k: c.header.seq,
+                            safety_state: c.safety_state,
+                            any_on: on,
+                            stamp_ns: c.header.stamp_ns,
+                        }
+                    });
                 }
             }
             if truth.contains_key(&(n as u64 - 1)) && coil_stamp.contains_key(&(n as u64 - 1)) {
@@ -401,6 +433,11 @@ impl<S: Service> Orchestrator<S> {
             missing_commands: missing,
             latency_us: Latency::of(latencies),
             wall_s,
+            coils: coil_log.into_values().collect(),
+            commands: cmds
+                .values()
+                .map(|c| (c.header.seq, c.header.stamp_ns))
+                .collect(),
         };
         Ok((run, stats))
     }

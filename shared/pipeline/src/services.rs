@@ -202,6 +202,35 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
     Ok(())
 }
 
+/// When the valve driver gives up waiting for the command of window `k` (real time): half a
+/// period into the window while the previous window had a command (a late command still
+/// counts), and at the window's very start once two windows passed without one — so the
+/// watchdog closes both valves exactly two control periods after the last command's window.
+fn fallback_due(start_ns: u64, k: u64, last_k: Option<u64>, period_ns: u64) -> u64 {
+    let window_start = start_ns + k * period_ns;
+    let silent = last_k.map_or(k >= 2, |last| k >= last + 2);
+    if silent {
+        window_start
+    } else {
+        window_start + period_ns / 2
+    }
+}
+
+/// Block on the doorbell until `due_ns`; the last 1.5 ms are slept on CLOCK_MONOTONIC, since
+/// the doorbell's timed wait is not precise to the millisecond. Returns whether it was rung.
+fn wait_until<S: Service>(
+    doorbell: &frsba_wire::Doorbell<S>,
+    due_ns: u64,
+) -> Result<bool, PipelineError> {
+    let now = frsba_wire::monotonic_ns();
+    let margin = 1_500_000;
+    if due_ns > now + margin {
+        return Ok(doorbell.wait(Duration::from_nanos(due_ns - now - margin / 3 * 2))?);
+    }
+    sleep_until(due_ns);
+    Ok(false)
+}
+
 /// Sleep (interruptibly, in slices) until CLOCK_MONOTONIC reaches `t_ns`.
 fn sleep_until(t_ns: u64) {
     loop {
@@ -426,20 +455,20 @@ pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(),
         start_ns: u64,
         /// The next window the driver has not produced yet.
         next_k: u64,
+        /// The window of the last command (None before the first).
+        last_k: Option<u64>,
         source: u32,
     }
     let mut run: Option<Run> = None;
     let mut wakes = Wakes::default();
     loop {
-        let wait = match &run {
-            Some(r) if r.realtime => {
-                // Shortly after the boundary that ends window next_k.
-                let due = r.start_ns + (r.next_k + 1) * period_ns + period_ns / 10;
-                Duration::from_nanos(due.saturating_sub(frsba_wire::monotonic_ns()))
-            }
-            _ => IDLE_WAIT,
+        let rung = match &run {
+            Some(r) if r.realtime => wait_until(
+                &doorbell,
+                fallback_due(r.start_ns, r.next_k, r.last_k, period_ns),
+            )?,
+            _ => doorbell.wait(IDLE_WAIT)?,
         };
-        let rung = doorbell.wait(wait)?;
         if wakes.should_stop(bus, rung || run.as_ref().is_some_and(|r| r.realtime)) {
             break;
         }
@@ -454,6 +483,7 @@ pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(),
                 realtime: e.clock == CLOCK_REALTIME,
                 start_ns: e.start_ns,
                 next_k: 0,
+                last_k: None,
                 source: 1,
             });
         }
@@ -497,11 +527,12 @@ pub fn valve_driver<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(),
                 safe.state.code(),
             ))?;
             r.next_k = k + 1;
+            r.last_k = Some(k);
         }
-        // Real time: a window ended without a command — the safety core decides alone.
+        // Real time: a window without a command — the safety core decides alone.
         if r.realtime {
             let now = frsba_wire::monotonic_ns();
-            while now >= r.start_ns + (r.next_k + 1) * period_ns {
+            while now >= fallback_due(r.start_ns, r.next_k, r.last_k, period_ns) {
                 let k = r.next_k;
                 let now_s = now.saturating_sub(r.start_ns) as f64 * 1e-9;
                 let safe = r.safety.step(now_s, None, r.chamber_kpa);
