@@ -64,3 +64,59 @@ pub fn ping<S: Service>(bus: &Bus<S>, rounds: usize) -> Result<Vec<f64>, Pipelin
     hops.sort_by(f64::total_cmp);
     Ok(hops)
 }
+
+/// The real-time baseline: a 200 Hz timer loop (sleeps on CLOCK_MONOTONIC between ticks) that
+/// drives `round_trips` ping-pong round trips (2 hops each) per period against [`pong`].
+/// Returns (per-period latency from tick to the last pong, µs; periods missed: the chain was not
+/// done before the next tick).
+pub fn paced_chain<S: Service>(
+    bus: &Bus<S>,
+    periods: u64,
+    round_trips: u64,
+    period_ns: u64,
+) -> Result<(Vec<f64>, u64), PipelineError> {
+    let outbox = bus.outbox::<MeasurementSample>(PING, &["bench-pong"])?;
+    let inbox = bus.inbox::<MeasurementSample>(PONG)?;
+    let doorbell = bus.doorbell("bench-ping")?;
+    let start = frsba_wire::monotonic_ns() + 50_000_000;
+    let mut latencies = Vec::with_capacity(periods as usize);
+    let mut misses = 0;
+    let mut seq = 0u64;
+    let mut k = 0u64;
+    while k < periods {
+        let tick = start + k * period_ns;
+        while frsba_wire::monotonic_ns() < tick {
+            std::thread::sleep(Duration::from_nanos(tick - frsba_wire::monotonic_ns()));
+        }
+        for _ in 0..round_trips {
+            seq += 1;
+            outbox.send(MeasurementSample {
+                header: Header {
+                    seq,
+                    ..Header::default()
+                },
+                ..MeasurementSample::default()
+            })?;
+            loop {
+                if let Some(s) = inbox.receive()?
+                    && s.header.seq == seq
+                {
+                    break;
+                }
+                if !doorbell.wait(Duration::from_secs(5))? {
+                    return Err(PipelineError::Episode {
+                        episode: 0,
+                        message: format!("no pong for ping {seq} within 5 s"),
+                    });
+                }
+            }
+        }
+        let done = frsba_wire::monotonic_ns();
+        latencies.push(done.saturating_sub(tick) as f64 / 1e3);
+        // Ticks that passed while the chain ran are missed periods, as in the pipeline.
+        let next = (done - start) / period_ns + 1;
+        misses += next.saturating_sub(k + 1);
+        k = next.max(k + 1);
+    }
+    Ok((latencies, misses))
+}

@@ -162,7 +162,9 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
             }
         }
         // Real time: every tick that passed (several after a stall) integrates its window with
-        // what arrived for it and publishes the next sample.
+        // what arrived for it; only the newest sample is published — samples of windows that
+        // are already over would only yield stale commands.
+        let mut advanced = false;
         while let Some(r) = run.as_mut().filter(|r| r.realtime) {
             let tick = r.start_ns + (r.k + 1) * period_ns;
             if frsba_wire::monotonic_ns() < tick {
@@ -172,14 +174,6 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
                 Some(c) => coils_from_wire(&c),
                 None => {
                     r.misses += 1;
-                    if r.misses <= 8 {
-                        eprintln!(
-                            "plant-sim: deadline miss, window {} ({} µs after its tick), pending {:?}",
-                            r.k,
-                            (frsba_wire::monotonic_ns() - tick) / 1000,
-                            r.pending.keys().collect::<Vec<_>>()
-                        );
-                    }
                     let t0 = r.k as f64 / sample_hz;
                     frsba_valve::CoilSchedule::constant(
                         t0,
@@ -192,11 +186,13 @@ pub fn plant_sim<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pi
             r.pending.retain(|&w, _| w > k);
             r.plant.advance(&schedule);
             r.k += 1;
-            if r.k < r.n {
-                publish(r)?;
-            } else {
+            advanced = true;
+            if r.k >= r.n {
                 run = None;
             }
+        }
+        if advanced && let Some(r) = run.as_mut() {
+            publish(r)?;
         }
     }
     Ok(())

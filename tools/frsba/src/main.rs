@@ -245,6 +245,10 @@ struct BenchArgs {
     /// right after on the same CPU, the bare hop that bounds it.
     #[arg(long, value_enum, default_value = "in-process")]
     transport: Transport,
+    /// With --transport ipc: realtime runs the pipeline for --duration-s at 200 Hz and, back to
+    /// back, a bare 200 Hz timer loop driving the same number of event hops.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: Clock,
 }
 
 /// Seeds done, on a terminal only: pipes and CI stay quiet.
@@ -622,6 +626,120 @@ fn lockstep_bench(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// Real time: the pipeline's missed periods and latency against a bare 200 Hz timer loop that
+/// drives the same number of event hops per period, measured back to back.
+fn realtime_bench(args: &BenchArgs) -> Result<()> {
+    use frsba_pipeline::orchestrator::Latency;
+    let configs = args.config.load()?;
+    let study = &configs.study;
+    let seed = study.comparison.first_seed;
+    let plant = plant_with_seed(&configs.plant, seed);
+    let bench = identification::valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )?;
+    let id = identification::identify_plant(&configs, &plant, &bench, &outputs::timestamp())?;
+    let tuning = tuning::relay_tuning(&configs, &plant)?;
+    let trajectory = configs
+        .trajectories
+        .get("T3")
+        .context("trajectories.toml has no T3")?;
+    let domain = local::unique_domain("rtbench");
+    let services = local::LocalPipeline::spawn(
+        &local::own_bin_dir(),
+        &args.config.dir(),
+        args.config.plant.as_deref(),
+        &domain,
+        None,
+    )?;
+    let bus = Bus::<ipc::Service>::new(&domain, "orchestrator")?;
+    let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz)?;
+    let (run, stats) = orchestrator.track_realtime(
+        ControllerKind::Arc,
+        &id.model,
+        tuning.gains_for(trajectory),
+        trajectory,
+        args.duration_s,
+        seed,
+        study.comparison.skip_s,
+    )?;
+    drop(orchestrator);
+    // Idle: the services wait on their doorbells; measure their CPU over 5 s.
+    let pids: Vec<u32> = ["plant-sim", "sensor", "controller", "valve-driver"]
+        .iter()
+        .filter_map(|n| services.pid(n))
+        .collect();
+    let cpu_ticks = |pids: &[u32]| -> u64 {
+        pids.iter()
+            .filter_map(|p| std::fs::read_to_string(format!("/proc/{p}/stat")).ok())
+            .filter_map(|stat| {
+                // Fields after the command name in parentheses: utime is the 12th, stime the 13th.
+                let rest = stat.rsplit_once(')')?.1;
+                let f: Vec<&str> = rest.split_whitespace().collect();
+                Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+            })
+            .sum()
+    };
+    let idle_s = 5.0;
+    let before = cpu_ticks(&pids);
+    std::thread::sleep(std::time::Duration::from_secs_f64(idle_s));
+    let after = cpu_ticks(&pids);
+    // Clock ticks are 1/100 s on Linux (USER_HZ).
+    let idle_cpu_pct = (after - before) as f64 / 100.0 / idle_s * 100.0;
+    drop(bus);
+    drop(services);
+    // Baseline: 4 hops per period (2 round trips), as the chain plant → sensor → controller →
+    // valve-driver → plant.
+    let periods = run.log.len() as u64;
+    let period_ns = (1e9 / study.timing.sample_hz).round() as u64;
+    let hop_domain = local::unique_domain("rtbase");
+    let exe = std::env::current_exe()?;
+    let mut child = std::process::Command::new(&exe)
+        .args(["ipc-pong", "--domain", &hop_domain])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .context("start the pong process")?;
+    let mut line = String::new();
+    if let Some(out) = child.stdout.as_mut() {
+        std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line)?;
+    }
+    let hop_bus = Bus::<ipc::Service>::new(&hop_domain, "bench-ping")?;
+    let baseline = frsba_pipeline::hop::paced_chain(&hop_bus, periods, 2, period_ns);
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+    let (base_latency, base_misses) = baseline?;
+    let base = Latency::of(base_latency);
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    let json = serde_json::json!({
+        "created": outputs::timestamp(),
+        "what": "real time, back to back: the pipeline (ARC on T3, four services, 200 Hz on CLOCK_MONOTONIC) vs a bare 200 Hz timer loop driving 4 event hops per period",
+        "duration_s": args.duration_s,
+        "periods": periods,
+        "pipeline": {
+            "deadline_misses": stats.deadline_misses,
+            "missing_commands": stats.missing_commands,
+            "latency_us": stats.latency_us,
+            "L2_e_deg": run.indexes.l2_e_deg,
+            "idle_cpu_pct_all_four_services": idle_cpu_pct,
+        },
+        "baseline": {
+            "missed_periods": base_misses,
+            "latency_us": base,
+        },
+        "ratio_misses": ratio(stats.deadline_misses as f64, base_misses as f64),
+        "ratio_latency_p99": ratio(stats.latency_us.p99, base.p99),
+    });
+    println!("{}", serde_json::to_string_pretty(&json)?);
+    if let Some(path) = &args.write {
+        write_json_file(path, &json)?;
+    }
+    Ok(())
+}
+
 fn ipc_hop(rounds: usize, cpu: Option<usize>, write: Option<&Path>) -> Result<()> {
     let hops = hop_samples(rounds, cpu)?;
     let q = |p: f64| hops[((hops.len() - 1) as f64 * p).round() as usize];
@@ -681,7 +799,10 @@ fn bench(args: &BenchArgs) -> Result<()> {
         return ipc_hop(rounds.max(1), args.cpu, args.write.as_deref());
     }
     if args.transport == Transport::Ipc {
-        return lockstep_bench(args);
+        return match args.clock {
+            Clock::Lockstep => lockstep_bench(args),
+            Clock::Realtime => realtime_bench(args),
+        };
     }
     let configs = args.config.load()?;
     if !(args.duration_s.is_finite() && args.duration_s > 0.0) {
