@@ -33,6 +33,9 @@ struct Args {
     /// Write the run JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Clock of the tracking run: lockstep or realtime.
+    #[arg(long, default_value = "lockstep")]
+    clock: String,
 }
 
 fn main() -> ExitCode {
@@ -51,6 +54,11 @@ fn main() -> ExitCode {
                 "--duration-s {d}: must be a positive number of seconds"
             ));
         }
+        let realtime = match args.clock.as_str() {
+            "lockstep" => false,
+            "realtime" => true,
+            other => return Err(format!("--clock {other}: must be lockstep or realtime")),
+        };
         let s = &args.service;
         let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
             .map_err(|e| e.to_string())?;
@@ -67,6 +75,7 @@ fn main() -> ExitCode {
             seed: args.seed.unwrap_or(configs.study.comparison.first_seed),
             out: args.out.clone(),
             json: args.json.clone(),
+            realtime,
         };
         frsba_pipeline::job::run(&bus, &configs, &job).map_err(|e| e.to_string())?;
         Ok(())

@@ -31,6 +31,19 @@ pub struct Job {
     pub seed: u64,
     pub out: Option<PathBuf>,
     pub json: Option<PathBuf>,
+    /// Track in real time (200 Hz on CLOCK_MONOTONIC) instead of lockstep. Identification and
+    /// relay tuning always run in lockstep.
+    pub realtime: bool,
+}
+
+/// The run JSON of the job: the shape of `frsba run --json`.
+#[derive(Debug, serde::Serialize)]
+pub struct JobJson {
+    #[serde(flatten)]
+    pub run: RunJson,
+    pub deadline_misses: u64,
+    pub latency_us: Option<crate::orchestrator::Latency>,
+    pub wall_s: f64,
 }
 
 /// Everything the job produced.
@@ -89,15 +102,44 @@ pub fn run(
         tuning.result.ku, tuning.result.tu_s
     );
     let duration_s = job.duration_s.unwrap_or_else(|| trajectory.duration_s());
-    let run = runner.track(
-        job.controller,
-        configs,
-        &plant,
-        &identification.model,
-        &tuning,
-        trajectory,
-        duration_s,
-    )?;
+    let started = std::time::Instant::now();
+    let (run, deadline_misses, latency_us, wall_s) = if job.realtime {
+        let (run, stats) = runner.track_realtime(
+            job.controller,
+            &identification.model,
+            tuning.gains_for(trajectory),
+            trajectory,
+            duration_s,
+            job.seed,
+            study.comparison.skip_s,
+        )?;
+        println!(
+            "ident: real time: {} deadline misses, {} samples without command, latency µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
+            stats.deadline_misses,
+            stats.missing_commands,
+            stats.latency_us.p50,
+            stats.latency_us.p99,
+            stats.latency_us.p999,
+            stats.latency_us.max
+        );
+        (
+            run,
+            stats.deadline_misses,
+            Some(stats.latency_us),
+            stats.wall_s,
+        )
+    } else {
+        let run = runner.track(
+            job.controller,
+            configs,
+            &plant,
+            &identification.model,
+            &tuning,
+            trajectory,
+            duration_s,
+        )?;
+        (run, 0, None, started.elapsed().as_secs_f64())
+    };
     println!("{}", frsba_study::report::run_text(job.controller, &run));
     let json = RunJson::new(job.controller, &run);
     if let Some(dir) = &job.out {
@@ -108,7 +150,13 @@ pub fn run(
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
             frsba_study::report::create_dir(parent)?;
         }
-        frsba_study::report::write_json(path, &json)?;
+        let full = JobJson {
+            run: json.clone(),
+            deadline_misses,
+            latency_us,
+            wall_s,
+        };
+        frsba_study::report::write_json(path, &full)?;
     }
     Ok(JobResult {
         identification,

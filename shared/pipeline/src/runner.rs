@@ -102,6 +102,24 @@ impl IpcRunnerSpec {
     }
 }
 
+impl IpcRunner {
+    /// One tracking run in real time (`Orchestrator::track_realtime`).
+    pub fn track_realtime(
+        &mut self,
+        kind: ControllerKind,
+        model: &ControllerModel,
+        pid_gains: frsba_control::PidGains,
+        trajectory: &Trajectory,
+        duration_s: f64,
+        seed: u64,
+        skip_s: f64,
+    ) -> Result<(TrackingRun, crate::orchestrator::RealtimeStats), StudyError> {
+        self.orchestrator
+            .track_realtime(kind, model, pid_gains, trajectory, duration_s, seed, skip_s)
+            .map_err(other)
+    }
+}
+
 impl Runner for IpcRunner {
     fn excite(
         &mut self,

@@ -210,6 +210,9 @@ struct UpArgs {
     /// Write the run JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Clock of the tracking run (identification always runs in lockstep).
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: Clock,
 }
 
 #[derive(Debug, Args)]
@@ -487,10 +490,21 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
     if let Some(j) = &args.json {
         job.push_str(&format!(" --json {}", quote(j)));
     }
-    let mut service_args = format!("--cpu {}", local::lockstep_cpu());
+    // Lockstep chains run fastest on one CPU; real time leaves placement to the scheduler.
+    let mut service_args = match args.clock {
+        Clock::Lockstep => {
+            job.push_str(" --clock lockstep");
+            format!("--cpu {}", local::lockstep_cpu())
+        }
+        Clock::Realtime => {
+            job.push_str(" --clock realtime");
+            String::new()
+        }
+    };
     if let Some(p) = &args.config.plant {
         service_args.push_str(&format!(" --plant {}", quote(p)));
     }
+    let service_args = service_args.trim().to_string();
     let mut vars = Vars::new();
     vars.insert(
         "FRSBA_BIN_DIR".into(),
