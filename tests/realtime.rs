@@ -129,3 +129,86 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
         "iceoryx2 resources of {domain} left in /dev/shm"
     );
 }
+
+/// A controller of another kind swapped in mid-run (ARC stopped, PID started) takes over the
+/// running episode from the current sample while sensor, valve driver and plant keep running.
+#[test]
+fn arc_can_be_swapped_for_pid_mid_run() {
+    let configs = ConfigSet::load(&config_dir(), None).unwrap();
+    let study = configs.study.clone();
+    let plant = plant_with_seed(&configs.plant, 2);
+    let bench = valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )
+    .unwrap();
+    let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
+    let tuning = relay_tuning(&configs, &plant).unwrap();
+    let trajectory = configs.trajectories.get("T3").unwrap().clone();
+    let domain = unique_domain("swap");
+    let mut services =
+        LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+    let pids = ["plant-sim", "sensor", "controller", "valve-driver"]
+        .iter()
+        .filter_map(|n| services.pid(n))
+        .collect();
+    let _watchdog = Watchdog::new("swap", Duration::from_secs(120), pids);
+    let orchestrator_domain = domain.clone();
+    let model = id.model.clone();
+    let gains = tuning.gains_for(&trajectory);
+    let run = std::thread::spawn(move || {
+        let bus = Bus::<ipc::Service>::new(&orchestrator_domain, "orchestrator").unwrap();
+        let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
+        orchestrator
+            .track_realtime(
+                ControllerKind::Arc,
+                &model,
+                gains,
+                &trajectory,
+                6.0,
+                2,
+                study.comparison.skip_s,
+            )
+            .unwrap()
+    });
+    std::thread::sleep(Duration::from_millis(2600));
+    services.swap("controller", &["--kind", "pid"]).unwrap();
+    let (run, stats) = run.join().unwrap();
+    // ARC's rows carry its parameter estimates; PID's carry none.
+    let arc_rows = run.log.iter().filter(|r| r.gamma1 > 0.0).count();
+    let pid_rows: Vec<_> = run.log.iter().filter(|r| r.gamma1 == 0.0).collect();
+    assert!(arc_rows > 300, "ARC controlled first ({arc_rows} rows)");
+    assert!(
+        pid_rows.len() > 300,
+        "PID took over ({} rows)",
+        pid_rows.len()
+    );
+    assert!(
+        run.log
+            .iter()
+            .skip_while(|r| r.gamma1 > 0.0)
+            .all(|r| r.gamma1 == 0.0),
+        "no ARC after the swap"
+    );
+    assert!(pid_rows.last().unwrap().time_s > 5.5, "PID ran to the end");
+    let tail_error: f64 = pid_rows
+        .iter()
+        .rev()
+        .take(200)
+        .map(|r| (r.angle_deg - r.reference_deg).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        tail_error < 10.0,
+        "PID tracks after the swap (max error {tail_error:.2}°)"
+    );
+    eprintln!(
+        "swap: {arc_rows} ARC rows, {} PID rows, {} without command, {} deadline misses",
+        pid_rows.len(),
+        stats.missing_commands,
+        stats.deadline_misses
+    );
+    drop(services);
+    assert!(domain_is_clean(&domain));
+}

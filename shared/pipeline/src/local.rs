@@ -103,6 +103,11 @@ impl LocalPipeline {
 
     /// Start one service and wait until it is ready.
     fn start(&mut self, name: &'static str) -> Result<(), LaunchError> {
+        self.start_with(name, &[])
+    }
+
+    /// Start one service with extra arguments and wait until it is ready.
+    fn start_with(&mut self, name: &'static str, extra: &[&str]) -> Result<(), LaunchError> {
         let (bin_dir, config_dir, plant, domain, cpu) = (
             self.bin_dir.clone(),
             self.config_dir.clone(),
@@ -127,6 +132,7 @@ impl LocalPipeline {
             if let Some(c) = cpu {
                 cmd.arg("--cpu").arg(c.to_string());
             }
+            cmd.args(extra);
             let mut child = cmd
                 .stdout(Stdio::piped())
                 .stderr(Stdio::inherit())
@@ -181,6 +187,21 @@ impl LocalPipeline {
         };
         self.kill(name);
         self.start(name)
+    }
+
+    /// Stop a service and start a new instance of it with extra arguments (e.g. the controller
+    /// with `--kind pid`: a swap mid-run).
+    pub fn swap(&mut self, name: &str, extra: &[&str]) -> Result<(), LaunchError> {
+        let Some(&name) = ALL_SERVICES.iter().find(|n| **n == name) else {
+            return Err(LaunchError::MissingBinary {
+                path: self.bin_dir.join(format!("frsba-{name}")),
+            });
+        };
+        if let Some(i) = self.children.iter().position(|(n, _)| n == name) {
+            let (_, mut child) = self.children.remove(i);
+            terminate(&mut child);
+        }
+        self.start_with(name, extra)
     }
 
     fn wait_ready(&mut self, name: &str, rx: &mpsc::Receiver<()>) -> Result<(), LaunchError> {

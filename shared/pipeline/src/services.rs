@@ -279,8 +279,10 @@ pub fn sensor<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), Pipel
 fn episode_controller(
     e: &EpisodeSample,
     configs: &ConfigSet,
+    kind_override: Option<ControllerKind>,
 ) -> Result<(Box<dyn Controller + Send>, Trajectory), PipelineError> {
     let kind = match e.controller {
+        _ if let Some(k) = kind_override => k,
         c if c == ControllerCode::Pid as u8 => ControllerKind::Pid,
         c if c == ControllerCode::Smc as u8 => ControllerKind::Smc,
         c if c == ControllerCode::Arc as u8 => ControllerKind::Arc,
@@ -311,11 +313,15 @@ enum Active {
     Relay(Box<RelayTuner>),
 }
 
-fn episode_active(e: &EpisodeSample, configs: &ConfigSet) -> Result<Option<Active>, PipelineError> {
+fn episode_active(
+    e: &EpisodeSample,
+    configs: &ConfigSet,
+    kind_override: Option<ControllerKind>,
+) -> Result<Option<Active>, PipelineError> {
     let ts = configs.study.timing.sample_time_s();
     Ok(match e.kind {
         k if k == EpisodeKind::Tracking as u8 => {
-            let (c, t) = episode_controller(e, configs)?;
+            let (c, t) = episode_controller(e, configs, kind_override)?;
             Some(Active::Track(c, t))
         }
         k if k == EpisodeKind::Excitation as u8 => {
@@ -398,6 +404,16 @@ fn control_step(
 /// `controller`: ARC, SMC or PID tracking the episode's trajectory; the inner pressure loop in
 /// excitation episodes; the relay tuner in relay episodes.
 pub fn controller<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), PipelineError> {
+    controller_as(bus, configs, None)
+}
+
+/// [`controller`], tracking with `kind` whatever the episode names: a controller of another
+/// kind swapped in mid-run (`frsba-controller --kind pid`) takes over the running episode.
+pub fn controller_as<S: Service>(
+    bus: &Bus<S>,
+    configs: &ConfigSet,
+    kind_override: Option<ControllerKind>,
+) -> Result<(), PipelineError> {
     let sample_hz = configs.study.timing.sample_hz;
     let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE)?;
     let measurements = bus.inbox::<MeasurementSample>(topic::MEASUREMENT)?;
@@ -408,7 +424,7 @@ pub fn controller<S: Service>(bus: &Bus<S>, configs: &ConfigSet) -> Result<(), P
     let mut wakes = Wakes::default();
     while !wakes.should_stop(bus, doorbell.wait(IDLE_WAIT)?) {
         if let Some(e) = newest_episode(&episodes)? {
-            run = episode_active(&e, configs)?.map(|a| (e.header.episode, a));
+            run = episode_active(&e, configs, kind_override)?.map(|a| (e.header.episode, a));
         }
         while let Some(ms) = measurements.receive()? {
             let Some((episode, active)) = run.as_mut() else {
