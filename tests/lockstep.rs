@@ -114,6 +114,7 @@ fn study_over_ipc_equals_in_process() {
         config_dir: config_dir(),
         plant: None,
         sample_hz: configs.study.timing.sample_hz,
+        realtime: false,
     };
     let remote = run_study_with(&configs, 2, "test", &Quiet, &|t| spec.start(t)).unwrap();
     let mut a = serde_json::to_value(StudyJson::new(&local).unwrap()).unwrap();

@@ -29,6 +29,8 @@ fn other(e: impl std::fmt::Display) -> StudyError {
 #[derive(Debug)]
 pub struct IpcRunner {
     orchestrator: Orchestrator<ipc::Service>,
+    /// Tracking runs in real time (identification and relay stay in lockstep).
+    realtime: bool,
     _bus: Option<Bus<ipc::Service>>,
     _services: Option<LocalPipeline>,
 }
@@ -53,6 +55,7 @@ impl IpcRunner {
         let orchestrator = Orchestrator::new(&bus, sample_hz).map_err(other)?;
         Ok(Self {
             orchestrator,
+            realtime: false,
             _bus: Some(bus),
             _services: Some(services),
         })
@@ -62,6 +65,7 @@ impl IpcRunner {
     pub fn attach(bus: &Bus<ipc::Service>, sample_hz: f64) -> Result<Self, StudyError> {
         Ok(Self {
             orchestrator: Orchestrator::new(bus, sample_hz).map_err(other)?,
+            realtime: false,
             _bus: None,
             _services: None,
         })
@@ -86,19 +90,25 @@ pub struct IpcRunnerSpec {
     pub config_dir: PathBuf,
     pub plant: Option<PathBuf>,
     pub sample_hz: f64,
+    /// Tracking runs paced at 200 Hz on the monotonic clock.
+    pub realtime: bool,
 }
 
 impl IpcRunnerSpec {
     /// Worker `t` gets its own pipeline on CPU `t` (modulo the CPUs there are).
     pub fn start(&self, t: usize) -> Result<Box<dyn Runner>, StudyError> {
         let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
-        Ok(Box::new(IpcRunner::start(
+        // Lockstep pipelines are pinned, one per CPU; real time leaves placement to the scheduler.
+        let cpu = (!self.realtime).then_some(t % cpus);
+        let mut runner = IpcRunner::start(
             &self.bin_dir,
             &self.config_dir,
             self.plant.as_deref(),
             self.sample_hz,
-            Some(t % cpus),
-        )?))
+            cpu,
+        )?;
+        runner.realtime = self.realtime;
+        Ok(Box::new(runner))
     }
 }
 
@@ -174,6 +184,19 @@ impl Runner for IpcRunner {
         duration_s: f64,
     ) -> Result<TrackingRun, StudyError> {
         let seed = Self::seed_of(configs, plant)?;
+        if self.realtime {
+            return self
+                .track_realtime(
+                    kind,
+                    model,
+                    tuning.gains_for(trajectory),
+                    trajectory,
+                    duration_s,
+                    seed,
+                    configs.study.comparison.skip_s,
+                )
+                .map(|(run, _)| run);
+        }
         self.orchestrator
             .track(
                 kind,

@@ -129,10 +129,14 @@ struct StudyArgs {
     /// Number of sensor-noise seeds (default: study.toml's comparison.seeds).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1000))]
     seeds: Option<u32>,
-    /// in-process, or ipc: every experiment through the services over iceoryx2 (lockstep; one
-    /// pipeline per worker thread, each on its own CPU).
+    /// in-process, or ipc: every experiment through the services over iceoryx2 (one pipeline
+    /// per worker thread; in lockstep each on its own CPU).
     #[arg(long, value_enum, default_value = "in-process")]
     transport: Transport,
+    /// lockstep, or realtime: the tracking runs paced at 200 Hz (ipc only; identification and
+    /// relay tuning stay in lockstep; 20 seeds take ≈ 35 min).
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: Clock,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -286,6 +290,9 @@ fn study(args: &StudyArgs) -> Result<()> {
         &quiet
     };
     let created = outputs::timestamp();
+    if args.clock == Clock::Realtime && args.transport == Transport::InProcess {
+        bail!("--clock realtime needs --transport ipc (in-process runs are lockstep)");
+    }
     let result = match args.transport {
         Transport::InProcess => run_study(&configs, seeds, &created, progress)?,
         Transport::Ipc => {
@@ -294,6 +301,7 @@ fn study(args: &StudyArgs) -> Result<()> {
                 config_dir: args.config.dir(),
                 plant: args.config.plant.clone(),
                 sample_hz: configs.study.timing.sample_hz,
+                realtime: args.clock == Clock::Realtime,
             };
             run_study_with(&configs, seeds, &created, progress, &|t| spec.start(t))?
         }
