@@ -380,3 +380,73 @@ fn up_with_a_missing_service_binary_names_it_and_stops_the_rest() {
     );
     assert!(text.contains("stopped `plant-sim`"), "{text}");
 }
+
+/// `frsba up` in real time: the controller is SIGKILLed during tracking, the supervisor
+/// restarts it per its `on_failure` policy and the job still completes.
+#[test]
+fn up_restarts_a_killed_controller_and_tracking_resumes() {
+    use std::io::{BufRead, BufReader};
+    let c = TempConfig::new("upkill");
+    let json = c.path("up.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_frsba"))
+        .args([
+            "up",
+            "--config",
+            c.dir.to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration-s",
+            "8",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    let mut lines = Vec::new();
+    let mut controller_pid = None;
+    let mut killed = false;
+    let mut tracking_since = None;
+    while std::time::Instant::now() < deadline {
+        match rx.recv_timeout(std::time::Duration::from_millis(100)) {
+            Ok(line) => {
+                if let Some(rest) = line.strip_prefix("[frsba-up] started `controller` (pid ") {
+                    controller_pid = rest.split(')').next().map(str::to_string);
+                }
+                if line.contains("ident: relay Ku") {
+                    tracking_since = Some(std::time::Instant::now());
+                }
+                lines.push(line);
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if !killed
+            && let (Some(pid), Some(t)) = (&controller_pid, tracking_since)
+            && t.elapsed() > std::time::Duration::from_secs(3)
+        {
+            Command::new("kill").args(["-KILL", pid]).status().unwrap();
+            killed = true;
+        }
+    }
+    let status = child.wait().unwrap();
+    let text = lines.join("\n");
+    assert!(killed, "never got to kill the controller:\n{text}");
+    assert!(status.success(), "{text}");
+    assert!(text.contains("restart 1 of 5"), "{text}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // Commands came back after the restart: rows near the end of the run exist.
+    assert!(v["indexes"]["samples"].as_u64().unwrap() > 800, "{v}");
+    assert!(v["deadline_misses"].as_u64().is_some());
+    assert!(v["latency_us"]["p99"].as_f64().is_some());
+}
