@@ -6,31 +6,24 @@
 use std::time::Duration;
 
 use frsba_pipeline::orchestrator::Orchestrator;
-use frsba_study::ConfigSet;
 use frsba_study::claims::ControllerKind;
-use frsba_study::identification::{identify_plant, valve_bench};
-use frsba_study::study::plant_with_seed;
-use frsba_study::tuning::relay_tuning;
 use frsba_system_tests::{
-    LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
+    LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, identified, unique_domain,
 };
 use frsba_wire::Bus;
 use iceoryx2::service::ipc;
 
+/// The real-time tests pace themselves at 200 Hz; run one at a time so they do not load each
+/// other's CPUs.
+static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
-    let configs = ConfigSet::load(&config_dir(), None).unwrap();
+    let _one_at_a_time = REALTIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let (configs, model, tuning) = identified(1);
     let study = configs.study.clone();
-    let plant = plant_with_seed(&configs.plant, 1);
-    let bench = valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )
-    .unwrap();
-    let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
-    let tuning = relay_tuning(&configs, &plant).unwrap();
     let trajectory = configs.trajectories.get("T3").unwrap().clone();
 
     let domain = unique_domain("kill");
@@ -43,7 +36,6 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
     let _watchdog = Watchdog::new("kill", Duration::from_secs(120), pids);
 
     let orchestrator_domain = domain.clone();
-    let model = id.model.clone();
     let gains = tuning.gains_for(&trajectory);
     let run = std::thread::spawn(move || {
         let bus = Bus::<ipc::Service>::new(&orchestrator_domain, "orchestrator").unwrap();
@@ -69,9 +61,11 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
 
     // The gap: the last command before it and the first after it.
     let ks: Vec<u64> = stats.commands.iter().map(|&(k, _)| k).collect();
+    // The longest gap is the outage (a VM stall makes short ones: after it plant-sim publishes
+    // only the newest sample).
     let gap = ks
         .windows(2)
-        .find(|w| w[1] > w[0] + 1)
+        .max_by_key(|w| w[1] - w[0])
         .expect("a gap in the commands");
     let (k_last, k_resume) = (gap[0], gap[1]);
     assert!(
@@ -134,18 +128,11 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
 /// running episode from the current sample while sensor, valve driver and plant keep running.
 #[test]
 fn arc_can_be_swapped_for_pid_mid_run() {
-    let configs = ConfigSet::load(&config_dir(), None).unwrap();
+    let _one_at_a_time = REALTIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let (configs, model, tuning) = identified(2);
     let study = configs.study.clone();
-    let plant = plant_with_seed(&configs.plant, 2);
-    let bench = valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )
-    .unwrap();
-    let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
-    let tuning = relay_tuning(&configs, &plant).unwrap();
     let trajectory = configs.trajectories.get("T3").unwrap().clone();
     let domain = unique_domain("swap");
     let mut services =
@@ -156,7 +143,6 @@ fn arc_can_be_swapped_for_pid_mid_run() {
         .collect();
     let _watchdog = Watchdog::new("swap", Duration::from_secs(120), pids);
     let orchestrator_domain = domain.clone();
-    let model = id.model.clone();
     let gains = tuning.gains_for(&trajectory);
     let run = std::thread::spawn(move || {
         let bus = Bus::<ipc::Service>::new(&orchestrator_domain, "orchestrator").unwrap();

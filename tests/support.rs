@@ -9,6 +9,32 @@ use std::time::{Duration, Instant};
 
 pub use frsba_pipeline::local::{LocalPipeline, unique_domain};
 
+/// The repository's configuration and, for the plant of `seed`, the identified model and the
+/// relay tuning (computed in process: the cross-process tests start from them).
+pub fn identified(
+    seed: u64,
+) -> (
+    frsba_study::ConfigSet,
+    frsba_control::ControllerModel,
+    frsba_study::tuning::RelayTuning,
+) {
+    use frsba_study::identification::{identify_plant, valve_bench};
+    use frsba_study::study::plant_with_seed;
+    let configs = frsba_study::ConfigSet::load(&config_dir(), None).expect("config/");
+    let study = &configs.study;
+    let plant = plant_with_seed(&configs.plant, seed);
+    let bench = valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )
+    .expect("valve bench");
+    let id = identify_plant(&configs, &plant, &bench, "test").expect("identification");
+    let tuning = frsba_study::tuning::relay_tuning(&configs, &plant).expect("relay tuning");
+    (configs, id.model, tuning)
+}
+
 /// `config/` of the repository.
 pub fn config_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../config")

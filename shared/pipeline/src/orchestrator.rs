@@ -19,6 +19,9 @@ use crate::PipelineError;
 use crate::convert::{header, measurement_from_wire, model_to_wire};
 use crate::names::{ALL_SERVICES, ORCHESTRATOR};
 
+/// An episode that has not produced its first sample after this long is published again.
+pub const RESEND_AFTER: Duration = Duration::from_secs(2);
+
 /// No sample for this long means a service is gone.
 pub const STALL_TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -150,7 +153,8 @@ impl<S: Service> Orchestrator<S> {
         n: usize,
         mut on_row: impl FnMut(u64, &TruthSample, &MeasurementSample, &CommandSample) -> bool,
     ) -> Result<(), PipelineError> {
-        let episode = e.header.episode;
+        let mut e = e;
+        let mut episode = e.header.episode;
         // Drop anything left from earlier episodes.
         while self.truth.receive()?.is_some() {}
         while self.measurements.receive()?.is_some() {}
@@ -160,6 +164,7 @@ impl<S: Service> Orchestrator<S> {
         let mut meas = BTreeMap::new();
         let mut done = 0u64;
         let mut last_progress = Instant::now();
+        let mut resends = 1u32;
         'episode: while done < n as u64 {
             self.doorbell.wait(Duration::from_millis(100))?;
             self.drain(episode, &mut truth, &mut meas)?;
@@ -190,6 +195,18 @@ impl<S: Service> Orchestrator<S> {
                 if !on_row(k, &t, &m, &c) || done >= n as u64 {
                     break 'episode;
                 }
+            }
+            // Nothing yet after a while: a service may have missed the episode's notification
+            // (it was not yet connected); publishing it again is harmless before sample 0.
+            if done == 0 && last_progress.elapsed() > RESEND_AFTER * resends {
+                resends += 1;
+                // Under a new id, so nothing of the first attempt can mix in.
+                self.next_episode += 1;
+                e.header.episode = self.next_episode;
+                episode = e.header.episode;
+                truth.clear();
+                meas.clear();
+                self.episodes.send(e)?;
             }
             if last_progress.elapsed() > STALL_TIMEOUT {
                 return Err(PipelineError::Episode {

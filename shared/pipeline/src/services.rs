@@ -29,21 +29,28 @@ use crate::names::{CONTROLLER, ORCHESTRATOR, PLANT_SIM, SENSOR, VALVE_DRIVER};
 const IDLE_WAIT: Duration = Duration::from_millis(100);
 
 /// Decides when a loop looks for a termination request: asking costs a syscall, so a busy
-/// lockstep chain asks only every [`Wakes::CHECK_EVERY`] wake-ups, an idle one on every timeout.
-#[derive(Debug, Default)]
+/// chain asks at most every [`Wakes::CHECK_EVERY`], an idle one on every timeout.
+#[derive(Debug)]
 struct Wakes {
-    since_check: u32,
+    last_check: std::time::Instant,
+}
+
+impl Default for Wakes {
+    fn default() -> Self {
+        Self {
+            last_check: std::time::Instant::now(),
+        }
+    }
 }
 
 impl Wakes {
-    const CHECK_EVERY: u32 = 1024;
+    const CHECK_EVERY: Duration = Duration::from_millis(20);
 
     fn should_stop<S: Service>(&mut self, bus: &Bus<S>, rung: bool) -> bool {
-        self.since_check += 1;
-        if rung && self.since_check < Self::CHECK_EVERY {
+        if rung && self.last_check.elapsed() < Self::CHECK_EVERY {
             return false;
         }
-        self.since_check = 0;
+        self.last_check = std::time::Instant::now();
         bus.termination_requested()
     }
 }

@@ -123,14 +123,13 @@ impl<S: Service> Bus<S> {
             .map_err(|e| port_error(name, e))
     }
 
-    /// A publisher of `T` on `topic` that rings the doorbells of `consumers` after each sample.
-    pub fn outbox<T: Debug + Copy + ZeroCopySend + 'static>(
+    /// The publish–subscribe service of `topic`, with the settings every port of it shares.
+    fn pubsub_service<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         topic: &str,
-        consumers: &[&str],
-    ) -> Result<Outbox<S, T>, BusError> {
-        let service = self
-            .node
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, ()>, BusError>
+    {
+        self.node
             .service_builder(&Self::service_name(topic)?)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
@@ -139,7 +138,16 @@ impl<S: Service> Bus<S> {
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
-            .map_err(|e| port_error(topic, e))?;
+            .map_err(|e| port_error(topic, e))
+    }
+
+    /// A publisher of `T` on `topic` that rings the doorbells of `consumers` after each sample.
+    pub fn outbox<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        topic: &str,
+        consumers: &[&str],
+    ) -> Result<Outbox<S, T>, BusError> {
+        let service = self.pubsub_service::<T>(topic)?;
         let publisher = service
             .publisher_builder()
             .create()
@@ -160,17 +168,7 @@ impl<S: Service> Bus<S> {
         &self,
         topic: &str,
     ) -> Result<Inbox<S, T>, BusError> {
-        let service = self
-            .node
-            .service_builder(&Self::service_name(topic)?)
-            .publish_subscribe::<T>()
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .history_size(history_of(topic))
-            .max_publishers(MAX_PUBLISHERS)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
-            .open_or_create()
-            .map_err(|e| port_error(topic, e))?;
+        let service = self.pubsub_service::<T>(topic)?;
         let subscriber = service
             .subscriber_builder()
             .create()

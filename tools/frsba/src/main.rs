@@ -579,12 +579,13 @@ fn identify(args: &IdentifyArgs) -> Result<()> {
     Ok(())
 }
 
-/// Lockstep over IPC against its floor: wall time per control period over (wake-ups per
-/// period × bare hop p50), both measured here, pinned to the same CPU.
-fn lockstep_bench(args: &BenchArgs) -> Result<()> {
-    let configs = args.config.load()?;
+/// The plant of `seed` identified and relay-tuned in process (the benchmarks time only what
+/// comes after).
+fn identified(
+    configs: &ConfigSet,
+    seed: u64,
+) -> Result<(identification::Identification, tuning::RelayTuning)> {
     let study = &configs.study;
-    let seed = study.comparison.first_seed;
     let plant = plant_with_seed(&configs.plant, seed);
     let bench = identification::valve_bench(
         &configs.plant,
@@ -592,8 +593,18 @@ fn lockstep_bench(args: &BenchArgs) -> Result<()> {
         &study.valve_bench,
         &configs.ident.valve_fit,
     )?;
-    let id = identification::identify_plant(&configs, &plant, &bench, &outputs::timestamp())?;
-    let tuning = tuning::relay_tuning(&configs, &plant)?;
+    let id = identification::identify_plant(configs, &plant, &bench, &outputs::timestamp())?;
+    let tuning = tuning::relay_tuning(configs, &plant)?;
+    Ok((id, tuning))
+}
+
+/// Lockstep over IPC against its floor: wall time per control period over (wake-ups per
+/// period × bare hop p50), both measured here, pinned to the same CPU.
+fn lockstep_bench(args: &BenchArgs) -> Result<()> {
+    let configs = args.config.load()?;
+    let study = &configs.study;
+    let seed = study.comparison.first_seed;
+    let (id, tuning) = identified(&configs, seed)?;
     let trajectory = configs
         .trajectories
         .get("T3")
@@ -655,15 +666,7 @@ fn realtime_bench(args: &BenchArgs) -> Result<()> {
     let configs = args.config.load()?;
     let study = &configs.study;
     let seed = study.comparison.first_seed;
-    let plant = plant_with_seed(&configs.plant, seed);
-    let bench = identification::valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )?;
-    let id = identification::identify_plant(&configs, &plant, &bench, &outputs::timestamp())?;
-    let tuning = tuning::relay_tuning(&configs, &plant)?;
+    let (id, tuning) = identified(&configs, seed)?;
     let trajectory = configs
         .trajectories
         .get("T3")
