@@ -5,36 +5,37 @@
 
 use std::time::Duration;
 
-use frsba_pipeline::orchestrator::Orchestrator;
+use frsba_pipeline::orchestrator::{Orchestrator, RealtimeStats};
 use frsba_study::claims::ControllerKind;
+use frsba_study::closed_loop::TrackingRun;
 use frsba_system_tests::{
     LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, identified, unique_domain,
 };
 use frsba_wire::Bus;
 use iceoryx2::service::ipc;
 
-/// The real-time tests pace themselves at 200 Hz; run one at a time so they do not load each
-/// other's CPUs.
-static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-#[test]
-fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
-    let _one_at_a_time = REALTIME
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
-    let (configs, model, tuning) = identified(1);
+/// Start the services of a new domain under a watchdog and, on its own thread, an ARC run on T3
+/// in real time for `duration_s` with the plant of `seed`.
+fn start_realtime_run(
+    tag: &str,
+    seed: u64,
+    duration_s: f64,
+) -> (
+    LocalPipeline,
+    Watchdog,
+    String,
+    std::thread::JoinHandle<(TrackingRun, RealtimeStats)>,
+) {
+    let (configs, model, tuning) = identified(seed);
     let study = configs.study.clone();
     let trajectory = configs.trajectories.get("T3").unwrap().clone();
-
-    let domain = unique_domain("kill");
-    let mut services =
-        LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+    let domain = unique_domain(tag);
+    let services = LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
     let pids = ["plant-sim", "sensor", "controller", "valve-driver"]
         .iter()
         .filter_map(|n| services.pid(n))
         .collect();
-    let _watchdog = Watchdog::new("kill", Duration::from_secs(120), pids);
-
+    let watchdog = Watchdog::new(tag, Duration::from_secs(120), pids);
     let orchestrator_domain = domain.clone();
     let gains = tuning.gains_for(&trajectory);
     let run = std::thread::spawn(move || {
@@ -46,12 +47,25 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
                 &model,
                 gains,
                 &trajectory,
-                8.0,
-                1,
+                duration_s,
+                seed,
                 study.comparison.skip_s,
             )
             .unwrap()
     });
+    (services, watchdog, domain, run)
+}
+
+/// The real-time tests pace themselves at 200 Hz; run one at a time so they do not load each
+/// other's CPUs.
+static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+#[test]
+fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
+    let _one_at_a_time = REALTIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let (mut services, _watchdog, domain, run) = start_realtime_run("kill", 1, 8.0);
     // The episode starts 0.1 s after it is published; kill at ≈ 3 s, restart at ≈ 4 s.
     std::thread::sleep(Duration::from_millis(3100));
     services.kill("controller");
@@ -131,34 +145,7 @@ fn arc_can_be_swapped_for_pid_mid_run() {
     let _one_at_a_time = REALTIME
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
-    let (configs, model, tuning) = identified(2);
-    let study = configs.study.clone();
-    let trajectory = configs.trajectories.get("T3").unwrap().clone();
-    let domain = unique_domain("swap");
-    let mut services =
-        LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
-    let pids = ["plant-sim", "sensor", "controller", "valve-driver"]
-        .iter()
-        .filter_map(|n| services.pid(n))
-        .collect();
-    let _watchdog = Watchdog::new("swap", Duration::from_secs(120), pids);
-    let orchestrator_domain = domain.clone();
-    let gains = tuning.gains_for(&trajectory);
-    let run = std::thread::spawn(move || {
-        let bus = Bus::<ipc::Service>::new(&orchestrator_domain, "orchestrator").unwrap();
-        let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
-        orchestrator
-            .track_realtime(
-                ControllerKind::Arc,
-                &model,
-                gains,
-                &trajectory,
-                6.0,
-                2,
-                study.comparison.skip_s,
-            )
-            .unwrap()
-    });
+    let (mut services, _watchdog, domain, run) = start_realtime_run("swap", 2, 6.0);
     std::thread::sleep(Duration::from_millis(2600));
     services.swap("controller", &["--kind", "pid"]).unwrap();
     let (run, stats) = run.join().unwrap();
