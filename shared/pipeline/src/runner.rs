@@ -61,6 +61,16 @@ impl IpcRunner {
         })
     }
 
+    /// The orchestrator, for runs the study's `Runner` does not cover (real time, benchmarks).
+    pub fn orchestrator(&mut self) -> &mut Orchestrator<ipc::Service> {
+        &mut self.orchestrator
+    }
+
+    /// The services this runner started (None when attached to running ones).
+    pub fn services(&self) -> Option<&LocalPipeline> {
+        self._services.as_ref()
+    }
+
     /// Drive services that already run in `bus`'s domain.
     pub fn attach(bus: &Bus<ipc::Service>, sample_hz: f64) -> Result<Self, StudyError> {
         Ok(Self {

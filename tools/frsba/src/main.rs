@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::{Context as _, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use frsba_pipeline::local;
-use frsba_pipeline::orchestrator::Orchestrator;
+use frsba_pipeline::runner::IpcRunner;
 use frsba_study::claims::ControllerKind;
 use frsba_study::report::{self, IdentifyJson, RunJson, StudyJson};
 use frsba_study::study::{Progress, plant_with_seed, run_study, run_study_with, tracking_run};
@@ -380,22 +380,17 @@ fn run(args: &RunArgs) -> Result<()> {
             (run, 0, None, started.elapsed().as_secs_f64())
         }
         Transport::Ipc => {
-            let domain = local::unique_domain("run");
             // Lockstep is sequential: every process on one CPU, this one included. Real time
             // leaves placement to the scheduler (measured: pinning did not help there).
             let cpu = (args.clock == Clock::Lockstep).then(local::lockstep_cpu);
-            if let Some(c) = cpu {
-                frsba_pipeline::pin_to_cpu(c).map_err(anyhow::Error::msg)?;
-            }
-            let _services = local::LocalPipeline::spawn(
+            let mut runner = IpcRunner::start(
                 &local::own_bin_dir(),
                 &args.config.dir(),
                 args.config.plant.as_deref(),
-                &domain,
+                study.timing.sample_hz,
                 cpu,
             )?;
-            let bus = Bus::<ipc::Service>::new(&domain, "orchestrator")?;
-            let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz)?;
+            let orchestrator = runner.orchestrator();
             let gains = tuning.gains_for(trajectory);
             let skip = study.comparison.skip_s;
             match args.clock {
@@ -610,17 +605,14 @@ fn lockstep_bench(args: &BenchArgs) -> Result<()> {
         .get("T3")
         .context("trajectories.toml has no T3")?;
     let cpu = local::lockstep_cpu();
-    frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
-    let domain = local::unique_domain("bench");
-    let services = local::LocalPipeline::spawn(
+    let mut runner = IpcRunner::start(
         &local::own_bin_dir(),
         &args.config.dir(),
         args.config.plant.as_deref(),
-        &domain,
+        study.timing.sample_hz,
         Some(cpu),
     )?;
-    let bus = Bus::<ipc::Service>::new(&domain, "orchestrator")?;
-    let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz)?;
+    let orchestrator = runner.orchestrator();
     let started = Instant::now();
     let run = orchestrator.track(
         ControllerKind::Arc,
@@ -632,7 +624,7 @@ fn lockstep_bench(args: &BenchArgs) -> Result<()> {
         study.comparison.skip_s,
     )?;
     let wall_s = started.elapsed().as_secs_f64();
-    drop(services);
+    drop(runner);
     let hops = hop_samples(20_000, Some(cpu))?;
     let hop_p50_us = hops[hops.len() / 2];
     let periods = run.log.len() as f64;
@@ -671,16 +663,14 @@ fn realtime_bench(args: &BenchArgs) -> Result<()> {
         .trajectories
         .get("T3")
         .context("trajectories.toml has no T3")?;
-    let domain = local::unique_domain("rtbench");
-    let services = local::LocalPipeline::spawn(
+    let mut runner = IpcRunner::start(
         &local::own_bin_dir(),
         &args.config.dir(),
         args.config.plant.as_deref(),
-        &domain,
+        study.timing.sample_hz,
         None,
     )?;
-    let bus = Bus::<ipc::Service>::new(&domain, "orchestrator")?;
-    let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz)?;
+    let orchestrator = runner.orchestrator();
     let (run, stats) = orchestrator.track_realtime(
         ControllerKind::Arc,
         &id.model,
@@ -690,12 +680,16 @@ fn realtime_bench(args: &BenchArgs) -> Result<()> {
         seed,
         study.comparison.skip_s,
     )?;
-    drop(orchestrator);
     // Idle: the services wait on their doorbells; measure their CPU over 5 s.
-    let pids: Vec<u32> = ["plant-sim", "sensor", "controller", "valve-driver"]
-        .iter()
-        .filter_map(|n| services.pid(n))
-        .collect();
+    let pids: Vec<u32> = runner
+        .services()
+        .map(|services| {
+            ["plant-sim", "sensor", "controller", "valve-driver"]
+                .iter()
+                .filter_map(|n| services.pid(n))
+                .collect()
+        })
+        .unwrap_or_default();
     let cpu_ticks = |pids: &[u32]| -> u64 {
         pids.iter()
             .filter_map(|p| std::fs::read_to_string(format!("/proc/{p}/stat")).ok())
@@ -713,8 +707,7 @@ fn realtime_bench(args: &BenchArgs) -> Result<()> {
     let after = cpu_ticks(&pids);
     // Clock ticks are 1/100 s on Linux (USER_HZ).
     let idle_cpu_pct = (after - before) as f64 / 100.0 / idle_s * 100.0;
-    drop(bus);
-    drop(services);
+    drop(runner);
     // Baseline: 4 hops per period (2 round trips), as the chain plant → sensor → controller →
     // valve-driver → plant.
     let periods = run.log.len() as u64;
