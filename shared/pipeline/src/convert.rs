@@ -20,6 +20,7 @@ pub fn header(k: u64, episode: u64, sample_hz: f64, source: SourceId) -> Header 
         source_id: source as u32,
         flags: 0,
         stamp_ns: frsba_wire::monotonic_ns(),
+        pub_seq: 0,
     }
 }
 

@@ -30,8 +30,12 @@ pub mod names {
     pub const CONTROLLER: &str = "controller";
     pub const VALVE_DRIVER: &str = "valve-driver";
     pub const ORCHESTRATOR: &str = "orchestrator";
+    pub const RECORDER: &str = "recorder";
+    pub const VIEWER: &str = "viewer";
     /// Every process an episode must reach.
     pub const ALL_SERVICES: [&str; 4] = [PLANT_SIM, SENSOR, CONTROLLER, VALVE_DRIVER];
+    /// Consumers outside the chain: they poll every topic and never ring or own a doorbell.
+    pub const SINKS: [&str; 2] = [RECORDER, VIEWER];
 }
 
 /// Why a service or the orchestrator stopped.

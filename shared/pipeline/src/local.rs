@@ -8,7 +8,12 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::names::ALL_SERVICES;
+use crate::names::{ALL_SERVICES, SINKS};
+
+/// A service name of the pipeline (chain or sink) as the `'static` str the children keep.
+fn known(name: &str) -> Option<&'static str> {
+    ALL_SERVICES.iter().chain(SINKS.iter()).find(|n| **n == name).copied()
+}
 
 /// How long a service may take to report `ready`.
 pub const READY_TIMEOUT: Duration = Duration::from_secs(20);
@@ -178,9 +183,29 @@ impl LocalPipeline {
         }
     }
 
+    /// Start a sink (`recorder`, `viewer`) beside the chain, with its own arguments, and wait
+    /// until it is ready (its subscriptions exist, so it sees the next episode from sample 0).
+    pub fn add(&mut self, name: &str, extra: &[&str]) -> Result<(), LaunchError> {
+        let Some(name) = known(name) else {
+            return Err(LaunchError::MissingBinary {
+                path: self.bin_dir.join(format!("frsba-{name}")),
+            });
+        };
+        self.start_with(name, extra)
+    }
+
+    /// SIGTERM one service (as a launcher's shutdown does: a sink finishes its file) and reap
+    /// it; SIGKILL after 5 s.
+    pub fn stop_one(&mut self, name: &str) {
+        if let Some(i) = self.children.iter().position(|(n, _)| n == name) {
+            let (_, mut child) = self.children.remove(i);
+            terminate(&mut child);
+        }
+    }
+
     /// Start a service again (after [`LocalPipeline::kill`], or to swap in a new instance).
     pub fn respawn(&mut self, name: &str) -> Result<(), LaunchError> {
-        let Some(&name) = ALL_SERVICES.iter().find(|n| **n == name) else {
+        let Some(name) = known(name) else {
             return Err(LaunchError::MissingBinary {
                 path: self.bin_dir.join(format!("frsba-{name}")),
             });
@@ -192,7 +217,7 @@ impl LocalPipeline {
     /// Stop a service and start a new instance of it with extra arguments (e.g. the controller
     /// with `--kind pid`: a swap mid-run).
     pub fn swap(&mut self, name: &str, extra: &[&str]) -> Result<(), LaunchError> {
-        let Some(&name) = ALL_SERVICES.iter().find(|n| **n == name) else {
+        let Some(name) = known(name) else {
             return Err(LaunchError::MissingBinary {
                 path: self.bin_dir.join(format!("frsba-{name}")),
             });

@@ -131,6 +131,9 @@ impl<S: Service> Orchestrator<S> {
                 meas.insert(m.header.seq, m);
             }
         }
+        // Lockstep does not use the coil schedules here, but a lossless publisher waits for a
+        // full queue, so it is drained.
+        while self.coils.receive()?.is_some() {}
         Ok(())
     }
 
@@ -159,6 +162,8 @@ impl<S: Service> Orchestrator<S> {
         while self.truth.receive()?.is_some() {}
         while self.measurements.receive()?.is_some() {}
         while self.commands.receive()?.is_some() {}
+        while self.coils.receive()?.is_some() {}
+        frsba_wire::set_delivery(frsba_wire::Delivery::Lossless);
         self.episodes.send(e)?;
         let mut truth = BTreeMap::new();
         let mut meas = BTreeMap::new();
@@ -353,6 +358,7 @@ impl<S: Service> Orchestrator<S> {
         while self.measurements.receive()?.is_some() {}
         while self.commands.receive()?.is_some() {}
         while self.coils.receive()?.is_some() {}
+        frsba_wire::set_delivery(frsba_wire::Delivery::Lossy);
         self.episodes.send(e)?;
         let started = Instant::now();
         let mut truth = BTreeMap::new();

@@ -13,7 +13,7 @@ use frsba_study::closed_loop::{control_input, reference_from};
 use frsba_study::study::{build_controller, plant_with_seed};
 use frsba_valve::{Command, PwmGenerator, ValveSafety};
 use frsba_wire::{
-    Bus, CLOCK_REALTIME, CoilSample, CommandSample, ControllerCode, EpisodeKind, EpisodeSample,
+    Bus, CLOCK_REALTIME, CoilSample, Delivery, CommandSample, ControllerCode, EpisodeKind, EpisodeSample,
     Inbox, MeasurementSample, RawSample, SourceId, TruthSample, topic,
 };
 use iceoryx2::service::Service;
@@ -55,11 +55,21 @@ impl Wakes {
     }
 }
 
-/// The newest episode in `inbox`, if any arrived.
+/// The newest episode in `inbox`, if any arrived. Its clock sets how this process's
+/// publishers treat a full subscriber queue: lockstep waits (nothing is lost, the recorder
+/// included), real time never waits.
 fn newest_episode<S: Service>(
     inbox: &Inbox<S, EpisodeSample>,
 ) -> Result<Option<EpisodeSample>, PipelineError> {
-    Ok(inbox.latest()?)
+    let e = inbox.latest()?;
+    if let Some(e) = &e {
+        frsba_wire::set_delivery(if e.clock == CLOCK_REALTIME {
+            Delivery::Lossy
+        } else {
+            Delivery::Lossless
+        });
+    }
+    Ok(e)
 }
 
 fn episode_error(e: &EpisodeSample, message: impl Into<String>) -> PipelineError {

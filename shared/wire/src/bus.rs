@@ -9,21 +9,71 @@
 //! All services of one run live in one iceoryx2 domain (`config.global.prefix`), so two runs
 //! (or two tests) never see each other's samples.
 
+use core::cell::Cell;
 use core::fmt::Debug;
+use core::sync::atomic::{AtomicU8, Ordering};
 use core::time::Duration;
 
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::Service;
 
-/// Samples a subscriber keeps before the oldest is overwritten (20 s at 200 Hz): in lockstep the
-/// chain waits on every hop, so only a consumer that is not in the chain (orchestrator,
-/// recorder) can fall behind, and it checks sequence numbers.
+use crate::WireSample;
+
+/// Samples a subscriber's queue holds (20 s at 200 Hz). What happens when it is full is the
+/// [`Delivery`] of the moment.
 pub const SUBSCRIBER_BUFFER: usize = 4096;
+
+/// What a publisher does when a subscriber's queue is full. Services never overwrite: the
+/// topics are created without iceoryx2's safe overflow, so a full queue is a decision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Delivery {
+    /// Lockstep (simulated time): the publisher waits until the subscriber has made room, so
+    /// every subscriber — the recorder and the viewer too — gets every sample, and the chain runs
+    /// at the pace of its slowest consumer. A subscriber that has not drained for
+    /// [`LOSSLESS_PATIENCE`] is taken for dead and loses that sample (its `pub_seq` shows it).
+    Lossless = 0,
+    /// Real time: the publisher never waits; a subscriber whose queue is full loses the new
+    /// sample, and counts the loss from the jump in `pub_seq`.
+    Lossy = 1,
+}
+
+/// How long a lossless publisher waits for a full subscriber.
+pub const LOSSLESS_PATIENCE: Duration = Duration::from_secs(5);
+
+/// The delivery of this process's publishers; services set it from each episode's clock.
+static DELIVERY: AtomicU8 = AtomicU8::new(Delivery::Lossless as u8);
+
+/// Switch every publisher of this process to `d` (takes effect at the next full queue).
+pub fn set_delivery(d: Delivery) {
+    DELIVERY.store(d as u8, Ordering::Relaxed);
+}
+
+/// The delivery in effect.
+pub fn delivery() -> Delivery {
+    if DELIVERY.load(Ordering::Relaxed) == Delivery::Lossy as u8 {
+        Delivery::Lossy
+    } else {
+        Delivery::Lossless
+    }
+}
+
+fn on_full_queue(info: &BackpressureInfo) -> BackpressureAction {
+    match delivery() {
+        Delivery::Lossless if info.elapsed_time < LOSSLESS_PATIENCE => {
+            // Give the subscriber's process the CPU (a lockstep pipeline shares one).
+            std::thread::yield_now();
+            BackpressureAction::Retry
+        }
+        _ => BackpressureAction::DiscardData,
+    }
+}
 /// Publishers per topic: two, so a replacement controller can start before the old one is gone.
 const MAX_PUBLISHERS: usize = 4;
 const MAX_SUBSCRIBERS: usize = 16;
@@ -133,6 +183,7 @@ impl<S: Service> Bus<S> {
             .service_builder(&Self::service_name(topic)?)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .enable_safe_overflow(false)
             .history_size(history_of(topic))
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
@@ -142,7 +193,7 @@ impl<S: Service> Bus<S> {
     }
 
     /// A publisher of `T` on `topic` that rings the doorbells of `consumers` after each sample.
-    pub fn outbox<T: Debug + Copy + ZeroCopySend + 'static>(
+    pub fn outbox<T: WireSample>(
         &self,
         topic: &str,
         consumers: &[&str],
@@ -150,6 +201,7 @@ impl<S: Service> Bus<S> {
         let service = self.pubsub_service::<T>(topic)?;
         let publisher = service
             .publisher_builder()
+            .set_backpressure_handler(on_full_queue)
             .create()
             .map_err(|e| port_error(topic, e))?;
         let doorbells = consumers
@@ -160,6 +212,7 @@ impl<S: Service> Bus<S> {
             topic: topic.to_string(),
             publisher,
             doorbells,
+            sent: Cell::new(0),
         })
     }
 
@@ -201,13 +254,15 @@ impl<S: Service> Bus<S> {
 
 /// Publisher + the doorbells of its consumers.
 #[derive(Debug)]
-pub struct Outbox<S: Service, T: Debug + Copy + ZeroCopySend + 'static> {
+pub struct Outbox<S: Service, T: WireSample> {
     topic: String,
     publisher: Publisher<S, T, ()>,
     doorbells: Vec<Notifier<S>>,
+    /// Samples sent so far: the next `pub_seq`.
+    sent: Cell<u64>,
 }
 
-impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Outbox<S, T> {
+impl<S: Service, T: WireSample> Outbox<S, T> {
     /// Deliver the history (the last sample) to subscribers that connected since the last send.
     pub fn update_connections(&self) -> Result<(), BusError> {
         use iceoryx2::port::update_connections::UpdateConnections;
@@ -216,8 +271,11 @@ impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Outbox<S, T> {
             .map_err(|e| port_error(&self.topic, e))
     }
 
-    /// Publish a copy of `value` and ring every consumer's doorbell.
-    pub fn send(&self, value: T) -> Result<(), BusError> {
+    /// Publish a copy of `value`, numbered with this publisher's `pub_seq`, and ring every
+    /// consumer's doorbell.
+    pub fn send(&self, mut value: T) -> Result<(), BusError> {
+        value.header_mut().pub_seq = self.sent.get();
+        self.sent.set(self.sent.get() + 1);
         self.publisher
             .send_copy(value)
             .map_err(|e| port_error(&self.topic, e))?;
@@ -243,6 +301,16 @@ impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Inbox<S, T> {
             .receive()
             .map_err(|e| port_error(&self.topic, e))?
             .map(|s| *s))
+    }
+
+    /// The oldest unread sample with the id of the publisher port that sent it (a restarted
+    /// process is a new publisher, whose `pub_seq` starts again at 0).
+    pub fn receive_with_origin(&self) -> Result<Option<(u128, T)>, BusError> {
+        Ok(self
+            .subscriber
+            .receive()
+            .map_err(|e| port_error(&self.topic, e))?
+            .map(|s| (s.header().publisher_id().value(), *s)))
     }
 
     /// The newest unread sample, dropping older ones.

@@ -12,7 +12,7 @@
 pub mod bus;
 pub mod types;
 
-pub use bus::{Bus, BusError, Doorbell, Inbox, Outbox};
+pub use bus::{Bus, BusError, Delivery, Doorbell, Inbox, Outbox, delivery, set_delivery};
 pub use types::*;
 
 /// Topic names (iceoryx2 service names). Each topic is a publish–subscribe service and an event
@@ -30,4 +30,8 @@ pub mod topic {
     pub const COILS: &str = "frsba/valve/coils";
     /// orchestrator (`frsba run`, `ident`) → every service: what the next episode is.
     pub const EPISODE: &str = "frsba/run/episode";
+    /// `ident` → recorder, viewer: the identification records with the model's output.
+    pub const FIT: &str = "frsba/ident/fit";
+    /// Every topic, in chain order (what the recorder and the viewer subscribe to).
+    pub const ALL: [&str; 7] = [EPISODE, RAW, TRUTH, MEASUREMENT, COMMAND, COILS, FIT];
 }

@@ -1,9 +1,10 @@
 //! Message types. Field units are in the names; duties are fractions 0..=1.
 
 use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
 
 /// Common header of every sample.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::Header")]
 #[repr(C)]
 pub struct Header {
@@ -19,6 +20,10 @@ pub struct Header {
     /// CLOCK_MONOTONIC when the sample was published, ns (shared by every process of the
     /// machine; for latency measurement only, never for computation).
     pub stamp_ns: u64,
+    /// Running count of the samples its publisher sent on this topic (0, 1, 2, …; set by
+    /// [`crate::Outbox::send`]). A subscriber that sees a jump lost samples: that is how the
+    /// recorder and the viewer count what they missed, whatever the sample's `seq` does.
+    pub pub_seq: u64,
 }
 
 /// Writers of samples.
@@ -34,7 +39,7 @@ pub enum SourceId {
 }
 
 /// Raw sensor readings (device counts), as the hardware delivers them.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::RawSample")]
 #[repr(C)]
 pub struct RawSample {
@@ -44,11 +49,12 @@ pub struct RawSample {
     pub angle_counts: i16,
     pub chamber_pressure_counts: u16,
     pub supply_pressure_counts: u16,
+    #[serde(skip)]
     pub _pad: u16,
 }
 
 /// The simulator's true state (never used for control).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::TruthSample")]
 #[repr(C)]
 pub struct TruthSample {
@@ -60,11 +66,12 @@ pub struct TruthSample {
     pub supply_kpa: f64,
     pub mass_flow_kg_s: [f64; 2],
     pub valve_open: [u8; 2],
+    #[serde(skip)]
     pub _pad: [u8; 6],
 }
 
 /// Calibrated measurement with the angular-rate estimate.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::MeasurementSample")]
 #[repr(C)]
 pub struct MeasurementSample {
@@ -77,7 +84,7 @@ pub struct MeasurementSample {
 }
 
 /// The controller's command for window k and what it computed on the way.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::CommandSample")]
 #[repr(C)]
 pub struct CommandSample {
@@ -93,6 +100,7 @@ pub struct CommandSample {
     pub reference: [f64; 4],
     /// 1 charge, 2 exhaust, 3 hold.
     pub mode: u8,
+    #[serde(skip)]
     pub _pad: [u8; 7],
 }
 
@@ -100,7 +108,7 @@ pub struct CommandSample {
 pub const MAX_EDGES: usize = 8;
 
 /// The coil schedule applied in window k, and the driver's safety state.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::CoilSample")]
 #[repr(C)]
 pub struct CoilSample {
@@ -111,12 +119,37 @@ pub struct CoilSample {
     pub edge_on: [[u8; MAX_EDGES]; 2],
     pub initial_on: [u8; 2],
     pub n_edges: [u8; 2],
-    /// Duties after the safety limits.
+    #[serde(skip)]
     pub _pad: [u8; 4],
+    /// Duties after the safety limits.
     pub applied_duty: [f64; 2],
     /// 0 normal, 1 watchdog, 2 over-pressure, 3 fault.
     pub safety_state: u8,
+    #[serde(skip)]
     pub _pad2: [u8; 7],
+}
+
+/// One sample of an identification record with the identified model's simulated output
+/// (`ident` publishes every record once the fit is done: what the viewer plots as Fig. 3).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("frsba::FitSample")]
+#[repr(C)]
+pub struct FitSample {
+    pub header: Header,
+    /// Time from the record's start, s.
+    pub time_s: f64,
+    /// Measured chamber pressure (the model's input), kPa.
+    pub pressure_kpa: f64,
+    /// Measured bending angle, deg.
+    pub angle_deg: f64,
+    /// The nominal model's simulated angle, deg.
+    pub model_angle_deg: f64,
+    /// The record's fit (NRMSE fit, %): Data 1's validation part, or Data 2.
+    pub fit_pct: f64,
+    /// 1 = Data 1, 2 = Data 2.
+    pub record: u8,
+    #[serde(skip)]
+    pub _pad: [u8; 7],
 }
 
 /// What an episode runs.
@@ -143,7 +176,7 @@ pub enum ControllerCode {
 }
 
 /// The controller's plant model, inline (as `frsba_control::ControllerModel`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::ModelWire")]
 #[repr(C)]
 pub struct ModelWire {
@@ -160,7 +193,7 @@ pub struct ModelWire {
 }
 
 /// An episode: every service resets and runs it from sample 0.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::EpisodeSample")]
 #[repr(C)]
 pub struct EpisodeSample {
@@ -180,11 +213,13 @@ pub struct EpisodeSample {
     pub controller: u8,
     /// Excitation: 1 = Data 1, 2 = Data 2 (the multi-sines of `study.toml`).
     pub signal: u8,
+    #[serde(skip)]
     pub _pad: [u8; 5],
     /// Excitation: samples the loop holds the signal's initial value before the record.
     pub precharge_samples: u64,
     /// 0 = lockstep (simulated time), 1 = real time (200 Hz paced by CLOCK_MONOTONIC).
     pub clock: u8,
+    #[serde(skip)]
     pub _pad2: [u8; 7],
     /// Real time: CLOCK_MONOTONIC of sample 0, ns.
     pub start_ns: u64,
@@ -222,12 +257,44 @@ impl EpisodeSample {
 }
 
 const _: () = {
-    assert!(core::mem::size_of::<Header>() == 40);
-    assert!(core::mem::size_of::<RawSample>() == 56);
-    assert!(core::mem::size_of::<TruthSample>() == 104);
-    assert!(core::mem::size_of::<MeasurementSample>() == 80);
-    assert!(core::mem::size_of::<CommandSample>() == 168);
-    assert!(core::mem::size_of::<CoilSample>() == 232);
+    assert!(core::mem::size_of::<Header>() == 48);
+    assert!(core::mem::size_of::<RawSample>() == 64);
+    assert!(core::mem::size_of::<TruthSample>() == 112);
+    assert!(core::mem::size_of::<MeasurementSample>() == 88);
+    assert!(core::mem::size_of::<CommandSample>() == 176);
+    assert!(core::mem::size_of::<CoilSample>() == 240);
     assert!(core::mem::size_of::<ModelWire>() == 176);
-    assert!(core::mem::size_of::<EpisodeSample>() == 304);
+    assert!(core::mem::size_of::<EpisodeSample>() == 312);
+    assert!(core::mem::size_of::<FitSample>() == 96);
 };
+
+/// A message of a topic: every one starts with a [`Header`].
+pub trait WireSample:
+    core::fmt::Debug + Copy + ZeroCopySend + Serialize + for<'de> Deserialize<'de> + 'static
+{
+    fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! wire_sample {
+    ($($t:ty),*) => {$(
+        impl WireSample for $t {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
+        }
+    )*};
+}
+
+wire_sample!(
+    RawSample,
+    TruthSample,
+    MeasurementSample,
+    CommandSample,
+    CoilSample,
+    EpisodeSample,
+    FitSample
+);
