@@ -9,19 +9,34 @@
 # Variables: `${NAME:-default}` is filled in by both tools. process-compose takes the values
 # from the environment; `frsba up` from the values it passes (FRSBA_BIN_DIR, FRSBA_CONFIG,
 # FRSBA_DOMAIN, FRSBA_SERVICE_ARGS — e.g. `--cpu 1` to pin every process of the lockstep
-# chain to one CPU — and FRSBA_JOB_ARGS, the ident job's `--controller … --trajectory …`);
+# chain to one CPU —, FRSBA_OUT, the run directory the recorder and the viewer write to, and
+# FRSBA_JOB_ARGS, the ident job's `--controller … --trajectory …`);
 # without a value the default after `:-` applies. FRSBA_DOMAIN is the iceoryx2 domain (prefix), so several runs, such
 # as parallel tests, do not see each other's services.
 #
 # Readiness: every service prints a line `ready` on stdout once its iceoryx2 ports exist; a
 # service that depends on another starts only after that line (`process_log_ready`), so no
 # subscriber waits on a publisher that is not there yet. Start order (dependencies first, ties
-# by name): plant-sim, sensor, valve-driver, controller, ident; shutdown goes in reverse.
+# by name): plant-sim, recorder, sensor, valve-driver, controller, ident; shutdown goes in
+# reverse. The recorder starts before the chain and ident waits for it, so the recording holds
+# every sample from the first episode on.
 #
 # Shutdown: SIGTERM (15) to each process group, SIGKILL after 5 s.
 version: "0.5"
 
 processes:
+  # Every topic into <out>/recording.mcap (MCAP, ros2msg + CDR). A sink: it polls, nobody waits
+  # for its wake-up. Restarted after a failure, 1 s apart, without limit: a new recorder starts
+  # the next segment (recording.1.mcap, …) and `frsba up` reports the gap between them.
+  recorder:
+    command: "${FRSBA_BIN_DIR:-target/release}/frsba-recorder --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} --out ${FRSBA_OUT:-runs/process-compose} ${FRSBA_SINK_ARGS:-}"
+    ready_log_line: "ready"
+    availability:
+      restart: on_failure
+    shutdown:
+      signal: 15
+      timeout_seconds: 10
+
   # The simulated hardware: truth model, valves with their delays, sensor models. It owns the
   # simulation clock; without it nothing can run, so a failure ends the run.
   plant-sim:
@@ -86,6 +101,8 @@ processes:
     ready_log_line: "ready"
     depends_on:
       controller:
+        condition: process_log_ready
+      recorder:
         condition: process_log_ready
     availability:
       restart: exit_on_failure

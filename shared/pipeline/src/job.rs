@@ -16,7 +16,7 @@ use frsba_study::runner::Runner;
 use frsba_study::study::plant_with_seed;
 use frsba_study::tuning::RelayTuning;
 use frsba_study::{ConfigSet, StudyError, outputs};
-use frsba_wire::Bus;
+use frsba_wire::{Bus, FitSample, SourceId, topic};
 use iceoryx2::service::ipc;
 
 use crate::runner::IpcRunner;
@@ -55,6 +55,38 @@ pub struct JobResult {
     pub json: RunJson,
 }
 
+/// Publish Data 1 and Data 2 with the identified model's simulated output (topic `FIT`), pairing
+/// the pressure of sample k with the angle read `lag` samples later, as the fit did.
+fn publish_fit(
+    out: &frsba_wire::Outbox<ipc::Service, FitSample>,
+    id: &Identification,
+    plant: &frsba_plant::PlantConfig,
+    sample_hz: f64,
+) -> Result<(), crate::PipelineError> {
+    let lag = frsba_study::identification::output_lag(plant);
+    for (record, data, simulated, fit_pct) in [
+        (1u8, &id.data1, &id.simulated_data1, id.fit_data1_validation_pct),
+        (2u8, &id.data2, &id.simulated_data2, id.fit_data2_pct),
+    ] {
+        for (k, model_angle_deg) in simulated.iter().enumerate() {
+            let (Some(input), Some(output)) = (data.log.get(k), data.log.get(k + lag)) else {
+                break;
+            };
+            out.send(FitSample {
+                header: crate::convert::header(k as u64, 0, sample_hz, SourceId::Ident),
+                time_s: input.time_s,
+                pressure_kpa: input.pressure_kpa,
+                angle_deg: output.angle_deg,
+                model_angle_deg: *model_angle_deg,
+                fit_pct,
+                record,
+                ..FitSample::default()
+            })?;
+        }
+    }
+    Ok(())
+}
+
 /// Run the job against the services of `bus`'s domain.
 pub fn run(
     bus: &Bus<ipc::Service>,
@@ -71,6 +103,11 @@ pub fn run(
     })?;
     let plant = plant_with_seed(&configs.plant, job.seed);
     let mut runner = IpcRunner::attach(bus, study.timing.sample_hz)?;
+    // Created now, long before the burst of fit samples, so every sink is connected to it by
+    // then (see `frsba_wire::Delivery::Lossless`).
+    let fit_out = bus
+        .outbox::<FitSample>(topic::FIT, &[])
+        .map_err(|e| StudyError::Other(format!("ident: {e}")))?;
     eprintln!(
         "ident: valve bench ({} conditions)",
         study.valve_bench.conditions_kpa.len()
@@ -96,6 +133,8 @@ pub fn run(
         identification.fit_data1_validation_pct,
         identification.fit_data2_pct
     );
+    publish_fit(&fit_out, &identification, &plant, study.timing.sample_hz)
+        .map_err(|e| StudyError::Other(format!("ident: publishing the fit: {e}")))?;
     let tuning = runner.relay(configs, &plant)?;
     println!(
         "ident: relay Ku {:.3} %/deg, Tu {:.4} s",

@@ -248,13 +248,9 @@ impl<S: Service> Orchestrator<S> {
         let mut log = Vec::with_capacity(n);
         let mut indexes = IndexAccumulator::new(skip_s);
         self.run_episode(e, n, |_, t, m, c| {
-            indexes.push(&IndexSample {
-                time_s: m.time_s,
-                error_deg: m.angle_deg - c.reference[0],
-                duty: c.duty,
-                quasi_steady: trajectory.is_quasi_steady(m.time_s),
-            });
-            log.push(row(m.time_s, c.reference[0], t, m, c));
+            let (sample, row) = tracking_sample(trajectory, t, m, c);
+            indexes.push(&sample);
+            log.push(row);
             true
         })?;
         Ok(TrackingRun {
@@ -285,10 +281,7 @@ impl<S: Service> Orchestrator<S> {
         let sample_hz = self.sample_hz;
         let mut log = Vec::with_capacity(n);
         self.run_episode(e, n_pre + n, |k, t, m, c| {
-            if k >= n_pre as u64 {
-                let time_s = (k - n_pre as u64) as f64 / sample_hz;
-                log.push(row(time_s, 0.0, t, m, c));
-            }
+            log.extend(excitation_row(k, n_pre as u64, sample_hz, t, m, c));
             true
         })?;
         Ok(log)
@@ -430,13 +423,9 @@ impl<S: Service> Orchestrator<S> {
                 missing += 1;
                 continue;
             };
-            indexes.push(&IndexSample {
-                time_s: m.time_s,
-                error_deg: m.angle_deg - c.reference[0],
-                duty: c.duty,
-                quasi_steady: trajectory.is_quasi_steady(m.time_s),
-            });
-            log.push(row(m.time_s, c.reference[0], t, m, c));
+            let (sample, row) = tracking_sample(trajectory, t, m, c);
+            indexes.push(&sample);
+            log.push(row);
         }
         if log.is_empty() {
             return Err(PipelineError::Episode {
@@ -466,8 +455,40 @@ impl<S: Service> Orchestrator<S> {
     }
 }
 
+/// What sample k of a tracking episode adds to the indexes and the log — one function for the
+/// live run and for the run rebuilt from its recording (`frsba report`), so both agree exactly.
+pub fn tracking_sample(
+    trajectory: &Trajectory,
+    t: &TruthSample,
+    m: &MeasurementSample,
+    c: &CommandSample,
+) -> (IndexSample, LogRow) {
+    (
+        IndexSample {
+            time_s: m.time_s,
+            error_deg: m.angle_deg - c.reference[0],
+            duty: c.duty,
+            quasi_steady: trajectory.is_quasi_steady(m.time_s),
+        },
+        row(m.time_s, c.reference[0], t, m, c),
+    )
+}
+
+/// What sample k of an excitation episode adds to its record (None during the precharge).
+pub fn excitation_row(
+    k: u64,
+    precharge_samples: u64,
+    sample_hz: f64,
+    t: &TruthSample,
+    m: &MeasurementSample,
+    c: &CommandSample,
+) -> Option<LogRow> {
+    (k >= precharge_samples)
+        .then(|| row((k - precharge_samples) as f64 / sample_hz, 0.0, t, m, c))
+}
+
 /// A log row as the in-process loops write it.
-fn row(
+pub fn row(
     time_s: f64,
     reference_deg: f64,
     t: &TruthSample,

@@ -140,6 +140,18 @@ impl IpcRunner {
     }
 }
 
+/// Which of study.toml's excitations `data` is: 1 (Data 1), 2 (Data 2), or None.
+pub fn excitation_selector(configs: &ConfigSet, data: &ExcitationConfig) -> Option<u8> {
+    let is = |d: &ExcitationConfig| d.signal == data.signal && d.duration_s == data.duration_s;
+    if is(&configs.study.data1) {
+        Some(1)
+    } else if is(&configs.study.data2) {
+        Some(2)
+    } else {
+        None
+    }
+}
+
 impl Runner for IpcRunner {
     fn excite(
         &mut self,
@@ -149,15 +161,7 @@ impl Runner for IpcRunner {
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError> {
         let seed = Self::seed_of(configs, plant)?;
-        let selector = if data.signal == configs.study.data1.signal
-            && data.duration_s == configs.study.data1.duration_s
-        {
-            1
-        } else if data.signal == configs.study.data2.signal
-            && data.duration_s == configs.study.data2.duration_s
-        {
-            2
-        } else {
+        let Some(selector) = excitation_selector(configs, data) else {
             return Err(StudyError::Other(
                 "the IPC transport excites with study.toml's data1 or data2 only".into(),
             ));

@@ -235,6 +235,15 @@ pub struct Identification {
     pub model: ControllerModel,
 }
 
+/// Samples the angle reading lags the pressure reading (the sensors' configured latencies).
+pub fn output_lag(plant: &PlantConfig) -> usize {
+    let sensors = &plant.sensors;
+    sensors
+        .inclinometer
+        .latency_samples
+        .saturating_sub(sensors.chamber_pressure.latency_samples) as usize
+}
+
 /// Pair `u[k]` with `y[k + lag]`: the output sensor's extra latency removed.
 pub fn aligned(mut u: Vec<f64>, mut y: Vec<f64>, lag: usize) -> (Vec<f64>, Vec<f64>) {
     let n = u.len().min(y.len()).saturating_sub(lag);
@@ -285,11 +294,7 @@ pub fn identify_plant_with(
     // The inclinometer reports the angle `latency` samples late relative to the pressure
     // sensor (a known property of the sensors, in the plant/sensor config): align the records
     // so the model is identified between simultaneous pressure and angle.
-    let sensors = &plant.sensors;
-    let latency = sensors
-        .inclinometer
-        .latency_samples
-        .saturating_sub(sensors.chamber_pressure.latency_samples) as usize;
+    let latency = output_lag(plant);
     let (u1, y1) = aligned(data1.pressure_kpa(), data1.angle_deg(), latency);
     let (u2, y2) = aligned(data2.pressure_kpa(), data2.angle_deg(), latency);
     let n_est = sample_count(study.estimation_s, study.timing.sample_hz).min(u1.len());

@@ -344,8 +344,13 @@ pub fn write_run(
             stage: "model file",
             source,
         })?;
+    draw_run(&dir.join("run.png"), run, json)
+}
+
+/// The tracking run's figure: angle and reference, pressure and desired pressure, duties.
+pub fn draw_run(path: &Path, run: &TrackingRun, json: &RunJson) -> Result<(), StudyError> {
     draw(
-        &dir.join("run.png"),
+        path,
         &format!("{} on {}", json.controller.label(), run.trajectory),
         3,
         1,

@@ -38,6 +38,11 @@ pub enum Delivery {
     /// every subscriber — the recorder and the viewer too — gets every sample, and the chain runs
     /// at the pace of its slowest consumer. A subscriber that has not drained for
     /// [`LOSSLESS_PATIENCE`] is taken for dead and loses that sample (its `pub_seq` shows it).
+    ///
+    /// One limit, iceoryx2's: a subscriber is connected to a new publisher at its next receive.
+    /// Until then the publisher cannot wait for it (there is no receiver yet), so a burst that
+    /// overflows the queue before the subscriber's first poll is lost. Publishers that burst
+    /// (`ident`'s fit records) are therefore created long before they publish.
     Lossless = 0,
     /// Real time: the publisher never waits; a subscriber whose queue is full loses the new
     /// sample, and counts the loss from the jump in `pub_seq`.
@@ -341,5 +346,70 @@ impl<S: Service> Doorbell<S> {
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
             Err(e) => Err(port_error(&self.name, e)),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{MeasurementSample, topic};
+
+    fn domain(tag: &str) -> String {
+        format!("frsba_wiretest_{tag}_{}", std::process::id())
+    }
+
+    /// Publish `n` samples while a thread drains slowly; returns (received, lost by pub_seq).
+    fn slow_subscriber(tag: &str, d: Delivery, n: u64) -> (u64, u64) {
+        let name = domain(tag);
+        // The subscriber is there first, as the recorder is before a publisher starts.
+        let sub_bus =
+            Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(&name, "sub").unwrap();
+        let inbox = sub_bus
+            .inbox::<MeasurementSample>(topic::MEASUREMENT)
+            .unwrap();
+        let bus = Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(&name, "pub").unwrap();
+        let out = bus.outbox::<MeasurementSample>(topic::MEASUREMENT, &[]).unwrap();
+        out.send(MeasurementSample::default()).unwrap();
+        let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = done.clone();
+        let reader = std::thread::spawn(move || {
+            let (mut got, mut next, mut lost) = (0u64, 0u64, 0u64);
+            loop {
+                let mut any = false;
+                while let Some(m) = inbox.receive().unwrap() {
+                    lost += m.header.pub_seq - next;
+                    next = m.header.pub_seq + 1;
+                    got += 1;
+                    any = true;
+                }
+                if !any && flag.load(Ordering::Relaxed) {
+                    return (got, lost);
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        });
+        // The subscriber connects at its next receive (within one poll).
+        std::thread::sleep(Duration::from_millis(50));
+        set_delivery(d);
+        for _ in 1..n {
+            out.send(MeasurementSample::default()).unwrap();
+        }
+        // One more once the reader has drained: a loss before it shows as a gap.
+        std::thread::sleep(Duration::from_millis(50));
+        out.send(MeasurementSample::default()).unwrap();
+        done.store(true, Ordering::Relaxed);
+        let r = reader.join().unwrap();
+        set_delivery(Delivery::Lossless);
+        r
+    }
+
+    #[test]
+    fn lossless_publishers_wait_for_a_slow_subscriber_and_lossy_ones_do_not() {
+        let n = 3 * SUBSCRIBER_BUFFER as u64;
+        assert_eq!(slow_subscriber("lossless", Delivery::Lossless, n), (n + 1, 0));
+        // A burst into a full queue loses samples, and the next received one reveals how many.
+        let (got, lost) = slow_subscriber("lossy", Delivery::Lossy, n);
+        assert!(got < n && lost > 0, "got {got}, lost {lost}");
+        assert_eq!(got + lost, n + 1);
     }
 }

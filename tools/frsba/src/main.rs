@@ -3,6 +3,7 @@
 //! one clear message and a non-zero exit code.
 
 use std::io::IsTerminal as _;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -208,10 +209,11 @@ struct UpArgs {
     /// Sensor-noise seed of the simulated plant.
     #[arg(long)]
     seed: Option<u64>,
-    /// Directory for run.csv, run.json, run.png and the model file.
+    /// Run directory: recording.mcap, viewer.rrd, run.json, run.csv, run.png, model.toml and
+    /// launcher.log (default: runs/<UTC timestamp>/).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// Write the run JSON here.
+    /// Write the run JSON here (default: <out>/run.json).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
     /// Clock of the tracking run (identification always runs in lockstep).
@@ -487,12 +489,11 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
     if let Some(s) = args.seed {
         job.push_str(&format!(" --seed {s}"));
     }
-    if let Some(o) = &args.out {
-        job.push_str(&format!(" --out {}", quote(o)));
-    }
-    if let Some(j) = &args.json {
-        job.push_str(&format!(" --json {}", quote(j)));
-    }
+    let out = args.out.clone().unwrap_or_else(default_run_dir);
+    std::fs::create_dir_all(&out).with_context(|| format!("--out {}", out.display()))?;
+    let json_path = args.json.clone().unwrap_or_else(|| out.join("run.json"));
+    job.push_str(&format!(" --out {}", quote(&out)));
+    job.push_str(&format!(" --json {}", quote(&json_path)));
     // Lockstep chains run fastest on one CPU; real time leaves placement to the scheduler.
     let mut service_args = match args.clock {
         Clock::Lockstep => {
@@ -504,8 +505,10 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
             String::new()
         }
     };
+    let mut sink_args = String::new();
     if let Some(p) = &args.config.plant {
         service_args.push_str(&format!(" --plant {}", quote(p)));
+        sink_args.push_str(&format!("--plant {}", quote(p)));
     }
     let service_args = service_args.trim().to_string();
     let mut vars = Vars::new();
@@ -520,10 +523,17 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
     vars.insert("FRSBA_DOMAIN".into(), domain.clone());
     vars.insert("FRSBA_SERVICE_ARGS".into(), service_args);
     vars.insert("FRSBA_JOB_ARGS".into(), job);
+    vars.insert("FRSBA_OUT".into(), out.display().to_string());
+    vars.insert("FRSBA_SINK_ARGS".into(), sink_args);
     let plan = loaded.plan(&vars)?;
     let stop = StopSignal::new();
     let _guard = install_signal_handlers(&stop).context("install signal handlers")?;
-    let mut supervisor = Supervisor::new(plan).with_stop_signal(stop);
+    let log_path = out.join("launcher.log");
+    let log = std::fs::File::create(&log_path)
+        .with_context(|| format!("cannot create {}", log_path.display()))?;
+    let mut supervisor = Supervisor::new(plan)
+        .with_stop_signal(stop)
+        .with_log_sink(Box::new(Tee(std::io::stdout(), log)));
     let cleanup_domain = domain.clone();
     supervisor.on_all_stopped(Box::new(move || {
         let removed = frsba_pipeline::local::remove_domain_leftovers(&cleanup_domain);
@@ -533,9 +543,81 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
     }));
     let report = supervisor.run()?;
     eprintln!("frsba up: {}", report.summary());
-    Ok(ExitCode::from(
-        u8::try_from(report.exit_code()).unwrap_or(1),
-    ))
+    let mut code = u8::try_from(report.exit_code()).unwrap_or(1);
+    match report_recording(&out, &json_path) {
+        Ok(()) => {}
+        Err(e) => {
+            eprintln!("frsba up: recording: {e:#}");
+            code = code.max(1);
+        }
+    }
+    eprintln!("frsba up: run directory {}", out.display());
+    Ok(ExitCode::from(code))
+}
+
+/// `runs/<UTC timestamp>/`, e.g. runs/20261212-223005.
+fn default_run_dir() -> PathBuf {
+    let stamp: String = outputs::timestamp()
+        .chars()
+        .filter(|c| c.is_ascii_digit() || *c == 'T')
+        .map(|c| if c == 'T' { '-' } else { c })
+        .collect();
+    PathBuf::from("runs").join(stamp)
+}
+
+/// Writes every line to both.
+struct Tee<A: Write, B: Write>(A, B);
+
+impl<A: Write, B: Write> Write for Tee<A, B> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.write_all(buf)?;
+        self.1.write_all(buf)?;
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()?;
+        self.1.flush()
+    }
+}
+
+/// What the run's recording segments hold: printed, and added to the run JSON as `recording`.
+fn report_recording(out: &Path, json_path: &Path) -> Result<()> {
+    let coverage = frsba_record::replay::coverage(out)?;
+    if coverage.segments.is_empty() {
+        bail!("no recording.mcap in {}", out.display());
+    }
+    for w in &coverage.warnings {
+        eprintln!("frsba up: {w}");
+    }
+    for s in &coverage.segments {
+        eprintln!(
+            "frsba up: recording {}: {} messages{}{}",
+            s.file,
+            s.messages,
+            s.lost
+                .map(|l| format!(", {l} lost"))
+                .unwrap_or_else(|| ", recorder did not finish it".into()),
+            if s.truncated { " (truncated)" } else { "" }
+        );
+    }
+    for g in &coverage.gaps {
+        eprintln!(
+            "frsba up: recording gap: episode {} samples {}..={} ({} samples) are in no segment",
+            g.episode, g.from_seq, g.to_seq, g.samples
+        );
+    }
+    if json_path.is_file() {
+        let text = std::fs::read_to_string(json_path)
+            .with_context(|| format!("cannot read {}", json_path.display()))?;
+        let mut value: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not JSON", json_path.display()))?;
+        if let Some(map) = value.as_object_mut() {
+            map.insert("recording".into(), serde_json::to_value(&coverage)?);
+        }
+        write_json_file(json_path, &value)?;
+    }
+    Ok(())
 }
 
 fn identify(args: &IdentifyArgs) -> Result<()> {

@@ -1,0 +1,76 @@
+//! `frsba-recorder`: writes every topic of the domain into `<out>/recording.mcap` (a restarted
+//! recorder starts `recording.1.mcap`, …) until SIGINT/SIGTERM (`frsba_record::recorder`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use frsba_record::recorder::{RecorderOptions, record};
+use frsba_record::replay::CONFIG_FILES;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "frsba-recorder",
+    about = "Record every topic of the pipeline into MCAP segments"
+)]
+struct Args {
+    #[command(flatten)]
+    service: frsba_pipeline::ServiceArgs,
+    /// Run directory: the segments go here.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let result = (|| -> Result<(), String> {
+        let s = &args.service;
+        // Load the configuration as every service does: a bad file fails here, by name.
+        let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
+            .map_err(|e| e.to_string())?;
+        let attach = CONFIG_FILES
+            .iter()
+            .map(|name| {
+                let path = if *name == "plant.toml" {
+                    configs.plant_path.clone()
+                } else {
+                    s.config.join(name)
+                };
+                (name.to_string(), path)
+            })
+            .collect();
+        if let Some(cpu) = s.cpu {
+            frsba_pipeline::pin_to_cpu(cpu)?;
+        }
+        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(&s.domain, "recorder")
+            .map_err(|e| e.to_string())?;
+        let options = RecorderOptions {
+            out_dir: args.out.clone(),
+            attach,
+        };
+        let report = record(&bus, &options, |path| {
+            println!("ready");
+            eprintln!("recorder: writing {}", path.display());
+        })
+        .map_err(|e| e.to_string())?;
+        let lost = report.gaps.total_lost();
+        eprintln!(
+            "recorder: {} messages in {}; {lost} lost{}",
+            report.messages,
+            report.path.display(),
+            frsba_wire::topic::ALL
+                .iter()
+                .filter(|t| report.gaps.lost(t) > 0)
+                .map(|t| format!(" ({t}: {})", report.gaps.lost(t)))
+                .collect::<String>()
+        );
+        Ok(())
+    })();
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("recorder: error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

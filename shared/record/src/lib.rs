@@ -1,0 +1,39 @@
+//! Recordings of the frsba pipeline.
+//!
+//! - [`schema`] and [`codec`]: every topic as an MCAP channel with a `ros2msg` schema and CDR
+//!   messages, so standard tools (Foxglove, ROS 2 bag tools, Rerun, Python `mcap`) decode the
+//!   fields.
+//! - [`writer`]: one segment file, chunked, compressed, flushed every [`writer::FLUSH_EVERY`].
+//! - [`recorder`]: the recorder service's loop — polls every topic, writes every sample, counts
+//!   what it lost from the publishers' `pub_seq`.
+//! - [`reader`]: a recording back, also one cut short by a crash (every complete chunk).
+//! - [`replay`]: the runs rebuilt from a recording — the same rows and indexes as the live
+//!   run (`frsba report`), the excitation records (`frsba identify --input REC.mcap`), and what
+//!   a run's segments cover (the gap a restarted recorder leaves).
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+use std::path::PathBuf;
+
+pub mod codec;
+pub mod reader;
+pub mod recorder;
+pub mod replay;
+pub mod schema;
+pub mod writer;
+
+pub use reader::{End, Recording, Topics};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("{}: {error}", path.display())]
+    Io {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("{}: cannot write the recording: {message}", path.display())]
+    Write { path: PathBuf, message: String },
+    #[error("{}: {message}", path.display())]
+    Read { path: PathBuf, message: String },
+    #[error(transparent)]
+    Bus(#[from] frsba_wire::BusError),
+}
