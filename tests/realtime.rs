@@ -20,6 +20,7 @@ fn start_realtime_run(
     tag: &str,
     seed: u64,
     duration_s: f64,
+    sinks: &[(&str, Vec<String>)],
 ) -> (
     LocalPipeline,
     Watchdog,
@@ -30,11 +31,23 @@ fn start_realtime_run(
     let study = configs.study.clone();
     let trajectory = configs.trajectories.get("T3").unwrap().clone();
     let domain = unique_domain(tag);
-    let services = LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
-    let pids = ["plant-sim", "sensor", "controller", "valve-driver"]
-        .iter()
-        .filter_map(|n| services.pid(n))
-        .collect();
+    let mut services =
+        LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+    for (name, args) in sinks {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        services.add(name, &args).unwrap();
+    }
+    let pids = [
+        "plant-sim",
+        "sensor",
+        "controller",
+        "valve-driver",
+        "recorder",
+        "viewer",
+    ]
+    .iter()
+    .filter_map(|n| services.pid(n))
+    .collect();
     let watchdog = Watchdog::new(tag, Duration::from_secs(120), pids);
     let orchestrator_domain = domain.clone();
     let gains = tuning.gains_for(&trajectory);
@@ -65,7 +78,7 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
     let _one_at_a_time = REALTIME
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
-    let (mut services, _watchdog, domain, run) = start_realtime_run("kill", 1, 8.0);
+    let (mut services, _watchdog, domain, run) = start_realtime_run("kill", 1, 8.0, &[]);
     // The episode starts 0.1 s after it is published; kill at ≈ 3 s, restart at ≈ 4 s.
     std::thread::sleep(Duration::from_millis(3100));
     services.kill("controller");
@@ -145,7 +158,7 @@ fn arc_can_be_swapped_for_pid_mid_run() {
     let _one_at_a_time = REALTIME
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
-    let (mut services, _watchdog, domain, run) = start_realtime_run("swap", 2, 6.0);
+    let (mut services, _watchdog, domain, run) = start_realtime_run("swap", 2, 6.0, &[]);
     std::thread::sleep(Duration::from_millis(2600));
     services.swap("controller", &["--kind", "pid"]).unwrap();
     let (run, stats) = run.join().unwrap();
@@ -184,4 +197,59 @@ fn arc_can_be_swapped_for_pid_mid_run() {
     );
     drop(services);
     assert!(domain_is_clean(&domain));
+}
+
+#[test]
+fn a_killed_recorder_restarts_into_a_new_segment_and_the_gap_is_reported() {
+    let _one_at_a_time = REALTIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let out = std::env::temp_dir().join(format!("frsba-test-recgap-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let recorder = vec!["--out".to_string(), out.display().to_string()];
+    let (mut services, _watchdog, _domain, run) =
+        start_realtime_run("recgap", 3, 6.0, &[("recorder", recorder)]);
+    // Kill at ≈ 2 s, restart at ≈ 3 s of the 6 s run.
+    std::thread::sleep(Duration::from_millis(2100));
+    services.kill("recorder");
+    std::thread::sleep(Duration::from_millis(1000));
+    services.respawn("recorder").unwrap();
+    let (run, _stats) = run.join().unwrap();
+    services.stop_one("recorder");
+
+    let coverage = frsba_record::replay::coverage(&out).unwrap();
+    assert_eq!(coverage.segments.len(), 2, "{coverage:?}");
+    let (first, second) = (&coverage.segments[0], &coverage.segments[1]);
+    assert_eq!(first.file, "recording.mcap");
+    assert_eq!(second.file, "recording.1.mcap");
+    // SIGKILL: no summary, and no counts of its own; the flushed chunks are all readable.
+    assert!(first.truncated && first.lost.is_none(), "{first:?}");
+    assert!(!second.truncated && second.lost == Some(0), "{second:?}");
+    assert_eq!(coverage.warnings.len(), 1);
+    // The first segment holds the run up to the kill (flushed at most 200 ms before it), the
+    // second from the restart on: one gap of about the second between.
+    let episode = first.first.unwrap().0;
+    let gaps: Vec<_> = coverage
+        .gaps
+        .iter()
+        .filter(|g| g.episode == episode)
+        .collect();
+    assert_eq!(gaps.len(), 1, "{:?}", coverage.gaps);
+    let gap = gaps[0];
+    assert!(
+        (150..=400).contains(&gap.samples),
+        "a 1 s outage plus the unflushed part: {gap:?}"
+    );
+    assert!(gap.from_seq > 200 && gap.to_seq < 1000, "{gap:?}");
+    assert_eq!(second.first.unwrap(), (episode, gap.to_seq + 1));
+    // Both segments together hold every sample the live run had outside the gap.
+    let rec = frsba_record::Recording::open(&out).unwrap();
+    let held = rec
+        .topics
+        .measurements
+        .iter()
+        .filter(|m| m.header.episode == episode)
+        .count();
+    assert!(held + gap.samples as usize >= run.log.len(), "held {held}");
+    let _ = std::fs::remove_dir_all(&out);
 }

@@ -65,7 +65,12 @@ fn publish_fit(
 ) -> Result<(), crate::PipelineError> {
     let lag = frsba_study::identification::output_lag(plant);
     for (record, data, simulated, fit_pct) in [
-        (1u8, &id.data1, &id.simulated_data1, id.fit_data1_validation_pct),
+        (
+            1u8,
+            &id.data1,
+            &id.simulated_data1,
+            id.fit_data1_validation_pct,
+        ),
         (2u8, &id.data2, &id.simulated_data2, id.fit_data2_pct),
     ] {
         for (k, model_angle_deg) in simulated.iter().enumerate() {

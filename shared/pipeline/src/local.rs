@@ -12,7 +12,11 @@ use crate::names::{ALL_SERVICES, SINKS};
 
 /// A service name of the pipeline (chain or sink) as the `'static` str the children keep.
 fn known(name: &str) -> Option<&'static str> {
-    ALL_SERVICES.iter().chain(SINKS.iter()).find(|n| **n == name).copied()
+    ALL_SERVICES
+        .iter()
+        .chain(SINKS.iter())
+        .find(|n| **n == name)
+        .copied()
 }
 
 /// How long a service may take to report `ready`.
@@ -81,6 +85,8 @@ pub struct LocalPipeline {
     config_dir: PathBuf,
     plant: Option<PathBuf>,
     cpu: Option<usize>,
+    /// The extra arguments each service was last started with (a respawn repeats them).
+    extra: std::collections::BTreeMap<String, Vec<String>>,
 }
 
 impl LocalPipeline {
@@ -99,6 +105,7 @@ impl LocalPipeline {
             config_dir: config_dir.to_path_buf(),
             plant: plant.map(Path::to_path_buf),
             cpu,
+            extra: std::collections::BTreeMap::new(),
         };
         for name in ALL_SERVICES {
             pipeline.start(name)?;
@@ -113,6 +120,10 @@ impl LocalPipeline {
 
     /// Start one service with extra arguments and wait until it is ready.
     fn start_with(&mut self, name: &'static str, extra: &[&str]) -> Result<(), LaunchError> {
+        self.extra.insert(
+            name.to_string(),
+            extra.iter().map(|s| (*s).to_string()).collect(),
+        );
         let (bin_dir, config_dir, plant, domain, cpu) = (
             self.bin_dir.clone(),
             self.config_dir.clone(),
@@ -203,7 +214,8 @@ impl LocalPipeline {
         }
     }
 
-    /// Start a service again (after [`LocalPipeline::kill`], or to swap in a new instance).
+    /// Start a service again (after [`LocalPipeline::kill`], or to swap in a new instance), with
+    /// the arguments it had.
     pub fn respawn(&mut self, name: &str) -> Result<(), LaunchError> {
         let Some(name) = known(name) else {
             return Err(LaunchError::MissingBinary {
@@ -211,7 +223,9 @@ impl LocalPipeline {
             });
         };
         self.kill(name);
-        self.start(name)
+        let extra = self.extra.get(name).cloned().unwrap_or_default();
+        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        self.start_with(name, &extra)
     }
 
     /// Stop a service and start a new instance of it with extra arguments (e.g. the controller

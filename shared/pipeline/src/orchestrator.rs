@@ -483,8 +483,7 @@ pub fn excitation_row(
     m: &MeasurementSample,
     c: &CommandSample,
 ) -> Option<LogRow> {
-    (k >= precharge_samples)
-        .then(|| row((k - precharge_samples) as f64 / sample_hz, 0.0, t, m, c))
+    (k >= precharge_samples).then(|| row((k - precharge_samples) as f64 / sample_hz, 0.0, t, m, c))
 }
 
 /// A log row as the in-process loops write it.

@@ -13,8 +13,8 @@ use frsba_study::closed_loop::{control_input, reference_from};
 use frsba_study::study::{build_controller, plant_with_seed};
 use frsba_valve::{Command, PwmGenerator, ValveSafety};
 use frsba_wire::{
-    Bus, CLOCK_REALTIME, CoilSample, Delivery, CommandSample, ControllerCode, EpisodeKind, EpisodeSample,
-    Inbox, MeasurementSample, RawSample, SourceId, TruthSample, topic,
+    Bus, CLOCK_REALTIME, CoilSample, CommandSample, ControllerCode, Delivery, EpisodeKind,
+    EpisodeSample, Inbox, MeasurementSample, RawSample, SourceId, TruthSample, topic,
 };
 use iceoryx2::service::Service;
 

@@ -10,8 +10,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use frsba_wire::{
-    CoilSample, CommandSample, EpisodeSample, FitSample, MeasurementSample, RawSample,
-    TruthSample, topic,
+    CoilSample, CommandSample, EpisodeSample, FitSample, MeasurementSample, RawSample, TruthSample,
+    topic,
 };
 use mcap::read::{ChunkReader, LinearReader, Options};
 use mcap::records::Record;
@@ -275,8 +275,8 @@ pub fn read_file(path: &Path) -> Result<Recording, RecordError> {
         message: e.to_string(),
     };
     let handle = |rec: &mut Recording,
-                      channels: &mut BTreeMap<u16, String>,
-                      record: Record<'_>|
+                  channels: &mut BTreeMap<u16, String>,
+                  record: Record<'_>|
      -> Result<(), RecordError> {
         match record {
             Record::Channel(c) => {
@@ -305,8 +305,8 @@ pub fn read_file(path: &Path) -> Result<Recording, RecordError> {
         Ok(())
     };
     let body = &buf[..complete];
-    for record in LinearReader::new_with_options(body, Options::IgnoreEndMagic.into())
-        .map_err(read_err)?
+    for record in
+        LinearReader::new_with_options(body, Options::IgnoreEndMagic.into()).map_err(read_err)?
     {
         let record = match record {
             Ok(r) => r,
@@ -370,8 +370,11 @@ mod tests {
                 w.flush().unwrap();
             }
         }
-        w.finish(BTreeMap::from([("lost.total".to_string(), "0".to_string())]))
-            .unwrap();
+        w.finish(BTreeMap::from([(
+            "lost.total".to_string(),
+            "0".to_string(),
+        )]))
+        .unwrap();
         (path, all)
     }
 
@@ -414,11 +417,20 @@ mod tests {
             let rec = Recording::open(&cut_path).unwrap();
             let n = rec.topics.measurements.len();
             assert_eq!(n % 500, 0, "cut at {cut}: {n} messages is not whole chunks");
-            assert!(rec.chunks.saturating_sub(1) == n / 500 || n == 0, "cut at {cut}");
-            assert!(n >= last, "cut at {cut}: fewer messages than an earlier cut");
+            assert!(
+                rec.chunks.saturating_sub(1) == n / 500 || n == 0,
+                "cut at {cut}"
+            );
+            assert!(
+                n >= last,
+                "cut at {cut}: fewer messages than an earlier cut"
+            );
             assert_eq!(rec.topics.measurements[..], all[..n], "cut at {cut}");
             let w = rec.warning().unwrap();
-            assert!(w.contains("truncated") && w.contains(&format!("of {cut} bytes")), "{w}");
+            assert!(
+                w.contains("truncated") && w.contains(&format!("of {cut} bytes")),
+                "{w}"
+            );
             last = n;
         }
         // Cut inside the summary: every message is there.
@@ -426,7 +438,10 @@ mod tests {
         // Not an MCAP file at all.
         std::fs::write(&cut_path, b"hello").unwrap();
         let e = Recording::open(&cut_path).unwrap_err().to_string();
-        assert!(e.contains("cut.mcap") && e.contains("not an MCAP file"), "{e}");
+        assert!(
+            e.contains("cut.mcap") && e.contains("not an MCAP file"),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

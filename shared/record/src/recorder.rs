@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use frsba_wire::{
-    Bus, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample,
-    RawSample, TruthSample, WireSample, topic,
+    Bus, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample, RawSample,
+    TruthSample, WireSample, topic,
 };
 use iceoryx2::service::Service;
 

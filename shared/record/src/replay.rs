@@ -19,8 +19,8 @@ use frsba_wire::{
     CommandSample, ControllerCode, EpisodeKind, EpisodeSample, MeasurementSample, TruthSample,
 };
 
-use crate::reader::{Recording, Topics};
 use crate::RecordError;
+use crate::reader::{Recording, Topics};
 
 /// The episodes of a recording that ran something (not Idle), once each, in order.
 pub fn episodes(topics: &Topics) -> Vec<EpisodeSample> {
@@ -55,7 +55,11 @@ pub fn samples_of(topics: &Topics, episode: u64) -> EpisodeSamples {
     {
         s.measurements.insert(m.header.seq, *m);
     }
-    for c in topics.commands.iter().filter(|c| c.header.episode == episode) {
+    for c in topics
+        .commands
+        .iter()
+        .filter(|c| c.header.episode == episode)
+    {
         s.commands.insert(c.header.seq, *c);
     }
     s
@@ -145,7 +149,11 @@ pub fn excitation_log(topics: &Topics, e: &EpisodeSample, sample_hz: f64) -> Opt
     let s = samples_of(topics, e.header.episode);
     let mut log = Vec::with_capacity(e.n_samples as usize);
     for k in 0..e.n_samples {
-        let (t, m, c) = (s.truth.get(&k)?, s.measurements.get(&k)?, s.commands.get(&k)?);
+        let (t, m, c) = (
+            s.truth.get(&k)?,
+            s.measurements.get(&k)?,
+            s.commands.get(&k)?,
+        );
         log.extend(frsba_pipeline::orchestrator::excitation_row(
             k,
             e.precharge_samples,
@@ -183,9 +191,10 @@ impl Runner for RecordedRunner<'_> {
         _model: &ControllerModel,
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError> {
-        let selector = frsba_pipeline::runner::excitation_selector(configs, data).ok_or_else(
-            || StudyError::Other("a recording holds study.toml's data1 or data2 only".into()),
-        )?;
+        let selector =
+            frsba_pipeline::runner::excitation_selector(configs, data).ok_or_else(|| {
+                StudyError::Other("a recording holds study.toml's data1 or data2 only".into())
+            })?;
         // The last complete record of that signal (an episode re-sent under a new id leaves an
         // empty first attempt).
         let log = episodes(self.topics)
@@ -257,22 +266,22 @@ pub fn configs_of(recording: &Recording, override_dir: Option<&Path>) -> Result<
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.subsec_nanos());
-    let dir = std::env::temp_dir().join(format!(
-        "frsba-config-{}-{nanos}",
-        std::process::id()
-    ));
+    let dir = std::env::temp_dir().join(format!("frsba-config-{}-{nanos}", std::process::id()));
     let result = (|| {
         std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         for name in CONFIG_FILES {
             std::fs::write(dir.join(name), &recording.attachments[name])
                 .map_err(|e| format!("{}: {e}", dir.join(name).display()))?;
         }
-        ConfigSet::load(&dir, None).map_err(|e| {
+        let mut configs = ConfigSet::load(&dir, None).map_err(|e| {
             format!(
                 "the configuration attached to {}: {e}",
                 recording.path.display()
             )
-        })
+        })?;
+        // Name the file by where it came from, not by the scratch directory.
+        configs.plant_path = PathBuf::from(format!("{}#plant.toml", recording.path.display()));
+        Ok(configs)
     })();
     let _ = std::fs::remove_dir_all(&dir);
     result

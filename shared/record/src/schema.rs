@@ -210,7 +210,10 @@ mod tests {
         let mut defs = std::collections::BTreeMap::new();
         for part in &parts[1..] {
             let (first, rest) = part.split_once('\n').unwrap();
-            defs.insert(first.trim_start_matches("MSG: ").to_string(), rest.to_string());
+            defs.insert(
+                first.trim_start_matches("MSG: ").to_string(),
+                rest.to_string(),
+            );
         }
         fn walk(body: &str, defs: &std::collections::BTreeMap<String, String>, at: &mut usize) {
             for line in body.lines() {
@@ -252,7 +255,10 @@ mod tests {
         let lens = [
             (topic::RAW, encoded_len(&RawSample::default())),
             (topic::TRUTH, encoded_len(&TruthSample::default())),
-            (topic::MEASUREMENT, encoded_len(&MeasurementSample::default())),
+            (
+                topic::MEASUREMENT,
+                encoded_len(&MeasurementSample::default()),
+            ),
             (topic::COMMAND, encoded_len(&CommandSample::default())),
             (topic::COILS, encoded_len(&CoilSample::default())),
             (topic::EPISODE, encoded_len(&EpisodeSample::default())),

@@ -16,10 +16,10 @@ use core::time::Duration;
 
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::Service;
 
@@ -136,6 +136,9 @@ impl<S: Service> Bus<S> {
             .config(&config)
             .create::<S>()
             .map_err(|e| setup(&e))?;
+        // A process that restarts after a crash (a killed recorder or controller) removes what
+        // its predecessor left: its ports stop counting as subscribers a publisher waits for.
+        node.try_cleanup_dead_nodes();
         Ok(Self {
             node,
             domain: domain.to_string(),
@@ -362,13 +365,14 @@ mod tests {
     fn slow_subscriber(tag: &str, d: Delivery, n: u64) -> (u64, u64) {
         let name = domain(tag);
         // The subscriber is there first, as the recorder is before a publisher starts.
-        let sub_bus =
-            Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(&name, "sub").unwrap();
+        let sub_bus = Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(&name, "sub").unwrap();
         let inbox = sub_bus
             .inbox::<MeasurementSample>(topic::MEASUREMENT)
             .unwrap();
         let bus = Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(&name, "pub").unwrap();
-        let out = bus.outbox::<MeasurementSample>(topic::MEASUREMENT, &[]).unwrap();
+        let out = bus
+            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[])
+            .unwrap();
         out.send(MeasurementSample::default()).unwrap();
         let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let flag = done.clone();
@@ -406,7 +410,10 @@ mod tests {
     #[test]
     fn lossless_publishers_wait_for_a_slow_subscriber_and_lossy_ones_do_not() {
         let n = 3 * SUBSCRIBER_BUFFER as u64;
-        assert_eq!(slow_subscriber("lossless", Delivery::Lossless, n), (n + 1, 0));
+        assert_eq!(
+            slow_subscriber("lossless", Delivery::Lossless, n),
+            (n + 1, 0)
+        );
         // A burst into a full queue loses samples, and the next received one reveals how many.
         let (got, lost) = slow_subscriber("lossy", Delivery::Lossy, n);
         assert!(got < n && lost > 0, "got {got}, lost {lost}");

@@ -9,6 +9,8 @@
 //! Transport is a type parameter (`iceoryx2::service::Service`): `ipc::Service` between processes,
 //! `local::Service` inside one process (tests).
 
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
 pub mod bus;
 pub mod types;
 

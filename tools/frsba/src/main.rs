@@ -2,6 +2,8 @@
 //! closed-loop benchmark. Arguments are parsed once into typed commands; every failure ends in
 //! one clear message and a non-zero exit code.
 
+mod recordings;
+
 use std::io::IsTerminal as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -39,8 +41,14 @@ enum Command {
     /// One closed-loop run of one controller on one trajectory.
     Run(RunArgs),
     /// Identify θ = b0/(s² + a1 s + a0)·Pv + d from a bench log (CSV with the columns
-    /// time_s,pressure_kpa,angle_deg, uniformly sampled).
+    /// time_s,pressure_kpa,angle_deg, uniformly sampled), or repeat the pipeline's whole
+    /// identification on a recording's Data 1 and Data 2 (REC.mcap or a run directory).
     Identify(IdentifyArgs),
+    /// The six indexes and the figures of every tracking episode of a recording (REC.mcap or a
+    /// run directory), computed as the live run computed them.
+    Report(ReportArgs),
+    /// One CSV per topic of a recording.
+    Export(ExportArgs),
     /// The main job on the pipeline: start the services of process-compose.yaml, identify the
     /// plant through them, track a trajectory (default T3 with ARC), print the indexes.
     Up(UpArgs),
@@ -223,15 +231,44 @@ struct UpArgs {
 
 #[derive(Debug, Args)]
 struct IdentifyArgs {
-    /// Bench log: CSV with a header row and the columns time_s,pressure_kpa,angle_deg.
+    /// Bench log (CSV with a header row and the columns time_s,pressure_kpa,angle_deg), or a
+    /// recording (an MCAP file or a run directory) of an excitation run.
     #[arg(long, value_name = "FILE")]
     input: PathBuf,
-    /// Directory holding ident.toml (the SRIVC options).
+    /// Configuration directory (default for a CSV: config/; for a recording: the files it
+    /// holds).
     #[arg(long, value_name = "DIR")]
     config: Option<PathBuf>,
     /// Write the identification JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Recording only: write the model file (as `frsba up` writes model.toml) here.
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct ReportArgs {
+    /// The recording: an MCAP file, or a run directory (all its segments).
+    input: PathBuf,
+    /// Write the indexes as JSON here.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Directory for the figures and CSVs (default: report/ beside the recording).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Use this configuration instead of the one the recording holds.
+    #[arg(long, value_name = "DIR")]
+    config: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct ExportArgs {
+    /// The recording: an MCAP file, or a run directory (all its segments).
+    input: PathBuf,
+    /// Directory for the CSVs (one per topic, named after it).
+    #[arg(long, value_name = "DIR")]
+    csv: PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -621,6 +658,17 @@ fn report_recording(out: &Path, json_path: &Path) -> Result<()> {
 }
 
 fn identify(args: &IdentifyArgs) -> Result<()> {
+    if recordings::is_recording(&args.input) {
+        return recordings::identify(
+            &args.input,
+            args.config.as_deref(),
+            args.json.as_deref(),
+            args.model.as_deref(),
+        );
+    }
+    if args.model.is_some() {
+        bail!("--model: only for a recording (a CSV bench log has one record, no model file)");
+    }
     let dir = args.config.clone().unwrap_or_else(default_config_dir);
     let ident: frsba_study::config::IdentConfig = frsba_config::load(&dir.join("ident.toml"))?;
     let log = frsba_study::bench_log::BenchLog::read(&args.input)?;
@@ -960,6 +1008,13 @@ fn main() -> ExitCode {
         Command::Study(a) => study(a),
         Command::Run(a) => run(a),
         Command::Identify(a) => identify(a),
+        Command::Report(a) => recordings::report(
+            &a.input,
+            a.json.as_deref(),
+            a.out.as_deref(),
+            a.config.as_deref(),
+        ),
+        Command::Export(a) => recordings::export(&a.input, &a.csv),
         Command::Bench(a) => bench(a),
         Command::IpcPong { domain } => ipc_pong(domain),
     };

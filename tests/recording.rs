@@ -1,0 +1,340 @@
+//! The recorder and the tools on its files, end to end: `frsba up` (lockstep) records every
+//! sample of every topic; an independent reader (Python `mcap` + `mcap-ros2-support`) lists the
+//! channels with their schemas and decodes the fields; `frsba report` on the recording gives the
+//! live run's indexes exactly; a copy cut at an arbitrary byte still reports and exports.
+#![allow(clippy::unwrap_used)] // Tests panic on failure by design.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use frsba_record::replay;
+use frsba_record::{End, Recording};
+use frsba_system_tests::{Watchdog, bin_dir, config_dir};
+use frsba_wire::{EpisodeKind, WireSample, topic};
+
+fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("frsba-test-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// The virtualenv `tools/setup` makes (or FRSBA_PYENV).
+fn python() -> PathBuf {
+    let venv = std::env::var_os("FRSBA_PYENV").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv"),
+        PathBuf::from,
+    );
+    let py = venv.join("bin/python");
+    assert!(
+        py.is_file(),
+        "{} missing: run tools/setup (it installs the Python mcap reader)",
+        py.display()
+    );
+    py
+}
+
+/// `frsba <args>` under a watchdog; returns (success, stdout, stderr).
+fn frsba(tag: &str, args: &[&str]) -> (bool, String, String) {
+    let child = Command::new(bin_dir().join("frsba"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _watchdog = Watchdog::new(tag, Duration::from_secs(240), vec![child.id()]);
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The main job, lockstep, ARC on T1 for `duration_s`, into a fresh run directory.
+fn up(tag: &str, duration_s: f64) -> PathBuf {
+    let out = scratch(tag);
+    let d = duration_s.to_string();
+    let (ok, stdout, stderr) = frsba(
+        tag,
+        &[
+            "up",
+            "--config",
+            config_dir().to_str().unwrap(),
+            "--trajectory",
+            "T1",
+            "--duration-s",
+            &d,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(ok, "frsba up failed:\n{stdout}\n{stderr}");
+    out
+}
+
+fn seqs<T: WireSample>(samples: &[T], episode: u64) -> Vec<u64> {
+    samples
+        .iter()
+        .filter(|s| s.header().episode == episode)
+        .map(|s| s.header().seq)
+        .collect()
+}
+
+fn assert_contiguous_pub_seq<T: WireSample>(name: &str, samples: &[T]) {
+    for (i, s) in samples.iter().enumerate() {
+        assert_eq!(
+            s.header().pub_seq,
+            i as u64,
+            "{name}: message {i} has pub_seq {}: samples were lost",
+            s.header().pub_seq
+        );
+    }
+}
+
+#[test]
+fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() {
+    let out = up("rec120", 120.0);
+    let path = out.join("recording.mcap");
+    let rec = Recording::open(&path).unwrap();
+    assert_eq!(rec.end, End::Complete);
+    assert_eq!(rec.recorder_stats().unwrap()["lost.total"], "0");
+    let t = &rec.topics;
+
+    // Every sample of every episode on each of the five chain topics, without a gap.
+    let episodes = replay::episodes(t);
+    let kinds: Vec<u8> = episodes.iter().map(|e| e.kind).collect();
+    assert_eq!(
+        kinds,
+        [
+            EpisodeKind::Excitation as u8,
+            EpisodeKind::Excitation as u8,
+            EpisodeKind::Relay as u8,
+            EpisodeKind::Tracking as u8
+        ],
+        "ident's episodes: Data 1, Data 2, relay, tracking"
+    );
+    let mut fit_expected = 0;
+    let configs = replay::configs_of(&rec, None).unwrap();
+    let lag = frsba_study::identification::output_lag(&configs.plant) as u64;
+    for e in &episodes {
+        let id = e.header.episode;
+        let per_topic = [
+            (topic::RAW, seqs(&t.raw, id)),
+            (topic::TRUTH, seqs(&t.truth, id)),
+            (topic::MEASUREMENT, seqs(&t.measurements, id)),
+            (topic::COMMAND, seqs(&t.commands, id)),
+            (topic::COILS, seqs(&t.coils, id)),
+        ];
+        for (name, s) in &per_topic {
+            let n = if e.kind == EpisodeKind::Relay as u8 {
+                // The relay ends when the tuner has its result: a prefix of its budget.
+                assert!(s.len() > 100 && (s.len() as u64) < e.n_samples, "{name}");
+                s.len() as u64
+            } else {
+                e.n_samples
+            };
+            assert_eq!(
+                *s,
+                (0..n).collect::<Vec<_>>(),
+                "episode {id} ({}), {name}: not every sample 0..{n} once, in order",
+                e.kind
+            );
+        }
+        if e.kind == EpisodeKind::Tracking as u8 {
+            assert_eq!(e.n_samples, 24_000, "120 s at 200 Hz");
+        }
+        if e.kind == EpisodeKind::Excitation as u8 {
+            fit_expected += e.n_samples - e.precharge_samples - lag;
+        }
+    }
+    assert_eq!(t.fits.len() as u64, fit_expected, "every fit sample");
+    assert_contiguous_pub_seq(topic::RAW, &t.raw);
+    assert_contiguous_pub_seq(topic::TRUTH, &t.truth);
+    assert_contiguous_pub_seq(topic::MEASUREMENT, &t.measurements);
+    assert_contiguous_pub_seq(topic::COMMAND, &t.commands);
+    assert_contiguous_pub_seq(topic::COILS, &t.coils);
+    assert_contiguous_pub_seq(topic::FIT, &t.fits);
+
+    // The run reports its recording: one segment, nothing lost, no gap.
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["recording"]["gaps"], serde_json::json!([]));
+    assert_eq!(run["recording"]["segments"][0]["lost"], 0);
+
+    // `frsba report` on the recording: the live run's indexes, exactly.
+    let report = out.join("report.json");
+    let (ok, stdout, stderr) = frsba(
+        "rec120-report",
+        &[
+            "report",
+            path.to_str().unwrap(),
+            "--json",
+            report.to_str().unwrap(),
+        ],
+    );
+    assert!(ok, "{stdout}\n{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(report["runs"][0]["indexes"], run["indexes"]);
+    assert_eq!(report["runs"][0]["missing_samples"], 0);
+    assert!(
+        out.join("report").read_dir().unwrap().count() >= 2,
+        "PNG and CSV"
+    );
+
+    // An independent reader: channels, schemas, counts, and the decoded fields.
+    let py = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("py/read_mcap.py"))
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let schemas = BTreeMap::from([
+        (topic::EPISODE, "EpisodeSample"),
+        (topic::RAW, "RawSample"),
+        (topic::TRUTH, "TruthSample"),
+        (topic::MEASUREMENT, "MeasurementSample"),
+        (topic::COMMAND, "CommandSample"),
+        (topic::COILS, "CoilSample"),
+        (topic::FIT, "FitSample"),
+    ]);
+    for (name, schema) in schemas {
+        let c = &v["channels"][name];
+        assert_eq!(c["schema"], format!("frsba_msgs/msg/{schema}"), "{name}");
+        assert_eq!(c["schema_encoding"], "ros2msg");
+        assert_eq!(c["message_encoding"], "cdr");
+        assert_eq!(c["count"], t.count(name) as u64, "{name}");
+        assert_eq!(v["decoded"][name], t.count(name) as u64, "{name}");
+    }
+    let first_cmd = &v["first"][topic::COMMAND];
+    let c = t.commands[0];
+    assert_eq!(first_cmd["header"]["seq"], c.header.seq);
+    assert_eq!(first_cmd["header"]["episode"], c.header.episode);
+    assert_eq!(first_cmd["duty"][0].as_f64().unwrap(), c.duty[0]);
+    assert_eq!(
+        first_cmd["desired_pressure_kpa"].as_f64().unwrap(),
+        c.desired_pressure_kpa
+    );
+    assert_eq!(first_cmd["gamma_hat"][4].as_f64().unwrap(), c.gamma_hat[4]);
+    let last = &v["last"][topic::MEASUREMENT];
+    let m = t.measurements.last().unwrap();
+    assert_eq!(last["angle_deg"].as_f64().unwrap(), m.angle_deg);
+    assert_eq!(last["header"]["sample_time_ns"], m.header.sample_time_ns);
+    let coils = &v["last"][topic::COILS];
+    let k = t.coils.last().unwrap();
+    assert_eq!(
+        coils["edge_time_s"][8].as_f64().unwrap(),
+        k.edge_time_s[1][0]
+    );
+    assert_eq!(
+        coils["applied_duty"][1].as_f64().unwrap(),
+        k.applied_duty[1]
+    );
+    let e = &v["last"][topic::EPISODE];
+    assert_eq!(
+        e["model"]["gamma_max"][0].as_f64().unwrap(),
+        t.episodes.last().unwrap().model.gamma_max[0]
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_copy_cut_at_any_byte_still_reports_and_exports_with_a_warning() {
+    let out = up("reccut", 20.0);
+    let path = out.join("recording.mcap");
+    let full = Recording::open(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    // Cuts inside the tracking episode (the file's last part), one in the summary, and one
+    // an odd number of bytes in.
+    for (i, cut) in [
+        bytes.len() - 1,
+        bytes.len() - 40_000,
+        bytes.len() * 97 / 100 + 13,
+        bytes.len() * 99 / 100 + 7,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let cut_path = out.join(format!("cut{i}.mcap"));
+        std::fs::write(&cut_path, &bytes[..cut]).unwrap();
+        let rec = Recording::open(&cut_path).unwrap();
+        assert!(matches!(rec.end, End::Truncated { .. }), "cut at {cut}");
+        // What it holds is a prefix of the whole recording, topic by topic.
+        assert_eq!(
+            rec.topics.measurements[..],
+            full.topics.measurements[..rec.topics.measurements.len()]
+        );
+        assert_eq!(
+            rec.topics.commands[..],
+            full.topics.commands[..rec.topics.commands.len()]
+        );
+
+        let json = out.join(format!("cut{i}.json"));
+        let (ok, stdout, stderr) = frsba(
+            "reccut-report",
+            &[
+                "report",
+                cut_path.to_str().unwrap(),
+                "--json",
+                json.to_str().unwrap(),
+                "--out",
+                out.join(format!("cut{i}-report")).to_str().unwrap(),
+            ],
+        );
+        assert!(ok, "report of a copy cut at {cut}:\n{stdout}\n{stderr}");
+        assert!(
+            stderr.contains("is truncated") && stderr.contains("the data ends at"),
+            "no warning: {stderr}"
+        );
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let tracking = replay::episodes(&rec.topics)
+            .into_iter()
+            .find(|e| e.kind == EpisodeKind::Tracking as u8)
+            .unwrap();
+        // The recorder drains topic by topic, so a cut leaves them at slightly different
+        // samples: a sample is complete with its truth, measurement and command.
+        let s = replay::samples_of(&rec.topics, tracking.header.episode);
+        let complete = s
+            .commands
+            .keys()
+            .filter(|k| s.truth.contains_key(k) && s.measurements.contains_key(k))
+            .count() as u64;
+        assert!(
+            complete > 0,
+            "cut at {cut}: the tracking run is in the copy"
+        );
+        assert_eq!(
+            report["runs"][0]["missing_samples"],
+            tracking.n_samples - complete
+        );
+        assert!(report["warning"].as_str().unwrap().contains("truncated"));
+
+        let csv_dir = out.join(format!("cut{i}-csv"));
+        let (ok, stdout, stderr) = frsba(
+            "reccut-export",
+            &[
+                "export",
+                cut_path.to_str().unwrap(),
+                "--csv",
+                csv_dir.to_str().unwrap(),
+            ],
+        );
+        assert!(ok, "export of a copy cut at {cut}:\n{stdout}\n{stderr}");
+        assert!(stderr.contains("is truncated"), "no warning: {stderr}");
+        for name in topic::ALL {
+            let file = csv_dir.join(format!("{}.csv", name.replace('/', "_")));
+            let rows = std::fs::read_to_string(&file).unwrap().lines().count() - 1;
+            assert_eq!(rows, rec.topics.count(name), "{}", file.display());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -1,0 +1,280 @@
+//! What a researcher does with a recording afterwards: `frsba report` (the six indexes and the
+//! figures of every tracking episode, computed as the live run computed them), `frsba export`
+//! (one CSV per topic) and `frsba identify --input REC.mcap` (the live identification repeated
+//! on the recorded excitation records). All three read a recording cut short by a crash: every
+//! complete chunk, with a warning saying where the data ends.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, Result, bail};
+use frsba_record::Recording;
+use frsba_record::replay::{self, RecordedRunner};
+use frsba_study::identification::{identify_plant_with, valve_bench};
+use frsba_study::report::{self, IdentifyJson, RunJson};
+use frsba_study::study::plant_with_seed;
+use frsba_study::{ConfigSet, outputs};
+use frsba_wire::{EpisodeKind, WireSample, topic};
+use serde::Serialize;
+
+/// Open a recording (file or run directory) and print its truncation warning, if any.
+pub fn open(path: &Path) -> Result<Recording> {
+    let rec = Recording::open(path)?;
+    if let Some(w) = rec.warning() {
+        eprintln!("frsba: {w}");
+    }
+    Ok(rec)
+}
+
+/// One tracking episode in `frsba report --json`.
+#[derive(Debug, Serialize)]
+pub struct ReportRun {
+    pub episode: u64,
+    #[serde(flatten)]
+    pub run: RunJson,
+    /// Samples the episode was to run, and those the recording has no complete sample for.
+    pub expected_samples: u64,
+    pub missing_samples: u64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ReportJson {
+    pub recording: String,
+    /// The truncation warning (None for a complete file).
+    pub warning: Option<String>,
+    pub messages: BTreeMap<String, usize>,
+    pub runs: Vec<ReportRun>,
+}
+
+/// `frsba report REC [--json FILE] [--out DIR] [--config DIR]`.
+pub fn report(
+    input: &Path,
+    json: Option<&Path>,
+    out: Option<&Path>,
+    config: Option<&Path>,
+) -> Result<()> {
+    let rec = open(input)?;
+    let configs = replay::configs_of(&rec, config).map_err(anyhow::Error::msg)?;
+    let out = out.map_or_else(|| default_report_dir(input), Path::to_path_buf);
+    let mut runs = Vec::new();
+    for e in replay::episodes(&rec.topics)
+        .iter()
+        .filter(|e| e.kind == EpisodeKind::Tracking as u8)
+    {
+        let r = match replay::tracking_run(&rec.topics, e, &configs) {
+            Ok(r) => r,
+            // An episode whose samples are all in a lost part: say so, report the others.
+            Err(err) => {
+                eprintln!("frsba report: {err}");
+                continue;
+            }
+        };
+        println!("{}", report::run_text(r.kind, &r.run));
+        if r.missing > 0 {
+            println!(
+                "  {} of {} samples are not in the recording",
+                r.missing, r.expected
+            );
+        }
+        let run_json = RunJson::new(r.kind, &r.run);
+        let stem = format!(
+            "episode-{}-{}-{}",
+            runs.len() + 1,
+            r.kind.name(),
+            r.run.trajectory
+        );
+        report::create_dir(&out)?;
+        outputs::draw_run(&out.join(format!("{stem}.png")), &r.run, &run_json)?;
+        report::write_run_csv(&out.join(format!("{stem}.csv")), &r.run.log)?;
+        runs.push(ReportRun {
+            episode: e.header.episode,
+            run: run_json,
+            expected_samples: r.expected,
+            missing_samples: r.missing,
+        });
+    }
+    if runs.is_empty() {
+        bail!(
+            "{}: no tracking episode with a complete sample",
+            input.display()
+        );
+    }
+    println!("frsba report: figures and CSVs in {}", out.display());
+    if let Some(path) = json {
+        let j = ReportJson {
+            recording: input.display().to_string(),
+            warning: rec.warning(),
+            messages: topic::ALL
+                .iter()
+                .map(|t| (t.to_string(), rec.topics.count(t)))
+                .collect(),
+            runs,
+        };
+        crate::write_json_file(path, &j)?;
+    }
+    Ok(())
+}
+
+/// `<dir of the recording>/report/`.
+fn default_report_dir(input: &Path) -> PathBuf {
+    let base = if input.is_dir() {
+        input.to_path_buf()
+    } else {
+        input.parent().map_or_else(PathBuf::new, Path::to_path_buf)
+    };
+    base.join("report")
+}
+
+/// Flatten a message into (column, value) pairs: nested fields joined with `.`, array
+/// elements numbered (`duty.0`, `duty.1`), numbers in their shortest exact form.
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, String)>) {
+    let key = |k: &str| {
+        if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        }
+    };
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, v) in m {
+                flatten(&key(k), v, out);
+            }
+        }
+        serde_json::Value::Array(a) => {
+            for (i, v) in a.iter().enumerate() {
+                flatten(&key(&i.to_string()), v, out);
+            }
+        }
+        serde_json::Value::Null => out.push((prefix.to_string(), String::new())),
+        serde_json::Value::String(s) => out.push((prefix.to_string(), s.clone())),
+        other => out.push((prefix.to_string(), other.to_string())),
+    }
+}
+
+fn write_topic<T: WireSample + Default>(dir: &Path, name: &str, samples: &[T]) -> Result<PathBuf> {
+    let path = dir.join(format!("{}.csv", name.replace('/', "_")));
+    let mut w = csv::Writer::from_path(&path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
+    let mut header_written = false;
+    for s in samples {
+        let mut cells = Vec::new();
+        flatten("", &serde_json::to_value(s)?, &mut cells);
+        if !header_written {
+            w.write_record(cells.iter().map(|(k, _)| k.as_str()))?;
+            header_written = true;
+        }
+        w.write_record(cells.iter().map(|(_, v)| v.as_str()))?;
+    }
+    if !header_written {
+        // An empty topic still gets its columns.
+        let mut cells = Vec::new();
+        flatten("", &serde_json::to_value(T::default())?, &mut cells);
+        w.write_record(cells.iter().map(|(k, _)| k.as_str()))?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(path)
+}
+
+/// `frsba export REC --csv DIR`.
+pub fn export(input: &Path, dir: &Path) -> Result<()> {
+    let rec = open(input)?;
+    report::create_dir(dir)?;
+    let t = &rec.topics;
+    let written = [
+        (
+            topic::EPISODE,
+            write_topic(dir, topic::EPISODE, &t.episodes)?,
+        ),
+        (topic::RAW, write_topic(dir, topic::RAW, &t.raw)?),
+        (topic::TRUTH, write_topic(dir, topic::TRUTH, &t.truth)?),
+        (
+            topic::MEASUREMENT,
+            write_topic(dir, topic::MEASUREMENT, &t.measurements)?,
+        ),
+        (
+            topic::COMMAND,
+            write_topic(dir, topic::COMMAND, &t.commands)?,
+        ),
+        (topic::COILS, write_topic(dir, topic::COILS, &t.coils)?),
+        (topic::FIT, write_topic(dir, topic::FIT, &t.fits)?),
+    ];
+    for (name, path) in written {
+        println!("{name}: {} rows -> {}", t.count(name), path.display());
+    }
+    Ok(())
+}
+
+/// `frsba identify --input REC.mcap`: the pipeline's identification (valve bench from the
+/// plant configuration, SRIVC on the recorded Data 1 and Data 2, the bounds, the model file).
+pub fn identify(
+    input: &Path,
+    config: Option<&Path>,
+    json: Option<&Path>,
+    model: Option<&Path>,
+) -> Result<()> {
+    let rec = open(input)?;
+    let configs: ConfigSet = replay::configs_of(&rec, config).map_err(anyhow::Error::msg)?;
+    let study = &configs.study;
+    // The plant of the recorded excitations (its noise seed travels in the episode; the sensor
+    // latencies the fit aligns come from the plant configuration).
+    let seed = replay::episodes(&rec.topics)
+        .iter()
+        .find(|e| e.kind == EpisodeKind::Excitation as u8)
+        .map(|e| e.seed)
+        .with_context(|| format!("{}: no excitation episode recorded", input.display()))?;
+    let plant = plant_with_seed(&configs.plant, seed);
+    let bench = valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )?;
+    let mut runner = RecordedRunner::new(&rec);
+    let id = identify_plant_with(&mut runner, &configs, &plant, &bench, &outputs::timestamp())?;
+    println!(
+        "{}: a0 {:.2} a1 {:.3} b0 {:.2} d {:.3}; fit Data 1 validation {:.2} %, Data 2 {:.2} %",
+        input.display(),
+        id.estimate.a0.value,
+        id.estimate.a1.value,
+        id.estimate.b0.value,
+        id.estimate.offset.value,
+        id.fit_data1_validation_pct,
+        id.fit_data2_pct
+    );
+    let j = IdentifyJson::new(&id.estimate, study.timing.sample_time_s());
+    for (name, p) in [
+        ("a0", &j.a0),
+        ("a1", &j.a1),
+        ("b0", &j.b0),
+        ("d", &j.offset_deg),
+    ] {
+        println!(
+            "  {name:<3} {:>12.4}   99.7 % [{:>12.4}, {:>12.4}]",
+            p.value, p.ci_low, p.ci_high
+        );
+    }
+    if let Some(path) = json {
+        crate::write_json_file(path, &j)?;
+    }
+    if let Some(path) = model {
+        id.model_file
+            .save(path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("model file: {}", path.display());
+    }
+    Ok(())
+}
+
+/// Whether `path` is a recording (an MCAP file or a run directory holding one) rather than a
+/// CSV bench log.
+pub fn is_recording(path: &Path) -> bool {
+    if path.is_dir() {
+        return true;
+    }
+    let mut magic = [0u8; 8];
+    std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic))
+        .is_ok_and(|()| magic == *b"\x89MCAP0\r\n")
+}
