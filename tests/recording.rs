@@ -72,6 +72,10 @@ fn up(tag: &str, duration_s: f64) -> PathBuf {
         ],
     );
     assert!(ok, "frsba up failed:\n{stdout}\n{stderr}");
+    assert!(
+        !stdout.contains("s simulated ("),
+        "progress lines in a pipe:\n{stdout}"
+    );
     out
 }
 

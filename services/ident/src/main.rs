@@ -36,6 +36,9 @@ struct Args {
     /// Clock of the tracking run: lockstep or realtime.
     #[arg(long, default_value = "lockstep")]
     clock: String,
+    /// Print progress lines (simulated time, %, ETA) while each experiment runs.
+    #[arg(long)]
+    progress: bool,
 }
 
 fn main() -> ExitCode {
@@ -76,6 +79,7 @@ fn main() -> ExitCode {
             out: args.out.clone(),
             json: args.json.clone(),
             realtime,
+            progress: args.progress,
         };
         frsba_pipeline::job::run(&bus, &configs, &job).map_err(|e| e.to_string())?;
         Ok(())

@@ -34,6 +34,8 @@ pub struct Job {
     /// Track in real time (200 Hz on CLOCK_MONOTONIC) instead of lockstep. Identification and
     /// relay tuning always run in lockstep.
     pub realtime: bool,
+    /// Print a progress line (simulated time, %, ETA) twice a second while an episode runs.
+    pub progress: bool,
 }
 
 /// The run JSON of the job: the shape of `frsba run --json`.
@@ -108,6 +110,16 @@ pub fn run(
     })?;
     let plant = plant_with_seed(&configs.plant, job.seed);
     let mut runner = IpcRunner::attach(bus, study.timing.sample_hz)?;
+    if job.progress {
+        runner
+            .orchestrator()
+            .set_progress(Some(crate::orchestrator::ProgressFn(Box::new(
+                |what, done_s, total_s, elapsed_s| {
+                    let line = frsba_study::progress::line(what, done_s, total_s, elapsed_s);
+                    println!("ident: {line}");
+                },
+            ))));
+    }
     // Created now, long before the burst of fit samples, so every sink is connected to it by
     // then (see `frsba_wire::Delivery::Lossless`).
     let fit_out = bus

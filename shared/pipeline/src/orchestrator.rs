@@ -79,9 +79,31 @@ impl Latency {
     }
 }
 
+/// Called with (what runs, simulated seconds done, simulated seconds in all, wall seconds since
+/// the episode started) while an episode runs, at most every [`PROGRESS_EVERY_S`] and at its end.
+pub struct ProgressFn(pub Box<dyn FnMut(&str, f64, f64, f64) + Send>);
+
+impl core::fmt::Debug for ProgressFn {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("ProgressFn")
+    }
+}
+
+/// Wall seconds between two progress reports.
+pub const PROGRESS_EVERY_S: f64 = 0.5;
+
+fn episode_label(e: &EpisodeSample) -> String {
+    match e.kind {
+        k if k == EpisodeKind::Excitation as u8 => format!("Data {}", e.signal),
+        k if k == EpisodeKind::Relay as u8 => "relay".to_string(),
+        _ => format!("tracking {}", e.trajectory_name()),
+    }
+}
+
 /// Publishes episodes and collects what the pipeline produced.
 #[derive(Debug)]
 pub struct Orchestrator<S: Service> {
+    progress: Option<ProgressFn>,
     episodes: Outbox<S, EpisodeSample>,
     truth: Inbox<S, TruthSample>,
     measurements: Inbox<S, MeasurementSample>,
@@ -103,6 +125,7 @@ fn code(kind: ControllerKind) -> ControllerCode {
 impl<S: Service> Orchestrator<S> {
     pub fn new(bus: &Bus<S>, sample_hz: f64) -> Result<Self, PipelineError> {
         Ok(Self {
+            progress: None,
             episodes: bus.outbox(topic::EPISODE, &ALL_SERVICES)?,
             truth: bus.inbox(topic::TRUTH)?,
             measurements: bus.inbox(topic::MEASUREMENT)?,
@@ -113,6 +136,32 @@ impl<S: Service> Orchestrator<S> {
             next_episode: u64::from(std::process::id()) << 32,
             sample_hz,
         })
+    }
+
+    /// Report progress through `f` from now on (None: quiet).
+    pub fn set_progress(&mut self, f: Option<ProgressFn>) {
+        self.progress = f;
+    }
+
+    fn report(
+        &mut self,
+        throttle: &mut frsba_study::progress::Throttle,
+        started: Instant,
+        label: &str,
+        done: u64,
+        n: u64,
+    ) {
+        let elapsed_s = started.elapsed().as_secs_f64();
+        if let Some(p) = self.progress.as_mut()
+            && throttle.due(elapsed_s, done >= n)
+        {
+            (p.0)(
+                label,
+                done as f64 / self.sample_hz,
+                n as f64 / self.sample_hz,
+                elapsed_s,
+            );
+        }
     }
 
     fn drain(
@@ -170,6 +219,9 @@ impl<S: Service> Orchestrator<S> {
         let mut done = 0u64;
         let mut last_progress = Instant::now();
         let mut resends = 1u32;
+        let label = episode_label(&e);
+        let started = Instant::now();
+        let mut throttle = frsba_study::progress::Throttle::new(PROGRESS_EVERY_S);
         'episode: while done < n as u64 {
             self.doorbell.wait(Duration::from_millis(100))?;
             self.drain(episode, &mut truth, &mut meas)?;
@@ -197,7 +249,9 @@ impl<S: Service> Orchestrator<S> {
                 };
                 done += 1;
                 last_progress = Instant::now();
-                if !on_row(k, &t, &m, &c) || done >= n as u64 {
+                let go_on = on_row(k, &t, &m, &c);
+                self.report(&mut throttle, started, &label, done, n as u64);
+                if !go_on || done >= n as u64 {
                     break 'episode;
                 }
             }
@@ -361,7 +415,11 @@ impl<S: Service> Orchestrator<S> {
         let mut coil_log = BTreeMap::new();
         let mut misses = 0u64;
         let limit = Duration::from_secs_f64(duration_s + 2.0);
+        let label = episode_label(&e);
+        let mut throttle = frsba_study::progress::Throttle::new(PROGRESS_EVERY_S);
         while started.elapsed() < limit {
+            let done = truth.keys().next_back().map_or(0, |k| k + 1);
+            self.report(&mut throttle, started, &label, done, n as u64);
             self.doorbell.wait(Duration::from_millis(20))?;
             // A service that restarted mid-run learns the episode from the topic's history.
             self.episodes.update_connections()?;
@@ -404,6 +462,8 @@ impl<S: Service> Orchestrator<S> {
                 break;
             }
         }
+        let done = truth.keys().next_back().map_or(0, |k| k + 1);
+        self.report(&mut throttle, started, &label, done.max(n as u64), n as u64);
         let wall_s = started.elapsed().as_secs_f64() - 0.1;
         let idle = self.next_episode(EpisodeKind::Idle, 0, 0);
         self.episodes.send(idle)?;

@@ -17,6 +17,7 @@ pub mod config;
 pub mod figures;
 pub mod identification;
 pub mod outputs;
+pub mod progress;
 pub mod report;
 pub mod rig;
 pub mod runner;

@@ -297,19 +297,36 @@ struct BenchArgs {
     clock: Clock,
 }
 
+/// A run's progress on one terminal line (the caller checks it is a terminal).
+fn tty_progress() -> frsba_pipeline::orchestrator::ProgressFn {
+    frsba_pipeline::orchestrator::ProgressFn(Box::new(|what, done_s, total_s, elapsed_s| {
+        eprint!(
+            "\r{}   ",
+            frsba_study::progress::line(what, done_s, total_s, elapsed_s)
+        );
+        if done_s >= total_s {
+            eprintln!();
+        }
+    }))
+}
+
 /// Seeds done, on a terminal only: pipes and CI stay quiet.
 struct TtyProgress {
     started: Instant,
+    /// Simulated seconds per seed (Data 1, Data 2 with their precharges, 3 controllers × the
+    /// trajectories; the relay, which ends when it has its result, is not counted).
+    per_seed_s: f64,
 }
 
 impl Progress for TtyProgress {
     fn seed_done(&self, done: usize, total: usize) {
-        let elapsed = self.started.elapsed().as_secs_f64();
-        let eta = elapsed / done as f64 * (total - done) as f64;
-        eprint!(
-            "\rstudy: seed {done}/{total} ({:.0} %), ETA {eta:.0} s   ",
-            100.0 * done as f64 / total as f64
+        let line = frsba_study::progress::line(
+            &format!("study: seed {done}/{total}"),
+            done as f64 * self.per_seed_s,
+            total as f64 * self.per_seed_s,
+            self.started.elapsed().as_secs_f64(),
         );
+        eprint!("\r{line}   ");
         if done == total {
             eprintln!();
         }
@@ -319,8 +336,20 @@ impl Progress for TtyProgress {
 fn study(args: &StudyArgs) -> Result<()> {
     let configs = args.config.load()?;
     let seeds = args.seeds.unwrap_or(configs.study.comparison.seeds);
+    let study_cfg = &configs.study;
+    let tracking_s: f64 = study_cfg
+        .comparison
+        .trajectories
+        .iter()
+        .filter_map(|n| configs.trajectories.get(n))
+        .map(frsba_signal::Trajectory::duration_s)
+        .sum();
     let tty = TtyProgress {
         started: Instant::now(),
+        per_seed_s: study_cfg.data1.duration_s
+            + study_cfg.data2.duration_s
+            + 2.0 * identification::PRECHARGE_S
+            + 3.0 * tracking_s,
     };
     let quiet = frsba_study::study::Quiet;
     let progress: &dyn Progress = if std::io::stderr().is_terminal() {
@@ -430,6 +459,9 @@ fn run(args: &RunArgs) -> Result<()> {
                 cpu,
             )?;
             let orchestrator = runner.orchestrator();
+            if std::io::stderr().is_terminal() {
+                orchestrator.set_progress(Some(tty_progress()));
+            }
             let gains = tuning.gains_for(trajectory);
             let skip = study.comparison.skip_s;
             match args.clock {
@@ -529,6 +561,10 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
     let out = args.out.clone().unwrap_or_else(default_run_dir);
     std::fs::create_dir_all(&out).with_context(|| format!("--out {}", out.display()))?;
     let json_path = args.json.clone().unwrap_or_else(|| out.join("run.json"));
+    // Progress lines only when someone watches: pipes and CI stay quiet.
+    if std::io::stdout().is_terminal() {
+        job.push_str(" --progress");
+    }
     job.push_str(&format!(" --out {}", quote(&out)));
     job.push_str(&format!(" --json {}", quote(&json_path)));
     // Lockstep chains run fastest on one CPU; real time leaves placement to the scheduler.

@@ -450,3 +450,35 @@ fn up_restarts_a_killed_controller_and_tracking_resumes() {
     assert!(v["deadline_misses"].as_u64().is_some());
     assert!(v["latency_us"]["p99"].as_f64().is_some());
 }
+
+#[test]
+fn the_study_shows_progress_on_a_terminal_and_stays_quiet_in_a_pipe() {
+    let exe = env!("CARGO_BIN_EXE_frsba");
+    let config = repo_config();
+    let piped = frsba(&[
+        "study",
+        "--seeds",
+        "2",
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    assert!(piped.status.success());
+    let text = String::from_utf8_lossy(&piped.stderr);
+    assert!(!text.contains("simulated ("), "progress in a pipe: {text}");
+    // `script` runs the command on a pseudo-terminal (util-linux, on every Debian machine).
+    let tty = Command::new("script")
+        .args(["-qec"])
+        .arg(format!(
+            "{exe} study --seeds 2 --config {}",
+            config.display()
+        ))
+        .arg("/dev/null")
+        .output()
+        .unwrap();
+    assert!(tty.status.success());
+    let text = String::from_utf8_lossy(&tty.stdout);
+    assert!(
+        text.contains("study: seed 2/2:") && text.contains("s simulated (100 %), ETA 0 s"),
+        "no progress on a terminal: {text}"
+    );
+}
