@@ -9,7 +9,8 @@
 # Variables: `${NAME:-default}` is filled in by both tools. process-compose takes the values
 # from the environment; `frsba up` from the values it passes (FRSBA_BIN_DIR, FRSBA_CONFIG,
 # FRSBA_DOMAIN, FRSBA_SERVICE_ARGS — e.g. `--cpu 1` to pin every process of the lockstep
-# chain to one CPU —, FRSBA_OUT, the run directory the recorder and the viewer write to, and
+# chain to one CPU —, FRSBA_OUT, the run directory the recorder and the viewer write to,
+# FRSBA_VIEWER_ARGS (`--spawn`, `--connect [URL]`), FRSBA_SINK_ARGS (`--plant FILE`) and
 # FRSBA_JOB_ARGS, the ident job's `--controller … --trajectory …`);
 # without a value the default after `:-` applies. FRSBA_DOMAIN is the iceoryx2 domain (prefix), so several runs, such
 # as parallel tests, do not see each other's services.
@@ -17,9 +18,9 @@
 # Readiness: every service prints a line `ready` on stdout once its iceoryx2 ports exist; a
 # service that depends on another starts only after that line (`process_log_ready`), so no
 # subscriber waits on a publisher that is not there yet. Start order (dependencies first, ties
-# by name): plant-sim, recorder, sensor, valve-driver, controller, ident; shutdown goes in
-# reverse. The recorder starts before the chain and ident waits for it, so the recording holds
-# every sample from the first episode on.
+# by name): plant-sim, recorder, sensor, valve-driver, controller, viewer, ident; shutdown goes
+# in reverse. The recorder and the viewer start before the chain runs anything and ident waits
+# for both, so they hold every sample from the first episode on.
 #
 # Shutdown: SIGTERM (15) to each process group, SIGKILL after 5 s.
 version: "0.5"
@@ -36,6 +37,18 @@ processes:
     shutdown:
       signal: 15
       timeout_seconds: 10
+
+  # The Rerun sink: every topic to <out>/viewer.rrd (and to a live viewer with
+  # FRSBA_VIEWER_ARGS=--spawn or --connect [URL]). A sink like the recorder; restarted after a
+  # failure. In real time it drops and counts rather than slow the loop.
+  viewer:
+    command: "${FRSBA_BIN_DIR:-target/release}/frsba-viewer --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} --out ${FRSBA_OUT:-runs/process-compose} ${FRSBA_VIEWER_ARGS:-} ${FRSBA_SINK_ARGS:-}"
+    ready_log_line: "ready"
+    availability:
+      restart: on_failure
+    shutdown:
+      signal: 15
+      timeout_seconds: 20
 
   # The simulated hardware: truth model, valves with their delays, sensor models. It owns the
   # simulation clock; without it nothing can run, so a failure ends the run.
@@ -103,6 +116,8 @@ processes:
       controller:
         condition: process_log_ready
       recorder:
+        condition: process_log_ready
+      viewer:
         condition: process_log_ready
     availability:
       restart: exit_on_failure

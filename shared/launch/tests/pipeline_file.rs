@@ -91,7 +91,15 @@ fn pipeline_file_loads_into_the_pipeline_plan() {
     let plan = loaded.plan(&Vars::new()).unwrap();
     assert_eq!(
         plan.names(),
-        ["plant-sim", "sensor", "valve-driver", "controller", "ident"]
+        [
+            "plant-sim",
+            "recorder",
+            "sensor",
+            "valve-driver",
+            "controller",
+            "viewer",
+            "ident"
+        ]
     );
     for spec in plan.processes() {
         assert_eq!(
@@ -100,8 +108,20 @@ fn pipeline_file_loads_into_the_pipeline_plan() {
             "{}",
             spec.name
         );
-        assert_eq!((spec.shutdown.signal, spec.shutdown.timeout_s), (15, 5));
-        // FRSBA_SERVICE_ARGS (and ident's FRSBA_JOB_ARGS) default to nothing.
+        // The sinks get longer to finish their files.
+        let timeout = match spec.name.as_str() {
+            "recorder" => 10,
+            "viewer" => 20,
+            _ => 5,
+        };
+        assert_eq!((spec.shutdown.signal, spec.shutdown.timeout_s), (15, timeout));
+        // FRSBA_SERVICE_ARGS (and ident's FRSBA_JOB_ARGS, the sinks' FRSBA_VIEWER_ARGS and
+        // FRSBA_SINK_ARGS) default to nothing; the sinks write to FRSBA_OUT's default.
+        let sink = if matches!(spec.name.as_str(), "recorder" | "viewer") {
+            " --out runs/process-compose"
+        } else {
+            ""
+        };
         assert_eq!(
             spec.program
                 .display()
@@ -109,7 +129,7 @@ fn pipeline_file_loads_into_the_pipeline_plan() {
                 .collect::<Vec<_>>()
                 .join(" "),
             format!(
-                "target/release/frsba-{} --config config --domain frsba",
+                "target/release/frsba-{} --config config --domain frsba{sink}",
                 spec.name
             )
         );
@@ -137,7 +157,8 @@ fn pipeline_file_loads_into_the_pipeline_plan() {
     assert_eq!(deps("sensor"), ["plant-sim"]);
     assert_eq!(deps("valve-driver"), ["plant-sim"]);
     assert_eq!(deps("controller"), ["sensor", "valve-driver"]);
-    assert_eq!(deps("ident"), ["controller"]);
+    assert_eq!(deps("ident"), ["controller", "recorder", "viewer"]);
+    assert!(deps("recorder").is_empty() && deps("viewer").is_empty());
 
     let controller = by_name("controller").policy;
     assert_eq!(controller.restart, Restart::OnFailure);

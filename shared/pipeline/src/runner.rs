@@ -71,6 +71,11 @@ impl IpcRunner {
         self._services.as_ref()
     }
 
+    /// The services this runner started, to add sinks or inject faults.
+    pub fn services_mut(&mut self) -> Option<&mut LocalPipeline> {
+        self._services.as_mut()
+    }
+
     /// Drive services that already run in `bus`'s domain.
     pub fn attach(bus: &Bus<ipc::Service>, sample_hz: f64) -> Result<Self, StudyError> {
         Ok(Self {

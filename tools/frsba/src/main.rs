@@ -227,6 +227,13 @@ struct UpArgs {
     /// Clock of the tracking run (identification always runs in lockstep).
     #[arg(long, value_enum, default_value = "lockstep")]
     clock: Clock,
+    /// Also show the run in a Rerun viewer the viewer service spawns (viewer.rrd is written
+    /// either way).
+    #[arg(long)]
+    spawn_viewer: bool,
+    /// Also stream the run to a running Rerun viewer (default URL: Rerun's local proxy).
+    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
+    connect_viewer: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -295,6 +302,11 @@ struct BenchArgs {
     /// back, a bare 200 Hz timer loop driving the same number of event hops.
     #[arg(long, value_enum, default_value = "lockstep")]
     clock: Clock,
+    /// With --transport ipc --clock realtime: instead of the bare-loop baseline, the same run
+    /// without and with the recorder and the viewer running, back to back (twice each,
+    /// alternating).
+    #[arg(long)]
+    sinks: bool,
 }
 
 /// A run's progress on one terminal line (the caller checks it is a terminal).
@@ -598,6 +610,14 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
     vars.insert("FRSBA_JOB_ARGS".into(), job);
     vars.insert("FRSBA_OUT".into(), out.display().to_string());
     vars.insert("FRSBA_SINK_ARGS".into(), sink_args);
+    let mut viewer_args = Vec::new();
+    if args.spawn_viewer {
+        viewer_args.push("--spawn".to_string());
+    }
+    if let Some(url) = &args.connect_viewer {
+        viewer_args.push(format!("--connect {}", quote(Path::new(url))));
+    }
+    vars.insert("FRSBA_VIEWER_ARGS".into(), viewer_args.join(" "));
     let plan = loaded.plan(&vars)?;
     let stop = StopSignal::new();
     let _guard = install_signal_handlers(&stop).context("install signal handlers")?;
@@ -924,6 +944,102 @@ fn realtime_bench(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// One real-time ARC run on T3 over a fresh pipeline, with the recorder and the viewer beside
+/// it when `sinks` names their run directory; returns the stats and, with sinks, what the
+/// recorder and the viewer lost.
+fn realtime_run_with(
+    args: &BenchArgs,
+    configs: &ConfigSet,
+    model: &frsba_control::ControllerModel,
+    tuning: &tuning::RelayTuning,
+    sinks: Option<&Path>,
+) -> Result<(frsba_pipeline::orchestrator::RealtimeStats, serde_json::Value)> {
+    let study = &configs.study;
+    let trajectory = configs
+        .trajectories
+        .get("T3")
+        .context("trajectories.toml has no T3")?;
+    let mut runner = IpcRunner::start(
+        &local::own_bin_dir(),
+        &args.config.dir(),
+        args.config.plant.as_deref(),
+        study.timing.sample_hz,
+        None,
+    )?;
+    if let Some(dir) = sinks {
+        let d = dir.display().to_string();
+        let stats = dir.join("viewer-stats.json").display().to_string();
+        let services = runner.services_mut().context("the runner started no services")?;
+        services.add("recorder", &["--out", &d])?;
+        services.add("viewer", &["--out", &d, "--stats", &stats])?;
+    }
+    let (_run, stats) = runner.orchestrator().track_realtime(
+        ControllerKind::Arc,
+        model,
+        tuning.gains_for(trajectory),
+        trajectory,
+        args.duration_s,
+        study.comparison.first_seed,
+        study.comparison.skip_s,
+    )?;
+    let mut sink_report = serde_json::Value::Null;
+    if let Some(dir) = sinks {
+        if let Some(services) = runner.services_mut() {
+            services.stop_one("viewer");
+            services.stop_one("recorder");
+        }
+        let rec = frsba_record::Recording::open(&dir.join("recording.mcap"))?;
+        let viewer: serde_json::Value = std::fs::read_to_string(dir.join("viewer-stats.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(serde_json::Value::Null);
+        sink_report = serde_json::json!({
+            "recorder_lost": rec.recorder_stats().and_then(|m| m.get("lost.total").cloned()),
+            "recorded_messages": rec.message_count(),
+            "viewer": viewer,
+        });
+    }
+    Ok((stats, sink_report))
+}
+
+/// Real time without and with the recorder and the viewer, back to back: misses and latency.
+fn sinks_bench(args: &BenchArgs) -> Result<()> {
+    let configs = args.config.load()?;
+    let (id, tuning) = identified(&configs, configs.study.comparison.first_seed)?;
+    let dir = std::env::temp_dir().join(format!("frsba-sinks-bench-{}", std::process::id()));
+    let mut pairs = Vec::new();
+    for round in 0..2 {
+        let (without, _) = realtime_run_with(args, &configs, &id.model, &tuning, None)?;
+        let run_dir = dir.join(format!("round{round}"));
+        let _ = std::fs::remove_dir_all(&run_dir);
+        let (with, sinks) =
+            realtime_run_with(args, &configs, &id.model, &tuning, Some(&run_dir))?;
+        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+        eprintln!(
+            "sinks bench round {round}: misses {} without, {} with; latency p99 {:.0} µs without, {:.0} µs with",
+            without.deadline_misses, with.deadline_misses, without.latency_us.p99, with.latency_us.p99
+        );
+        pairs.push(serde_json::json!({
+            "without": {"deadline_misses": without.deadline_misses, "missing_commands": without.missing_commands, "latency_us": without.latency_us},
+            "with_recorder_and_viewer": {"deadline_misses": with.deadline_misses, "missing_commands": with.missing_commands, "latency_us": with.latency_us, "sinks": sinks},
+            "ratio_latency_p99": ratio(with.latency_us.p99, without.latency_us.p99),
+            "ratio_misses": ratio(with.deadline_misses as f64, without.deadline_misses as f64),
+        }));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let json = serde_json::json!({
+        "created": outputs::timestamp(),
+        "what": "real time, back to back, alternating: the pipeline (ARC on T3, 200 Hz on CLOCK_MONOTONIC) without and with the recorder and the viewer running (viewer saving .rrd)",
+        "duration_s": args.duration_s,
+        "rounds": pairs,
+    });
+    println!("{}", serde_json::to_string_pretty(&json)?);
+    if let Some(path) = &args.write {
+        write_json_file(path, &json)?;
+    }
+    Ok(())
+}
+
 fn ipc_hop(rounds: usize, cpu: Option<usize>, write: Option<&Path>) -> Result<()> {
     let hops = hop_samples(rounds, cpu)?;
     let q = |p: f64| hops[((hops.len() - 1) as f64 * p).round() as usize];
@@ -985,6 +1101,7 @@ fn bench(args: &BenchArgs) -> Result<()> {
     if args.transport == Transport::Ipc {
         return match args.clock {
             Clock::Lockstep => lockstep_bench(args),
+            Clock::Realtime if args.sinks => sinks_bench(args),
             Clock::Realtime => realtime_bench(args),
         };
     }
