@@ -1,0 +1,15 @@
+//! `frsba-viewer`, the Rerun sink of the pipeline: it subscribes to every topic, maps each
+//! sample to rows of time series (one entity subtree per episode, timeline = sample time) and
+//! streams them to an .rrd file, a spawned Rerun viewer or a running one, with a blueprint.
+//!
+//! Cut as everywhere in frsba: a pure core ([`mapping::Mapper`], [`loss::LossCounter`]) that
+//! unit tests drive without Rerun or iceoryx2; thin adapters around it ([`sink`] for Rerun,
+//! [`service`] for the iceoryx2 poll loop); a thin `main`. The entity paths are listed in this
+//! crate's README.md and in ARCHITECTURE.md ("Viewer (Rerun sink)").
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod cli;
+pub mod loss;
+pub mod mapping;
+pub mod service;
+pub mod sink;

@@ -1,0 +1,32 @@
+//! `frsba-viewer`: see the `service_viewer` library (the Rerun sink of the pipeline).
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use service_viewer::cli::Args;
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let result = (|| -> anyhow::Result<()> {
+        let config = args.config()?;
+        if let Some(cpu) = args.service.cpu {
+            frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
+        }
+        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(
+            &args.service.domain,
+            frsba_pipeline::names::VIEWER,
+        )?;
+        service_viewer::service::run(&bus, &config)?;
+        Ok(())
+    })();
+    match result {
+        Ok(()) => {
+            eprintln!("viewer: stopped");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("viewer: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,1398 @@
+//! The pure core of the viewer: wire samples in, columns of rows out (entity path, sample time,
+//! k, value), with no Rerun and no iceoryx2 in sight — so unit tests drive it sample by sample.
+//!
+//! Why columns: a lockstep run publishes ≈ 150 000 samples per second of wall time; logging them
+//! row by row through Rerun would make the viewer the slowest consumer, and in lockstep the
+//! chain waits for its slowest consumer. [`Mapper::push`] only appends numbers to per-entity
+//! buffers; the shell hands the buffers to Rerun as one `send_columns` chunk per entity.
+//!
+//! Why one entity subtree per episode: every episode restarts its sample time at 0, so two
+//! episodes in one subtree would draw on top of each other. The subtree is named after what the
+//! episode runs ([`subtree_base`]); a second episode with the same name gets `_run2`, `_run3`, …
+//!
+//! Ordering: the viewer polls its inboxes one after the other, so a data sample may be read
+//! before the episode sample that announces it (published earlier, read later). Such samples
+//! wait in a small per-episode buffer until their episode arrives; if it never does (the viewer
+//! started mid-run and no history was delivered) they are shown under `unknown/episode<id>`.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+
+use frsba_wire::{
+    CoilSample, CommandSample, ControllerCode, EpisodeKind, EpisodeSample, FitSample, Header,
+    MeasurementSample, RawSample, TruthSample,
+};
+
+use crate::loss::{LossCounter, Seen, TopicCount};
+
+/// The topics, in `frsba_wire::topic::ALL` order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Topic {
+    Episode,
+    Raw,
+    Truth,
+    Measurement,
+    Command,
+    Coils,
+    Fit,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 7] = [
+        Topic::Episode,
+        Topic::Raw,
+        Topic::Truth,
+        Topic::Measurement,
+        Topic::Command,
+        Topic::Coils,
+        Topic::Fit,
+    ];
+
+    /// The iceoryx2 service name.
+    pub fn name(self) -> &'static str {
+        use frsba_wire::topic;
+        match self {
+            Topic::Episode => topic::EPISODE,
+            Topic::Raw => topic::RAW,
+            Topic::Truth => topic::TRUTH,
+            Topic::Measurement => topic::MEASUREMENT,
+            Topic::Command => topic::COMMAND,
+            Topic::Coils => topic::COILS,
+            Topic::Fit => topic::FIT,
+        }
+    }
+
+    /// The last part of the name, used in entity paths and the stats file.
+    pub fn short(self) -> &'static str {
+        match self {
+            Topic::Episode => "episode",
+            Topic::Raw => "raw",
+            Topic::Truth => "truth",
+            Topic::Measurement => "measurement",
+            Topic::Command => "command",
+            Topic::Coils => "coils",
+            Topic::Fit => "fit",
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// One received sample of any topic.
+#[derive(Debug, Clone, Copy)]
+pub enum Incoming {
+    Episode(EpisodeSample),
+    Raw(RawSample),
+    Truth(TruthSample),
+    Measurement(MeasurementSample),
+    Command(CommandSample),
+    Coils(CoilSample),
+    Fit(FitSample),
+}
+
+impl Incoming {
+    pub fn topic(&self) -> Topic {
+        match self {
+            Incoming::Episode(_) => Topic::Episode,
+            Incoming::Raw(_) => Topic::Raw,
+            Incoming::Truth(_) => Topic::Truth,
+            Incoming::Measurement(_) => Topic::Measurement,
+            Incoming::Command(_) => Topic::Command,
+            Incoming::Coils(_) => Topic::Coils,
+            Incoming::Fit(_) => Topic::Fit,
+        }
+    }
+
+    pub fn header(&self) -> &Header {
+        match self {
+            Incoming::Episode(s) => &s.header,
+            Incoming::Raw(s) => &s.header,
+            Incoming::Truth(s) => &s.header,
+            Incoming::Measurement(s) => &s.header,
+            Incoming::Command(s) => &s.header,
+            Incoming::Coils(s) => &s.header,
+            Incoming::Fit(s) => &s.header,
+        }
+    }
+}
+
+/// One plotted quantity of a subtree (its path below the subtree, its legend, its colour).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Signal {
+    AngleMeasured,
+    AngleReference,
+    AngleTrue,
+    Error,
+    PressureChamber,
+    PressureDesired,
+    PressureSupply,
+    PressureTrue,
+    DutyU1,
+    DutyU2,
+    DutyU1Applied,
+    DutyU2Applied,
+    Mode,
+    SafetyState,
+    /// γ̂ᵢ, i = 0..5 (shown as γ̂1..γ̂5).
+    GammaEstimate(usize),
+    GammaMin(usize),
+    GammaMax(usize),
+    /// Cumulative samples of the topic lost in this subtree.
+    Lost(Topic),
+    FitAngleMeasured,
+    FitAngleModel,
+    FitPressure,
+    FitPct,
+}
+
+const N_SLOTS: usize = 14 + 3 * 5 + 7 + 4;
+
+impl Signal {
+    fn slot(self) -> usize {
+        match self {
+            Signal::AngleMeasured => 0,
+            Signal::AngleReference => 1,
+            Signal::AngleTrue => 2,
+            Signal::Error => 3,
+            Signal::PressureChamber => 4,
+            Signal::PressureDesired => 5,
+            Signal::PressureSupply => 6,
+            Signal::PressureTrue => 7,
+            Signal::DutyU1 => 8,
+            Signal::DutyU2 => 9,
+            Signal::DutyU1Applied => 10,
+            Signal::DutyU2Applied => 11,
+            Signal::Mode => 12,
+            Signal::SafetyState => 13,
+            Signal::GammaEstimate(i) => 14 + i.min(4),
+            Signal::GammaMin(i) => 19 + i.min(4),
+            Signal::GammaMax(i) => 24 + i.min(4),
+            Signal::Lost(t) => 29 + t.index(),
+            Signal::FitAngleMeasured => 36,
+            Signal::FitAngleModel => 37,
+            Signal::FitPressure => 38,
+            Signal::FitPct => 39,
+        }
+    }
+
+    /// Path below the subtree.
+    pub fn rel_path(self) -> String {
+        match self {
+            Signal::AngleMeasured | Signal::FitAngleMeasured => "angle/measured".into(),
+            Signal::AngleReference => "angle/reference".into(),
+            Signal::AngleTrue => "angle/true".into(),
+            Signal::Error => "error".into(),
+            Signal::PressureChamber => "pressure/chamber".into(),
+            Signal::PressureDesired => "pressure/desired".into(),
+            Signal::PressureSupply => "pressure/supply".into(),
+            Signal::PressureTrue => "pressure/true".into(),
+            Signal::DutyU1 => "duty/u1".into(),
+            Signal::DutyU2 => "duty/u2".into(),
+            Signal::DutyU1Applied => "duty/u1_applied".into(),
+            Signal::DutyU2Applied => "duty/u2_applied".into(),
+            Signal::Mode => "mode".into(),
+            Signal::SafetyState => "valve/safety_state".into(),
+            Signal::GammaEstimate(i) => format!("gamma/g{}/estimate", i + 1),
+            Signal::GammaMin(i) => format!("gamma/g{}/min", i + 1),
+            Signal::GammaMax(i) => format!("gamma/g{}/max", i + 1),
+            Signal::Lost(t) => format!("lost/{}", t.short()),
+            Signal::FitAngleModel => "angle/model".into(),
+            Signal::FitPressure => "pressure/input".into(),
+            Signal::FitPct => "fit_pct".into(),
+        }
+    }
+
+    /// Legend of the series, with its unit.
+    pub fn label(self) -> String {
+        match self {
+            Signal::AngleMeasured | Signal::FitAngleMeasured => "θ measured (deg)".into(),
+            Signal::AngleReference => "θd reference (deg)".into(),
+            Signal::AngleTrue => "θ true (deg)".into(),
+            Signal::Error => "e = θ − θd (deg)".into(),
+            Signal::PressureChamber => "p chamber (kPa)".into(),
+            Signal::PressureDesired => "pd desired (kPa)".into(),
+            Signal::PressureSupply => "ps supply (kPa)".into(),
+            Signal::PressureTrue => "p true (kPa)".into(),
+            Signal::DutyU1 => "u1 charge, commanded".into(),
+            Signal::DutyU2 => "u2 exhaust, commanded".into(),
+            Signal::DutyU1Applied => "u1 charge, applied".into(),
+            Signal::DutyU2Applied => "u2 exhaust, applied".into(),
+            Signal::Mode => "mode (1 charge, 2 exhaust, 3 hold)".into(),
+            Signal::SafetyState => "safety (0 ok, 1 watchdog, 2 over-pressure, 3 fault)".into(),
+            Signal::GammaEstimate(i) => format!("γ̂{}", i + 1),
+            Signal::GammaMin(i) => format!("γ{} min", i + 1),
+            Signal::GammaMax(i) => format!("γ{} max", i + 1),
+            Signal::Lost(t) => format!("lost {} samples", t.short()),
+            Signal::FitAngleModel => "θ model, simulated (deg)".into(),
+            Signal::FitPressure => "p input (kPa)".into(),
+            Signal::FitPct => "fit (%)".into(),
+        }
+    }
+
+    /// Series colour (RGB).
+    pub fn color(self) -> [u8; 3] {
+        const BLUE: [u8; 3] = [31, 119, 180];
+        const ORANGE: [u8; 3] = [255, 127, 14];
+        const GREEN: [u8; 3] = [44, 160, 44];
+        const RED: [u8; 3] = [214, 39, 40];
+        const GREY: [u8; 3] = [127, 127, 127];
+        const PURPLE: [u8; 3] = [148, 103, 189];
+        match self {
+            Signal::AngleMeasured | Signal::FitAngleMeasured | Signal::PressureChamber => BLUE,
+            Signal::AngleReference | Signal::PressureDesired | Signal::FitAngleModel => ORANGE,
+            Signal::AngleTrue | Signal::PressureTrue => GREY,
+            Signal::Error | Signal::SafetyState | Signal::Lost(_) => RED,
+            Signal::PressureSupply => GREEN,
+            Signal::DutyU1 => BLUE,
+            Signal::DutyU2 => RED,
+            Signal::DutyU1Applied => [120, 170, 230],
+            Signal::DutyU2Applied => [240, 130, 130],
+            Signal::Mode | Signal::FitPct => PURPLE,
+            Signal::GammaEstimate(_) => BLUE,
+            Signal::GammaMin(_) | Signal::GammaMax(_) => GREY,
+            Signal::FitPressure => GREEN,
+        }
+    }
+}
+
+/// What a subtree shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SubtreeKind {
+    Tracking,
+    Excitation,
+    Relay,
+    /// Data of an episode the viewer never saw announced.
+    Unknown,
+    /// One identification record (topic FIT).
+    Fit,
+}
+
+/// One entity subtree: an episode, or an identification record.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Subtree {
+    /// Entity path of the subtree (no leading slash), e.g. `tracking/T1_ARC_seed3`.
+    pub path: String,
+    pub kind: SubtreeKind,
+    /// Short human title (the blueprint's tab name).
+    pub title: String,
+}
+
+/// One view of a subtree's tab: a title and the entity queries (relative to the subtree).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Panel {
+    pub title: &'static str,
+    pub queries: &'static [&'static str],
+    /// A text view instead of a time series.
+    pub text: bool,
+}
+
+const fn plot(title: &'static str, queries: &'static [&'static str]) -> Panel {
+    Panel {
+        title,
+        queries,
+        text: false,
+    }
+}
+
+const INFO: Panel = Panel {
+    title: "episode",
+    queries: &["info"],
+    text: true,
+};
+
+/// The views of a subtree of `kind`, in layout order. γ̂ views come from [`gamma_panels`].
+pub fn panels(kind: SubtreeKind) -> &'static [Panel] {
+    const TRACKING: &[Panel] = &[
+        plot("angle θ and reference θd (deg)", &["angle/**"]),
+        plot("tracking error e (deg)", &["error"]),
+        plot("pressures (kPa)", &["pressure/**"]),
+        plot("duties u1, u2", &["duty/**"]),
+        plot("working mode", &["mode"]),
+        plot("valve safety, losses", &["valve/**", "lost/**"]),
+        INFO,
+    ];
+    const EXCITATION: &[Panel] = &[
+        plot("angle θ (deg)", &["angle/**"]),
+        plot("pressures (kPa)", &["pressure/**"]),
+        plot("duties u1, u2", &["duty/**"]),
+        plot("working mode", &["mode"]),
+        plot("valve safety, losses", &["valve/**", "lost/**"]),
+        INFO,
+    ];
+    const FIT: &[Panel] = &[
+        plot("angle: measured and model (deg)", &["angle/**"]),
+        plot("input pressure (kPa)", &["pressure/**"]),
+        plot("fit (%), losses", &["fit_pct", "lost/**"]),
+    ];
+    match kind {
+        SubtreeKind::Tracking | SubtreeKind::Relay | SubtreeKind::Unknown => TRACKING,
+        SubtreeKind::Excitation => EXCITATION,
+        SubtreeKind::Fit => FIT,
+    }
+}
+
+/// Whether a subtree of `kind` gets the γ̂ views (one per parameter: estimate, min, max).
+pub fn gamma_panels(kind: SubtreeKind) -> bool {
+    matches!(kind, SubtreeKind::Tracking | SubtreeKind::Unknown)
+}
+
+/// The columns of one entity gathered since the last drain.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Column {
+    /// Entity path (no leading slash).
+    pub path: String,
+    /// `header.sample_time_ns` of each row (the `time` timeline).
+    pub time_ns: Vec<i64>,
+    /// `header.seq` of each row (the `k` timeline).
+    pub seq: Vec<i64>,
+    pub value: Vec<f64>,
+}
+
+/// Static styling of a series, sent once when the series first appears.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Style {
+    pub path: String,
+    pub label: String,
+    pub color: [u8; 3],
+}
+
+/// What the shell must send to Rerun.
+#[derive(Debug, Default)]
+pub struct Batch {
+    pub columns: Vec<Column>,
+    pub styles: Vec<Style>,
+    /// Static markdown documents (entity path, text).
+    pub texts: Vec<(String, String)>,
+    /// Every subtree so far, when one was added since the last drain (rebuild the blueprint).
+    pub layout: Option<Vec<Subtree>>,
+}
+
+impl Batch {
+    pub fn rows(&self) -> usize {
+        self.columns.iter().map(|c| c.value.len()).sum()
+    }
+}
+
+/// Per-topic counts for the stats file and the summary.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct TopicStats {
+    #[serde(flatten)]
+    pub count: TopicCount,
+    /// Received samples that belong to no episode (episode 0, or an idle one).
+    pub ignored: u64,
+}
+
+/// Samples of an unannounced episode held back at most: the episode sample is at most one poll
+/// behind its data (≈ 1 500 samples of a lockstep chain, 50 in real time); beyond that the
+/// episode is taken for one the viewer will never see announced.
+pub const PENDING_LIMIT: usize = 2048;
+
+/// Unpaired samples the error join keeps per side: the viewer drains one inbox after the
+/// other, so either side may run a poll's worth ahead.
+const JOIN_QUEUE: usize = frsba_wire::bus::SUBSCRIBER_BUFFER * 2;
+
+/// Pairs the measured angle and the reference of the same k into e = θ − θd. Both topics
+/// arrive in k order, but which of the two samples of one k is read first depends on when the
+/// poll reached each inbox; an unpaired sample waits for its partner, and a k one side lost
+/// (real time) is dropped once the other side has moved past it.
+#[derive(Debug, Default)]
+struct ErrorJoin {
+    angles: VecDeque<(u64, f64)>,
+    references: VecDeque<(u64, f64)>,
+}
+
+impl ErrorJoin {
+    fn pair(
+        mine: &mut VecDeque<(u64, f64)>,
+        theirs: &mut VecDeque<(u64, f64)>,
+        k: u64,
+        value: f64,
+    ) -> Option<(f64, f64)> {
+        while theirs.front().is_some_and(|(j, _)| *j < k) {
+            theirs.pop_front();
+        }
+        if let Some(&(j, other)) = theirs.front()
+            && j == k
+        {
+            theirs.pop_front();
+            return Some((value, other));
+        }
+        if mine.len() >= JOIN_QUEUE {
+            mine.pop_front();
+        }
+        mine.push_back((k, value));
+        None
+    }
+
+    /// Measurement(k): the error of k if its command was already read.
+    fn measurement(&mut self, k: u64, angle_deg: f64) -> Option<f64> {
+        Self::pair(&mut self.angles, &mut self.references, k, angle_deg).map(|(a, r)| a - r)
+    }
+
+    /// Command(k): the error of k if its measurement was already read.
+    fn command(&mut self, k: u64, reference_deg: f64) -> Option<f64> {
+        Self::pair(&mut self.references, &mut self.angles, k, reference_deg).map(|(r, a)| a - r)
+    }
+}
+
+#[derive(Debug)]
+struct EpisodeState {
+    subtree: usize,
+    kind: SubtreeKind,
+    n_samples: u64,
+    gamma_bounds: Option<([f64; 5], [f64; 5])>,
+    bounds_rows: u8,
+    /// (time, seq) of the last command.
+    last_command: Option<(i64, i64)>,
+    /// The tracking error pairs Measurement(k) with Command(k), whichever is read first.
+    error: ErrorJoin,
+    lost: [u64; 7],
+}
+
+#[derive(Debug)]
+enum EpisodeEntry {
+    /// Idle (or empty) episodes: services hold a safe state, nothing is plotted.
+    Idle,
+    Active(Box<EpisodeState>),
+}
+
+#[derive(Debug)]
+struct FitStream {
+    subtree: usize,
+    publisher: u128,
+    episode: u64,
+    last_seq: u64,
+    lost: u64,
+}
+
+/// Wire samples → columns of rows.
+#[derive(Debug, Default)]
+pub struct Mapper {
+    columns: Vec<Column>,
+    /// Rows ever pushed per column (the stats file's per-entity count).
+    rows_total: Vec<u64>,
+    /// Per subtree: the column of each signal slot.
+    slots: Vec<[Option<u32>; N_SLOTS]>,
+    subtrees: Vec<Subtree>,
+    /// Base name → subtrees of that base so far.
+    names: HashMap<String, u32>,
+    episodes: HashMap<u64, EpisodeEntry>,
+    /// Samples of episodes not yet announced, with the loss their arrival revealed.
+    pending: HashMap<u64, Vec<(Incoming, u64)>>,
+    fits: BTreeMap<u8, FitStream>,
+    loss: [LossCounter; 7],
+    ignored: [u64; 7],
+    texts: Vec<(String, String)>,
+    new_styles: Vec<Style>,
+    layout_changed: bool,
+    buffered: usize,
+}
+
+/// Entity-path-safe form of a name: ASCII letters, digits, `_` and `-`.
+fn sanitize(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.is_empty() { "unnamed".into() } else { s }
+}
+
+fn controller_name(code: u8) -> String {
+    match code {
+        c if c == ControllerCode::Arc as u8 => "ARC".into(),
+        c if c == ControllerCode::Smc as u8 => "SMC".into(),
+        c if c == ControllerCode::Pid as u8 => "PID".into(),
+        other => format!("controller{other}"),
+    }
+}
+
+/// The subtree an episode is shown in, before the repeat suffix, with its kind and title; `None`
+/// for idle (or empty) episodes, which plot nothing.
+pub fn subtree_base(e: &EpisodeSample) -> Option<(String, SubtreeKind, String)> {
+    if e.header.episode == 0 || e.n_samples == 0 {
+        return None;
+    }
+    let seed = e.seed;
+    match e.kind {
+        k if k == EpisodeKind::Tracking as u8 => {
+            let traj = sanitize(e.trajectory_name());
+            let ctrl = controller_name(e.controller);
+            Some((
+                format!("tracking/{traj}_{ctrl}_seed{seed}"),
+                SubtreeKind::Tracking,
+                format!("{} {ctrl} seed {seed}", e.trajectory_name()),
+            ))
+        }
+        k if k == EpisodeKind::Excitation as u8 => Some((
+            format!("excitation/data{}_seed{seed}", e.signal),
+            SubtreeKind::Excitation,
+            format!("Data {} seed {seed}", e.signal),
+        )),
+        k if k == EpisodeKind::Relay as u8 => Some((
+            format!("relay/seed{seed}"),
+            SubtreeKind::Relay,
+            format!("relay seed {seed}"),
+        )),
+        _ => None,
+    }
+}
+
+fn info_markdown(e: &EpisodeSample, path: &str) -> String {
+    let kind = match e.kind {
+        k if k == EpisodeKind::Tracking as u8 => "tracking",
+        k if k == EpisodeKind::Excitation as u8 => "excitation",
+        k if k == EpisodeKind::Relay as u8 => "relay",
+        _ => "other",
+    };
+    let clock = if e.clock == frsba_wire::CLOCK_REALTIME {
+        "real time"
+    } else {
+        "lockstep"
+    };
+    let mut s = format!(
+        "# `{path}`\n\n| field | value |\n|---|---|\n| episode id | {} |\n| kind | {kind} |\n\
+         | seed | {} |\n| samples | {} |\n| clock | {clock} |\n",
+        e.header.episode, e.seed, e.n_samples
+    );
+    if e.kind == EpisodeKind::Tracking as u8 {
+        s += &format!(
+            "| controller | {} |\n| trajectory | {} |\n| PID gains (kp, ki, kd) | {:?} |\n",
+            controller_name(e.controller),
+            e.trajectory_name(),
+            e.pid_gains
+        );
+        for i in 0..5 {
+            s += &format!(
+                "| γ{} nominal [min, max] | {:.6e} [{:.6e}, {:.6e}] |\n",
+                i + 1,
+                e.model.gamma_nominal[i],
+                e.model.gamma_min[i],
+                e.model.gamma_max[i]
+            );
+        }
+    }
+    if e.kind == EpisodeKind::Excitation as u8 {
+        s += &format!(
+            "| signal | Data {} |\n| precharge samples | {} |\n",
+            e.signal, e.precharge_samples
+        );
+    }
+    s
+}
+
+impl Mapper {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Rows waiting for the next [`Mapper::drain`].
+    pub fn buffered_rows(&self) -> usize {
+        self.buffered
+    }
+
+    /// Every subtree so far.
+    pub fn subtrees(&self) -> &[Subtree] {
+        &self.subtrees
+    }
+
+    /// Per-topic counts, keyed by the topic's short name.
+    pub fn topic_stats(&self) -> BTreeMap<&'static str, TopicStats> {
+        Topic::ALL
+            .iter()
+            .map(|t| {
+                (
+                    t.short(),
+                    TopicStats {
+                        count: self.loss[t.index()].count(),
+                        ignored: self.ignored[t.index()],
+                    },
+                )
+            })
+            .collect()
+    }
+
+    /// Rows pushed so far per entity path.
+    pub fn entity_rows(&self) -> BTreeMap<String, u64> {
+        self.columns
+            .iter()
+            .zip(&self.rows_total)
+            .map(|(c, n)| (c.path.clone(), *n))
+            .collect()
+    }
+
+    /// Account for and map one sample from publisher port `publisher`.
+    pub fn push(&mut self, publisher: u128, msg: Incoming) {
+        let topic = msg.topic();
+        let gap = match self.loss[topic.index()].observe(publisher, msg.header().pub_seq) {
+            Seen::Gap { lost } => lost,
+            _ => 0,
+        };
+        match msg {
+            Incoming::Episode(e) => self.on_episode(&e),
+            Incoming::Fit(f) => self.on_fit(publisher, &f, gap),
+            data => self.on_data(data, gap),
+        }
+    }
+
+    fn new_subtree(&mut self, base: String, kind: SubtreeKind, title: String) -> usize {
+        let used = self.names.entry(base.clone()).or_insert(0);
+        *used += 1;
+        let (path, title) = if *used == 1 {
+            (base, title)
+        } else {
+            (format!("{base}_run{used}"), format!("{title} (run {used})"))
+        };
+        self.subtrees.push(Subtree { path, kind, title });
+        self.slots.push([None; N_SLOTS]);
+        self.layout_changed = true;
+        self.subtrees.len() - 1
+    }
+
+    fn on_episode(&mut self, e: &EpisodeSample) {
+        let id = e.header.episode;
+        if self.episodes.contains_key(&id) {
+            return;
+        }
+        let entry = match subtree_base(e) {
+            None => EpisodeEntry::Idle,
+            Some((base, kind, title)) => {
+                let subtree = self.new_subtree(base, kind, title);
+                let path = self.subtrees[subtree].path.clone();
+                self.texts
+                    .push((format!("{path}/info"), info_markdown(e, &path)));
+                EpisodeEntry::Active(Box::new(EpisodeState {
+                    subtree,
+                    kind,
+                    n_samples: e.n_samples,
+                    gamma_bounds: (kind == SubtreeKind::Tracking)
+                        .then_some((e.model.gamma_min, e.model.gamma_max)),
+                    bounds_rows: 0,
+                    last_command: None,
+                    error: ErrorJoin::default(),
+                    lost: [0; 7],
+                }))
+            }
+        };
+        self.episodes.insert(id, entry);
+        if let Some(waiting) = self.pending.remove(&id) {
+            for (msg, gap) in waiting {
+                self.on_data(msg, gap);
+            }
+        }
+    }
+
+    /// Give an episode that was never announced its own `unknown/` subtree and map what waited.
+    fn adopt_unknown(&mut self, id: u64) {
+        let subtree = self.new_subtree(
+            format!("unknown/episode{id}"),
+            SubtreeKind::Unknown,
+            format!("episode {id}"),
+        );
+        self.episodes.insert(
+            id,
+            EpisodeEntry::Active(Box::new(EpisodeState {
+                subtree,
+                kind: SubtreeKind::Unknown,
+                n_samples: u64::MAX,
+                gamma_bounds: None,
+                bounds_rows: 0,
+                last_command: None,
+                error: ErrorJoin::default(),
+                lost: [0; 7],
+            })),
+        );
+        if let Some(waiting) = self.pending.remove(&id) {
+            for (msg, gap) in waiting {
+                self.on_data(msg, gap);
+            }
+        }
+    }
+
+    fn row(&mut self, subtree: usize, signal: Signal, h: &Header, value: f64) {
+        let slot = signal.slot();
+        let col = match self.slots[subtree][slot] {
+            Some(c) => c as usize,
+            None => {
+                let path = format!("{}/{}", self.subtrees[subtree].path, signal.rel_path());
+                self.new_styles.push(Style {
+                    path: path.clone(),
+                    label: signal.label(),
+                    color: signal.color(),
+                });
+                self.columns.push(Column {
+                    path,
+                    ..Column::default()
+                });
+                self.rows_total.push(0);
+                let c = self.columns.len() - 1;
+                self.slots[subtree][slot] = Some(c as u32);
+                c
+            }
+        };
+        let column = &mut self.columns[col];
+        column
+            .time_ns
+            .push(i64::try_from(h.sample_time_ns).unwrap_or(i64::MAX));
+        column.seq.push(i64::try_from(h.seq).unwrap_or(i64::MAX));
+        column.value.push(value);
+        self.rows_total[col] += 1;
+        self.buffered += 1;
+    }
+
+    fn on_data(&mut self, msg: Incoming, gap: u64) {
+        let topic = msg.topic();
+        let id = msg.header().episode;
+        let state = match self.episodes.get_mut(&id) {
+            Some(EpisodeEntry::Active(s)) => s,
+            Some(EpisodeEntry::Idle) => {
+                self.ignored[topic.index()] += 1;
+                return;
+            }
+            None if id == 0 => {
+                self.ignored[topic.index()] += 1;
+                return;
+            }
+            None => {
+                let waiting = self.pending.entry(id).or_default();
+                waiting.push((msg, gap));
+                if waiting.len() > PENDING_LIMIT {
+                    self.adopt_unknown(id);
+                }
+                return;
+            }
+        };
+        let subtree = state.subtree;
+        let kind = state.kind;
+        let h = *msg.header();
+        // Rows to add, gathered first so the episode state and the columns are borrowed apart.
+        let mut rows: Vec<(Signal, f64)> = Vec::with_capacity(16);
+        if gap > 0 {
+            state.lost[topic.index()] += gap;
+            rows.push((Signal::Lost(topic), state.lost[topic.index()] as f64));
+        }
+        let angle_reference = kind != SubtreeKind::Excitation;
+        match msg {
+            Incoming::Raw(_) | Incoming::Episode(_) | Incoming::Fit(_) => {}
+            Incoming::Truth(t) => {
+                rows.push((Signal::AngleTrue, t.angle_deg));
+                rows.push((Signal::PressureTrue, t.pressure_kpa));
+            }
+            Incoming::Measurement(m) => {
+                rows.push((Signal::AngleMeasured, m.angle_deg));
+                rows.push((Signal::PressureChamber, m.chamber_kpa));
+                rows.push((Signal::PressureSupply, m.supply_kpa));
+                if angle_reference && let Some(e) = state.error.measurement(h.seq, m.angle_deg) {
+                    rows.push((Signal::Error, e));
+                }
+            }
+            Incoming::Command(c) => {
+                if angle_reference {
+                    rows.push((Signal::AngleReference, c.reference[0]));
+                    if let Some(e) = state.error.command(h.seq, c.reference[0]) {
+                        rows.push((Signal::Error, e));
+                    }
+                }
+                rows.push((Signal::PressureDesired, c.desired_pressure_kpa));
+                rows.push((Signal::DutyU1, c.duty[0]));
+                rows.push((Signal::DutyU2, c.duty[1]));
+                rows.push((Signal::Mode, f64::from(c.mode)));
+                if gamma_panels(kind) {
+                    for (i, g) in c.gamma_hat.iter().enumerate() {
+                        rows.push((Signal::GammaEstimate(i), *g));
+                    }
+                }
+                // The bounds are constant: a row at the first and at the last command draws
+                // them across the episode.
+                let t = (h.sample_time_ns as i64, h.seq as i64);
+                let first = state.last_command.is_none();
+                let last = h.seq.saturating_add(1) == state.n_samples;
+                state.last_command = Some(t);
+                if let Some((lo, hi)) = state.gamma_bounds
+                    && (first || (last && state.bounds_rows < 2))
+                {
+                    state.bounds_rows += 1;
+                    for i in 0..5 {
+                        rows.push((Signal::GammaMin(i), lo[i]));
+                        rows.push((Signal::GammaMax(i), hi[i]));
+                    }
+                }
+            }
+            Incoming::Coils(c) => {
+                rows.push((Signal::DutyU1Applied, c.applied_duty[0]));
+                rows.push((Signal::DutyU2Applied, c.applied_duty[1]));
+                rows.push((Signal::SafetyState, f64::from(c.safety_state)));
+            }
+        }
+        for (signal, value) in rows {
+            self.row(subtree, signal, &h, value);
+        }
+    }
+
+    fn on_fit(&mut self, publisher: u128, f: &FitSample, gap: u64) {
+        let h = f.header;
+        let record = f.record;
+        let continues = self.fits.get(&record).is_some_and(|s| {
+            s.publisher == publisher && s.episode == h.episode && h.seq > s.last_seq
+        });
+        if !continues {
+            let subtree = self.new_subtree(
+                format!("ident/data{record}"),
+                SubtreeKind::Fit,
+                format!("fit Data {record}"),
+            );
+            self.fits.insert(
+                record,
+                FitStream {
+                    subtree,
+                    publisher,
+                    episode: h.episode,
+                    last_seq: h.seq,
+                    lost: 0,
+                },
+            );
+        }
+        let Some(stream) = self.fits.get_mut(&record) else {
+            return;
+        };
+        stream.last_seq = h.seq;
+        stream.lost += gap;
+        let (subtree, lost) = (stream.subtree, stream.lost);
+        if gap > 0 {
+            self.row(subtree, Signal::Lost(Topic::Fit), &h, lost as f64);
+        }
+        self.row(subtree, Signal::FitAngleMeasured, &h, f.angle_deg);
+        self.row(subtree, Signal::FitAngleModel, &h, f.model_angle_deg);
+        self.row(subtree, Signal::FitPressure, &h, f.pressure_kpa);
+        self.row(subtree, Signal::FitPct, &h, f.fit_pct);
+    }
+
+    /// Everything gathered since the last drain.
+    pub fn drain(&mut self) -> Batch {
+        let columns = self
+            .columns
+            .iter_mut()
+            .filter(|c| !c.value.is_empty())
+            .map(|c| Column {
+                path: c.path.clone(),
+                time_ns: std::mem::take(&mut c.time_ns),
+                seq: std::mem::take(&mut c.seq),
+                value: std::mem::take(&mut c.value),
+            })
+            .collect();
+        self.buffered = 0;
+        let layout = std::mem::take(&mut self.layout_changed).then(|| self.subtrees.clone());
+        Batch {
+            columns,
+            styles: std::mem::take(&mut self.new_styles),
+            texts: std::mem::take(&mut self.texts),
+            layout,
+        }
+    }
+
+    /// End of the recording: episodes never announced get their `unknown/` subtree, bounds get
+    /// their closing row where the last command never came; then the last [`Mapper::drain`].
+    pub fn finish(&mut self) -> Batch {
+        let mut ids: Vec<u64> = self.pending.keys().copied().collect();
+        ids.sort_unstable();
+        for id in ids {
+            self.adopt_unknown(id);
+        }
+        let mut closing = Vec::new();
+        for state in self.episodes.values() {
+            if let EpisodeEntry::Active(s) = state
+                && let (Some((lo, hi)), Some((t, k))) = (s.gamma_bounds, s.last_command)
+                && s.bounds_rows < 2
+                && k > 0
+            {
+                let h = Header {
+                    seq: k as u64,
+                    sample_time_ns: t as u64,
+                    ..Header::default()
+                };
+                closing.push((s.subtree, h, lo, hi));
+            }
+        }
+        closing.sort_by_key(|c| c.0);
+        for (subtree, h, lo, hi) in closing {
+            for i in 0..5 {
+                self.row(subtree, Signal::GammaMin(i), &h, lo[i]);
+                self.row(subtree, Signal::GammaMax(i), &h, hi[i]);
+            }
+        }
+        for s in self.episodes.values_mut() {
+            if let EpisodeEntry::Active(s) = s {
+                s.bounds_rows = 2;
+            }
+        }
+        self.drain()
+    }
+
+    /// A markdown table of what was received and lost (logged at `viewer/summary`).
+    pub fn summary_markdown(&self) -> String {
+        let mut s = String::from(
+            "# viewer: received and lost per topic\n\n\
+             | topic | received | lost | before first | publishers | ignored |\n\
+             |---|---|---|---|---|---|\n",
+        );
+        for (name, t) in self.topic_stats() {
+            s += &format!(
+                "| {name} | {} | {} | {} | {} | {} |\n",
+                t.count.received, t.count.lost, t.count.before_first, t.count.publishers, t.ignored
+            );
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use frsba_wire::ModelWire;
+
+    const TS_NS: u64 = 5_000_000;
+
+    fn header(k: u64, episode: u64, pub_seq: u64) -> Header {
+        Header {
+            seq: k,
+            sample_time_ns: k * TS_NS,
+            episode,
+            pub_seq,
+            ..Header::default()
+        }
+    }
+
+    fn tracking(id: u64, n: u64, seed: u64) -> EpisodeSample {
+        let mut e = EpisodeSample {
+            header: header(0, id, 0),
+            seed,
+            n_samples: n,
+            kind: EpisodeKind::Tracking as u8,
+            controller: ControllerCode::Arc as u8,
+            model: ModelWire {
+                gamma_min: [1.0, 2.0, 3.0, 4.0, 5.0],
+                gamma_max: [10.0, 20.0, 30.0, 40.0, 50.0],
+                ..ModelWire::default()
+            },
+            ..EpisodeSample::default()
+        };
+        e.set_trajectory_name("T1");
+        e
+    }
+
+    fn measurement(k: u64, ep: u64, angle: f64) -> Incoming {
+        Incoming::Measurement(MeasurementSample {
+            header: header(k, ep, k),
+            angle_deg: angle,
+            chamber_kpa: 100.0 + k as f64,
+            supply_kpa: 400.0,
+            ..MeasurementSample::default()
+        })
+    }
+
+    fn command(k: u64, ep: u64, reference: f64) -> Incoming {
+        Incoming::Command(CommandSample {
+            header: header(k, ep, k),
+            reference: [reference, 0.0, 0.0, 0.0],
+            duty: [0.25, 0.5],
+            desired_pressure_kpa: 150.0,
+            gamma_hat: [1.5, 2.5, 3.5, 4.5, 5.5],
+            mode: 1,
+            ..CommandSample::default()
+        })
+    }
+
+    fn column<'a>(b: &'a Batch, path: &str) -> &'a Column {
+        b.columns
+            .iter()
+            .find(|c| c.path == path)
+            .unwrap_or_else(|| panic!("no column {path}"))
+    }
+
+    /// Run `n` complete control periods of episode `ep` through the mapper.
+    fn run_periods(m: &mut Mapper, ep: u64, n: u64, pub_base: u64) {
+        for k in 0..n {
+            let p = pub_base + k;
+            m.push(
+                2,
+                Incoming::Raw(RawSample {
+                    header: header(k, ep, p),
+                    ..RawSample::default()
+                }),
+            );
+            m.push(
+                1,
+                Incoming::Truth(TruthSample {
+                    header: header(k, ep, p),
+                    angle_deg: 10.0,
+                    pressure_kpa: 120.0,
+                    ..TruthSample::default()
+                }),
+            );
+            let mut ms = measurement(k, ep, 10.0 + k as f64);
+            if let Incoming::Measurement(s) = &mut ms {
+                s.header.pub_seq = p;
+            }
+            m.push(3, ms);
+            let mut c = command(k, ep, 9.0);
+            if let Incoming::Command(s) = &mut c {
+                s.header.pub_seq = p;
+            }
+            m.push(4, c);
+            m.push(
+                5,
+                Incoming::Coils(CoilSample {
+                    header: header(k, ep, p),
+                    applied_duty: [0.2, 0.4],
+                    safety_state: 0,
+                    ..CoilSample::default()
+                }),
+            );
+        }
+    }
+
+    #[test]
+    fn a_tracking_episode_has_one_row_per_sample_in_its_own_subtree() {
+        let mut m = Mapper::new();
+        m.push(9, Incoming::Episode(tracking(7, 4, 3)));
+        run_periods(&mut m, 7, 4, 0);
+        let b = m.drain();
+        let base = "tracking/T1_ARC_seed3";
+        for rel in [
+            "angle/measured",
+            "angle/reference",
+            "angle/true",
+            "error",
+            "pressure/chamber",
+            "pressure/desired",
+            "pressure/supply",
+            "pressure/true",
+            "duty/u1",
+            "duty/u2",
+            "duty/u1_applied",
+            "duty/u2_applied",
+            "mode",
+            "valve/safety_state",
+            "gamma/g1/estimate",
+            "gamma/g5/estimate",
+        ] {
+            let c = column(&b, &format!("{base}/{rel}"));
+            assert_eq!(c.value.len(), 4, "{rel}");
+            assert_eq!(
+                c.time_ns,
+                vec![0, 5_000_000, 10_000_000, 15_000_000],
+                "{rel}"
+            );
+            assert_eq!(c.seq, vec![0, 1, 2, 3], "{rel}");
+        }
+        // Error = measured angle of the same k − θd.
+        assert_eq!(
+            column(&b, &format!("{base}/error")).value,
+            vec![1.0, 2.0, 3.0, 4.0]
+        );
+        assert_eq!(
+            column(&b, &format!("{base}/pressure/chamber")).value,
+            vec![100.0, 101.0, 102.0, 103.0]
+        );
+        // Bounds: one row at the first and one at the last command.
+        let g2min = column(&b, &format!("{base}/gamma/g2/min"));
+        assert_eq!(g2min.value, vec![2.0, 2.0]);
+        assert_eq!(g2min.time_ns, vec![0, 15_000_000]);
+        assert_eq!(
+            column(&b, &format!("{base}/gamma/g5/max")).value,
+            vec![50.0, 50.0]
+        );
+        // Nothing lost, so no loss series.
+        assert!(b.columns.iter().all(|c| !c.path.contains("/lost/")));
+        assert_eq!(b.layout.as_ref().map(Vec::len), Some(1));
+        assert!(
+            b.texts
+                .iter()
+                .any(|(p, t)| p == &format!("{base}/info") && t.contains("ARC"))
+        );
+        // Styles once per series, rows counted.
+        assert_eq!(b.styles.len(), b.columns.len());
+        assert_eq!(m.entity_rows()[&format!("{base}/mode")], 4);
+        let stats = m.topic_stats();
+        assert_eq!(stats["command"].count.received, 4);
+        assert_eq!(stats["episode"].count.received, 1);
+        // The next drain is empty and the styles are not sent again.
+        let again = m.drain();
+        assert_eq!(again.rows(), 0);
+        assert!(again.styles.is_empty() && again.layout.is_none());
+    }
+
+    #[test]
+    fn repeats_get_their_own_subtree_and_idle_data_is_ignored() {
+        let mut m = Mapper::new();
+        m.push(9, Incoming::Episode(tracking(1, 2, 3)));
+        run_periods(&mut m, 1, 2, 0);
+        let idle = EpisodeSample {
+            header: header(0, 2, 1),
+            kind: EpisodeKind::Idle as u8,
+            ..EpisodeSample::default()
+        };
+        m.push(9, Incoming::Episode(idle));
+        m.push(3, measurement(0, 2, 0.0));
+        m.push(
+            9,
+            Incoming::Episode(EpisodeSample {
+                header: header(0, 3, 2),
+                ..tracking(3, 2, 3)
+            }),
+        );
+        run_periods(&mut m, 3, 2, 2);
+        let b = m.drain();
+        let paths: Vec<&str> = m.subtrees().iter().map(|s| s.path.as_str()).collect();
+        assert_eq!(
+            paths,
+            ["tracking/T1_ARC_seed3", "tracking/T1_ARC_seed3_run2"]
+        );
+        assert_eq!(
+            column(&b, "tracking/T1_ARC_seed3_run2/angle/measured")
+                .value
+                .len(),
+            2
+        );
+        assert_eq!(
+            column(&b, "tracking/T1_ARC_seed3/angle/measured")
+                .value
+                .len(),
+            2
+        );
+        assert_eq!(m.topic_stats()["measurement"].ignored, 1);
+    }
+
+    #[test]
+    fn samples_read_before_their_episode_wait_for_it() {
+        let mut m = Mapper::new();
+        m.push(3, measurement(0, 5, 1.0));
+        m.push(4, command(0, 5, 0.5));
+        assert_eq!(m.buffered_rows(), 0);
+        m.push(9, Incoming::Episode(tracking(5, 10, 1)));
+        let b = m.drain();
+        assert_eq!(
+            column(&b, "tracking/T1_ARC_seed1/angle/measured").value,
+            vec![1.0]
+        );
+        assert_eq!(column(&b, "tracking/T1_ARC_seed1/error").value, vec![0.5]);
+    }
+
+    #[test]
+    fn the_error_pairs_measurement_and_command_of_the_same_k_in_either_order() {
+        let mut j = ErrorJoin::default();
+        // Measurement first.
+        assert_eq!(j.measurement(0, 5.0), None);
+        assert_eq!(j.command(0, 1.0), Some(4.0));
+        // Command first (the poll reached the command inbox after both were published).
+        assert_eq!(j.command(1, 2.0), None);
+        assert_eq!(j.measurement(1, 7.0), Some(5.0));
+        // k = 2 lost on the command side: its measurement is dropped once k = 3 pairs.
+        assert_eq!(j.measurement(2, 1.0), None);
+        assert_eq!(j.measurement(3, 9.0), None);
+        assert_eq!(j.command(3, 4.0), Some(5.0));
+        assert!(j.angles.is_empty() && j.references.is_empty());
+        // In a mapper: commands read ahead of their measurements still give every error row.
+        let mut m = Mapper::new();
+        m.push(9, Incoming::Episode(tracking(1, 3, 0)));
+        for k in 0..3 {
+            m.push(4, command(k, 1, 1.0));
+        }
+        for k in 0..3 {
+            m.push(3, measurement(k, 1, 2.0 + k as f64));
+        }
+        let b = m.drain();
+        let e = column(&b, "tracking/T1_ARC_seed0/error");
+        assert_eq!(e.value, vec![1.0, 2.0, 3.0]);
+        assert_eq!(e.seq, vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn an_episode_never_announced_ends_up_under_unknown() {
+        let mut m = Mapper::new();
+        for k in 0..3 {
+            m.push(3, measurement(k, 77, 1.0));
+        }
+        let b = m.finish();
+        assert_eq!(
+            column(&b, "unknown/episode77/angle/measured").value.len(),
+            3
+        );
+        // And one flooding the pending buffer is adopted before the end.
+        let mut m = Mapper::new();
+        for k in 0..=PENDING_LIMIT as u64 {
+            m.push(3, measurement(k, 78, 1.0));
+        }
+        assert_eq!(m.subtrees()[0].path, "unknown/episode78");
+        assert_eq!(m.buffered_rows(), 3 * (PENDING_LIMIT + 1));
+    }
+
+    #[test]
+    fn losses_are_counted_and_logged_where_they_happened() {
+        let mut m = Mapper::new();
+        m.push(9, Incoming::Episode(tracking(1, 100, 0)));
+        m.push(3, measurement(0, 1, 1.0));
+        // pub_seq 1 and 2 are missing.
+        let mut ms = measurement(3, 1, 1.0);
+        if let Incoming::Measurement(s) = &mut ms {
+            s.header.pub_seq = 3;
+        }
+        m.push(3, ms);
+        if let Incoming::Measurement(s) = &mut ms {
+            s.header.seq = 9;
+            s.header.sample_time_ns = 9 * TS_NS;
+            s.header.pub_seq = 9;
+        }
+        m.push(3, ms);
+        let b = m.drain();
+        let lost = column(&b, "tracking/T1_ARC_seed0/lost/measurement");
+        assert_eq!(lost.value, vec![2.0, 7.0]);
+        assert_eq!(lost.time_ns, vec![3 * TS_NS as i64, 9 * TS_NS as i64]);
+        let stats = m.topic_stats();
+        assert_eq!(stats["measurement"].count.lost, 7);
+        assert_eq!(stats["measurement"].count.received, 3);
+        assert!(m.summary_markdown().contains("| measurement | 3 | 7 |"));
+    }
+
+    #[test]
+    fn excitation_has_no_angle_reference_and_no_gamma() {
+        let mut m = Mapper::new();
+        let e = EpisodeSample {
+            header: header(0, 4, 0),
+            seed: 2,
+            n_samples: 2,
+            kind: EpisodeKind::Excitation as u8,
+            signal: 2,
+            ..EpisodeSample::default()
+        };
+        m.push(9, Incoming::Episode(e));
+        run_periods(&mut m, 4, 2, 0);
+        let b = m.drain();
+        let base = "excitation/data2_seed2";
+        assert_eq!(
+            column(&b, &format!("{base}/pressure/desired")).value.len(),
+            2
+        );
+        assert!(
+            b.columns
+                .iter()
+                .all(|c| !c.path.ends_with("angle/reference")
+                    && !c.path.ends_with("/error")
+                    && !c.path.contains("gamma"))
+        );
+    }
+
+    #[test]
+    fn gamma_bounds_are_closed_at_the_end_of_a_cut_episode() {
+        let mut m = Mapper::new();
+        m.push(9, Incoming::Episode(tracking(1, 1000, 0)));
+        run_periods(&mut m, 1, 3, 0);
+        let b = m.finish();
+        let c = column(&b, "tracking/T1_ARC_seed0/gamma/g1/min");
+        assert_eq!(c.time_ns, vec![0, 2 * TS_NS as i64]);
+        // finish() twice adds nothing.
+        assert_eq!(m.finish().rows(), 0);
+    }
+
+    #[test]
+    fn fit_records_get_subtrees_and_a_new_identification_a_new_one() {
+        let mut m = Mapper::new();
+        let fit = |k: u64, record: u8, pub_seq: u64| {
+            Incoming::Fit(FitSample {
+                header: header(k, 0, pub_seq),
+                time_s: k as f64 * 0.005,
+                pressure_kpa: 130.0,
+                angle_deg: 20.0,
+                model_angle_deg: 19.5,
+                fit_pct: 91.0,
+                record,
+                ..FitSample::default()
+            })
+        };
+        for k in 0..3 {
+            m.push(5, fit(k, 1, k));
+        }
+        for k in 0..2 {
+            m.push(5, fit(k, 2, 3 + k));
+        }
+        // A second identification: record 1 starts again at k = 0.
+        m.push(5, fit(0, 1, 5));
+        let b = m.drain();
+        assert_eq!(column(&b, "ident/data1/angle/measured").value.len(), 3);
+        assert_eq!(column(&b, "ident/data1/angle/model").value, vec![19.5; 3]);
+        assert_eq!(column(&b, "ident/data1/pressure/input").value.len(), 3);
+        assert_eq!(column(&b, "ident/data1/fit_pct").value, vec![91.0; 3]);
+        assert_eq!(column(&b, "ident/data2/fit_pct").value.len(), 2);
+        assert_eq!(column(&b, "ident/data1_run2/fit_pct").value.len(), 1);
+        assert_eq!(m.topic_stats()["fit"].count.lost, 0);
+    }
+
+    #[test]
+    fn every_signal_of_a_kind_is_in_one_of_its_panels() {
+        let covered = |kind: SubtreeKind, rel: &str| {
+            panels(kind).iter().any(|p| {
+                p.queries.iter().any(|q| match q.strip_suffix("/**") {
+                    Some(prefix) => rel.starts_with(&format!("{prefix}/")),
+                    None => *q == rel,
+                })
+            }) || (gamma_panels(kind) && rel.starts_with("gamma/"))
+        };
+        let tracking = [
+            Signal::AngleMeasured,
+            Signal::AngleReference,
+            Signal::AngleTrue,
+            Signal::Error,
+            Signal::PressureChamber,
+            Signal::PressureDesired,
+            Signal::PressureSupply,
+            Signal::PressureTrue,
+            Signal::DutyU1,
+            Signal::DutyU2,
+            Signal::DutyU1Applied,
+            Signal::DutyU2Applied,
+            Signal::Mode,
+            Signal::SafetyState,
+            Signal::GammaEstimate(0),
+            Signal::GammaMin(4),
+            Signal::Lost(Topic::Coils),
+        ];
+        for s in tracking {
+            assert!(covered(SubtreeKind::Tracking, &s.rel_path()), "{s:?}");
+        }
+        for s in [
+            Signal::FitAngleMeasured,
+            Signal::FitAngleModel,
+            Signal::FitPressure,
+            Signal::FitPct,
+            Signal::Lost(Topic::Fit),
+        ] {
+            assert!(covered(SubtreeKind::Fit, &s.rel_path()), "{s:?}");
+        }
+        // Slots are distinct.
+        let mut slots: Vec<usize> = tracking.iter().map(|s| s.slot()).collect();
+        slots.sort_unstable();
+        slots.dedup();
+        assert_eq!(slots.len(), tracking.len());
+        assert!(Signal::FitPct.slot() < N_SLOTS);
+    }
+
+    #[test]
+    fn names_are_entity_path_safe() {
+        assert_eq!(sanitize("T1"), "T1");
+        assert_eq!(sanitize("a b/c"), "a_b_c");
+        assert_eq!(sanitize(""), "unnamed");
+        let mut e = tracking(1, 1, 0);
+        e.set_trajectory_name("sine 0.5Hz");
+        let (path, _, _) = subtree_base(&e).unwrap();
+        assert_eq!(path, "tracking/sine_0_5Hz_ARC_seed0");
+        e.kind = EpisodeKind::Idle as u8;
+        assert!(subtree_base(&e).is_none());
+    }
+}

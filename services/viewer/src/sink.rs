@@ -1,0 +1,281 @@
+//! The Rerun side: a [`rerun::RecordingStream`] to a file, a spawned viewer or a running one,
+//! the [`crate::mapping::Batch`]es sent as columns, and the blueprint.
+//!
+//! Blueprint: the Rust SDK 0.36 builds blueprints (`rerun::blueprint`: containers, time-series
+//! and text views, sent with `Blueprint::send`; still marked experimental). The layout depends
+//! on the episodes, which the viewer learns only while it runs, so the blueprint is rebuilt and
+//! sent again, active and default, whenever a subtree appears: one tab per subtree (each a grid
+//! of views whose contents are queries relative to that subtree, so episodes never share a
+//! plot), plus a `viewer` tab with the loss summary. A viewer that opens the file applies the
+//! last one.
+
+use std::path::PathBuf;
+
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, ContainerLike, Grid, Tabs, TextDocumentView, TimeSeriesView,
+    Vertical,
+};
+use rerun::sink::{FileSink, GrpcSink, LogSink};
+use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
+
+use crate::mapping::{Batch, Subtree, SubtreeKind, gamma_panels, panels};
+
+/// Timeline of the sample time (`header.sample_time_ns`, a duration).
+pub const TIME: &str = "time";
+/// Timeline of the control index (`header.seq`).
+pub const SEQ: &str = "k";
+/// Where the loss summary goes.
+pub const SUMMARY: &str = "viewer/summary";
+/// The Rerun application id of every frsba recording.
+pub const APPLICATION_ID: &str = "frsba";
+/// How long stopping waits for a live viewer to take the rest of the data.
+pub const STREAM_FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+
+#[derive(Debug, thiserror::Error)]
+pub enum SinkError {
+    #[error("rerun: cannot open {what}: {message}")]
+    Open { what: String, message: String },
+    #[error("rerun: cannot log `{entity}`: {message}")]
+    Log { entity: String, message: String },
+    #[error("rerun: cannot send the blueprint: {0}")]
+    Blueprint(String),
+    #[error("rerun: the live viewer did not take all data: {0}")]
+    Flush(String),
+}
+
+/// Where the recording goes (any combination; at least one).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Outputs {
+    /// Write an .rrd file.
+    pub save: Option<PathBuf>,
+    /// Spawn a Rerun viewer (the `rerun` executable on PATH) and stream to it.
+    pub spawn: bool,
+    /// Stream to a running viewer at this gRPC proxy URL.
+    pub connect: Option<String>,
+}
+
+impl Outputs {
+    pub fn is_empty(&self) -> bool {
+        self.save.is_none() && !self.spawn && self.connect.is_none()
+    }
+
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(p) = &self.save {
+            parts.push(format!("file {}", p.display()));
+        }
+        if self.spawn {
+            parts.push("a spawned viewer".to_string());
+        }
+        if let Some(u) = &self.connect {
+            parts.push(format!("viewer at {u}"));
+        }
+        parts.join(" + ")
+    }
+}
+
+/// A live recording.
+#[derive(Debug)]
+pub struct RerunSink {
+    rec: RecordingStream,
+    rows_sent: u64,
+}
+
+fn open_error(what: impl Into<String>, e: impl std::fmt::Display) -> SinkError {
+    SinkError::Open {
+        what: what.into(),
+        message: e.to_string(),
+    }
+}
+
+fn grpc_sink(url: &str) -> Result<GrpcSink, SinkError> {
+    let uri = url
+        .parse::<rerun::external::re_uri::ProxyUri>()
+        .map_err(|e| open_error(format!("viewer URL `{url}`"), e))?;
+    Ok(GrpcSink::new(uri))
+}
+
+impl RerunSink {
+    /// Open every output of `outputs` as one recording named `recording_name`.
+    pub fn open(outputs: &Outputs, recording_name: &str) -> Result<Self, SinkError> {
+        let builder = RecordingStreamBuilder::new(APPLICATION_ID)
+            .recording_name(recording_name)
+            .with_blueprint(blueprint(&[]));
+        let mut sinks: Vec<Box<dyn LogSink>> = Vec::new();
+        if let Some(path) = &outputs.save {
+            let sink = FileSink::new(path.clone())
+                .map_err(|e| open_error(path.display().to_string(), e))?;
+            sinks.push(Box::new(sink));
+        }
+        if outputs.spawn {
+            let info = rerun::spawn(&rerun::SpawnOptions::default())
+                .map_err(|e| open_error("a Rerun viewer (`rerun` on PATH)", e))?;
+            sinks.push(Box::new(grpc_sink(&format!(
+                "rerun+http://127.0.0.1:{}/proxy",
+                info.port
+            ))?));
+        }
+        if let Some(url) = &outputs.connect {
+            sinks.push(Box::new(grpc_sink(url)?));
+        }
+        if sinks.is_empty() {
+            return Err(open_error("the recording", "no output given"));
+        }
+        let rec = builder
+            .set_sinks(sinks)
+            .map_err(|e| open_error(outputs.describe(), e))?;
+        Ok(Self { rec, rows_sent: 0 })
+    }
+
+    /// Rows sent so far.
+    pub fn rows_sent(&self) -> u64 {
+        self.rows_sent
+    }
+
+    /// Send a batch: styles and texts (static), one chunk per entity, then the new blueprint.
+    pub fn write(&mut self, batch: Batch) -> Result<(), SinkError> {
+        let log_err = |entity: &str, e: &dyn std::fmt::Display| SinkError::Log {
+            entity: entity.to_string(),
+            message: e.to_string(),
+        };
+        for style in &batch.styles {
+            let [r, g, b] = style.color;
+            let lines = rerun::SeriesLines::new()
+                .with_names([style.label.as_str()])
+                .with_colors([rerun::Color::from_rgb(r, g, b)]);
+            self.rec
+                .log_static(style.path.as_str(), &lines)
+                .map_err(|e| log_err(&style.path, &e))?;
+        }
+        for (path, text) in &batch.texts {
+            self.rec
+                .log_static(
+                    path.as_str(),
+                    &rerun::TextDocument::from_markdown(text.as_str()),
+                )
+                .map_err(|e| log_err(path, &e))?;
+        }
+        for column in batch.columns {
+            let n = column.value.len() as u64;
+            let scalars = rerun::Scalars::new(column.value)
+                .columns_of_unit_batches()
+                .map_err(|e| log_err(&column.path, &e))?;
+            self.rec
+                .send_columns(
+                    column.path.as_str(),
+                    [
+                        TimeColumn::new_duration_nanos(TIME, column.time_ns),
+                        TimeColumn::new_sequence(SEQ, column.seq),
+                    ],
+                    scalars,
+                )
+                .map_err(|e| log_err(&column.path, &e))?;
+            self.rows_sent += n;
+        }
+        if let Some(layout) = batch.layout {
+            blueprint(&layout)
+                .send(
+                    &self.rec,
+                    BlueprintActivation {
+                        make_active: true,
+                        make_default: true,
+                    },
+                )
+                .map_err(|e| SinkError::Blueprint(e.to_string()))?;
+        }
+        Ok(())
+    }
+
+    /// Log the summary and finish the recording: the file first (it gets its footer whatever
+    /// happens to a live viewer), then what a live viewer still has to receive, for at most
+    /// [`STREAM_FLUSH_TIMEOUT`] (launchers SIGKILL a sink that takes longer to stop).
+    pub fn close(self, summary_markdown: &str) -> Result<(), SinkError> {
+        self.rec
+            .log_static(
+                SUMMARY,
+                &rerun::TextDocument::from_markdown(summary_markdown),
+            )
+            .map_err(|e| SinkError::Log {
+                entity: SUMMARY.to_string(),
+                message: e.to_string(),
+            })?;
+        // Flushes the batcher into the sinks, then drops the file sinks: that writes the footer.
+        self.rec.finalize_deferred_sinks();
+        self.rec
+            .flush_with_timeout(STREAM_FLUSH_TIMEOUT)
+            .map_err(|e| SinkError::Flush(e.to_string()))
+    }
+}
+
+fn time_series(title: &str, origin: &str, queries: &[&str]) -> ContainerLike {
+    TimeSeriesView::new(title)
+        .with_origin(format!("/{origin}"))
+        .with_contents(queries.iter().map(|q| format!("+ $origin/{q}")))
+        .into()
+}
+
+/// The tab of one subtree.
+fn subtree_tab(s: &Subtree) -> ContainerLike {
+    let mut views: Vec<ContainerLike> = panels(s.kind)
+        .iter()
+        .map(|p| {
+            if p.text {
+                TextDocumentView::new(p.title)
+                    .with_origin(format!("/{}", s.path))
+                    .with_contents(p.queries.iter().map(|q| format!("+ $origin/{q}")))
+                    .into()
+            } else {
+                time_series(p.title, &s.path, p.queries)
+            }
+        })
+        .collect();
+    if gamma_panels(s.kind) {
+        let gammas: Vec<ContainerLike> = (1..=5)
+            .map(|i| {
+                time_series(
+                    &format!("γ̂{i} with bounds"),
+                    &s.path,
+                    &[&format!("gamma/g{i}/**")],
+                )
+            })
+            .collect();
+        // The γ̂ views after the tracking plots, as one column of five.
+        let at = views.len().saturating_sub(1);
+        views.insert(at, Vertical::new(gammas).with_name("γ̂ with bounds").into());
+    }
+    let columns = if s.kind == SubtreeKind::Fit { 1 } else { 2 };
+    Grid::new(views)
+        .with_name(s.title.clone())
+        .with_grid_columns(columns)
+        .into()
+}
+
+/// One tab per subtree (identification records last, in one tab), then the viewer's summary.
+pub fn blueprint(subtrees: &[Subtree]) -> Blueprint {
+    let mut tabs: Vec<ContainerLike> = subtrees
+        .iter()
+        .filter(|s| s.kind != SubtreeKind::Fit)
+        .map(subtree_tab)
+        .collect();
+    let fits: Vec<ContainerLike> = subtrees
+        .iter()
+        .filter(|s| s.kind == SubtreeKind::Fit)
+        .map(subtree_tab)
+        .collect();
+    if !fits.is_empty() {
+        tabs.push(
+            Grid::new(fits)
+                .with_name("identification fit")
+                .with_grid_columns(2)
+                .into(),
+        );
+    }
+    tabs.push(
+        TextDocumentView::new("viewer: received / lost")
+            .with_origin(format!("/{SUMMARY}"))
+            .into(),
+    );
+    Blueprint::new(Tabs::new(tabs))
+        .with_auto_layout(false)
+        .with_auto_views(false)
+}

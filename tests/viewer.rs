@@ -1,0 +1,453 @@
+//! The viewer (Rerun sink) beside a lockstep pipeline: its .rrd passes `rerun rrd verify` of the
+//! PyPI `rerun-sdk` of the same version as the Rust SDK, and `rerun rrd print` finds every
+//! documented entity path with one row per sample of the run — nothing lost, nothing doubled.
+#![allow(clippy::unwrap_used)] // Tests panic on failure by design.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use frsba_pipeline::convert::header;
+use frsba_pipeline::orchestrator::Orchestrator;
+use frsba_study::ConfigSet;
+use frsba_study::claims::ControllerKind;
+use frsba_study::identification::{Identification, identify_plant, valve_bench};
+use frsba_study::study::plant_with_seed;
+use frsba_study::tuning::relay_tuning;
+use frsba_system_tests::{
+    LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
+};
+use frsba_wire::{Bus, FitSample, Outbox, SourceId, topic};
+use iceoryx2::service::ipc;
+
+/// The `rerun` CLI of the venv `tools/setup` installs (`$FRSBA_PYENV/bin/rerun` if set).
+fn rerun_cli() -> PathBuf {
+    let venv = std::env::var_os("FRSBA_PYENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv"));
+    let cli = venv.join("bin/rerun");
+    assert!(
+        cli.is_file(),
+        "{} not found: run tools/setup (it installs rerun-sdk 0.36.3 into target/pyenv), \
+         or point FRSBA_PYENV at a venv that has it",
+        cli.display()
+    );
+    cli
+}
+
+fn rerun(args: &[&str], rrd: &Path) -> String {
+    let out = Command::new(rerun_cli())
+        .args(args)
+        .arg(rrd)
+        .env("RERUN_ANALYTICS", "0")
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "rerun {args:?} {} failed ({}):\n{text}",
+        rrd.display(),
+        out.status
+    );
+    text
+}
+
+/// Rows of scalar data per entity path, summed over the chunks `rerun rrd print` lists
+/// (`Chunk(…) with N rows (…) - /path - data columns: […Scalars:scalars…]`).
+fn scalar_rows(print: &str) -> BTreeMap<String, u64> {
+    let mut rows = BTreeMap::new();
+    for line in print.lines() {
+        let Some(rest) = line.trim().strip_prefix("Chunk(") else {
+            continue;
+        };
+        if !line.contains("Scalars:scalars") {
+            continue;
+        }
+        let n: u64 = rest
+            .split(" with ")
+            .nth(1)
+            .and_then(|s| s.split(' ').next())
+            .and_then(|s| s.parse().ok())
+            .unwrap_or_else(|| panic!("cannot read the row count of `{line}`"));
+        let path = line
+            .split(" - ")
+            .nth(1)
+            .unwrap_or_else(|| panic!("cannot read the entity of `{line}`"))
+            .trim_start_matches('/')
+            .to_string();
+        *rows.entry(path).or_insert(0) += n;
+    }
+    rows
+}
+
+/// What `ident` publishes once the fit is done: every sample of both records with the model's
+/// simulated angle and the record's fit (the viewer's Fig. 3).
+fn publish_fit(
+    out: &Outbox<ipc::Service, FitSample>,
+    id: &Identification,
+    sample_hz: f64,
+) -> [usize; 2] {
+    let records = [
+        (
+            1u8,
+            &id.data1.log,
+            &id.simulated_data1,
+            id.fit_data1_validation_pct,
+        ),
+        (2u8, &id.data2.log, &id.simulated_data2, id.fit_data2_pct),
+    ];
+    let mut counts = [0; 2];
+    for (record, log, simulated, fit_pct) in records {
+        for (k, (row, model)) in log.iter().zip(simulated.iter()).enumerate() {
+            out.send(FitSample {
+                header: header(k as u64, 0, sample_hz, SourceId::Ident),
+                time_s: row.time_s,
+                pressure_kpa: row.pressure_kpa,
+                angle_deg: row.angle_deg,
+                model_angle_deg: *model,
+                fit_pct,
+                record,
+                ..FitSample::default()
+            })
+            .unwrap();
+            counts[usize::from(record) - 1] += 1;
+        }
+    }
+    counts
+}
+
+/// Every entity path of a tracking episode (README.md) with one row per control sample.
+const PER_SAMPLE: [&str; 19] = [
+    "angle/measured",
+    "angle/reference",
+    "angle/true",
+    "error",
+    "pressure/chamber",
+    "pressure/desired",
+    "pressure/supply",
+    "pressure/true",
+    "duty/u1",
+    "duty/u2",
+    "duty/u1_applied",
+    "duty/u2_applied",
+    "mode",
+    "valve/safety_state",
+    "gamma/g1/estimate",
+    "gamma/g2/estimate",
+    "gamma/g3/estimate",
+    "gamma/g4/estimate",
+    "gamma/g5/estimate",
+];
+
+/// Every entity path of an identification record with one row per sample.
+const PER_FIT_SAMPLE: [&str; 4] = ["angle/measured", "angle/model", "pressure/input", "fit_pct"];
+
+#[test]
+fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
+    let configs = ConfigSet::load(&config_dir(), None).unwrap();
+    let study = &configs.study;
+    let seed = 3;
+    let plant = plant_with_seed(&configs.plant, seed);
+    let bench = valve_bench(
+        &configs.plant,
+        &study.timing,
+        &study.valve_bench,
+        &configs.ident.valve_fit,
+    )
+    .unwrap();
+    let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
+    let tuning = relay_tuning(&configs, &plant).unwrap();
+    let trajectory = configs.trajectories.get("T1").unwrap();
+    let duration_s = 15.0;
+
+    let dir = std::env::temp_dir().join(format!("frsba-viewer-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let rrd = dir.join("viewer.rrd");
+    let stats_path = dir.join("viewer-stats.json");
+    let domain = unique_domain("viewer");
+    let (n, fit_counts, wall_without, wall_with) = {
+        let mut pipeline =
+            LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+        let chain: Vec<u32> = ["plant-sim", "sensor", "controller", "valve-driver"]
+            .iter()
+            .filter_map(|n| pipeline.pid(n))
+            .collect();
+        let _chain_watchdog = Watchdog::new("viewer (chain)", Duration::from_secs(300), chain);
+        let bus = Bus::<ipc::Service>::new(&domain, "orchestrator").unwrap();
+        let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
+        let track = |o: &mut Orchestrator<ipc::Service>| {
+            let started = Instant::now();
+            let run = o
+                .track(
+                    ControllerKind::Arc,
+                    &id.model,
+                    tuning.gains_for(trajectory),
+                    trajectory,
+                    duration_s,
+                    seed,
+                    study.comparison.skip_s,
+                )
+                .unwrap();
+            (run, started.elapsed())
+        };
+        // The same episode without and then with the viewer: the viewer must not change a
+        // number, and the wall times show what it costs the lockstep chain.
+        let (alone, wall_without) = track(&mut orchestrator);
+        pipeline
+            .add(
+                "viewer",
+                &[
+                    "--save",
+                    rrd.to_str().unwrap(),
+                    "--stats",
+                    stats_path.to_str().unwrap(),
+                ],
+            )
+            .unwrap();
+        let _viewer_watchdog = Watchdog::new(
+            "viewer",
+            Duration::from_secs(300),
+            pipeline.pid("viewer").into_iter().collect(),
+        );
+        // The FIT publisher exists before its burst: iceoryx2 discards what a new publisher
+        // sends into a full queue whose subscriber has not yet connected to it (the viewer
+        // connects at its next poll), lossless or not.
+        let fit_out = bus.outbox::<FitSample>(topic::FIT, &[]).unwrap();
+        let (watched, wall_with) = track(&mut orchestrator);
+        assert_eq!(alone.indexes, watched.indexes);
+        let fit_counts = publish_fit(&fit_out, &id, study.timing.sample_hz);
+        // SIGTERM: the viewer drains its inboxes, finishes the .rrd and exits.
+        pipeline.stop_one("viewer");
+        drop(fit_out);
+        (
+            watched.log.len() as u64,
+            fit_counts,
+            wall_without,
+            wall_with,
+        )
+    };
+    assert!(
+        domain_is_clean(&domain),
+        "iceoryx2 resources of {domain} left in /dev/shm"
+    );
+    eprintln!(
+        "lockstep {duration_s} s of T1/ARC: {:.3} s wall without the viewer, {:.3} s with it",
+        wall_without.as_secs_f64(),
+        wall_with.as_secs_f64()
+    );
+
+    // The Rerun CLI of the same version loads the file.
+    let verify = rerun(&["rrd", "verify"], &rrd);
+    eprintln!("{}", verify.trim());
+    let stats = rerun(&["rrd", "stats"], &rrd);
+    assert!(
+        stats.contains("Footer manifest"),
+        "the .rrd was not finished (no footer):\n{stats}"
+    );
+    let print = rerun(&["rrd", "print"], &rrd);
+    assert!(
+        print.contains("Blueprint"),
+        "no blueprint store in the .rrd:\n{print}"
+    );
+    let rows = scalar_rows(&print);
+    let viewer: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats_path).unwrap()).unwrap();
+
+    // The orchestrator stops the chain only once the last coil schedule is out, so COILS
+    // has n samples like every other topic.
+    let coils = viewer["topics"]["coils"]["received"].as_u64().unwrap();
+    assert_eq!(coils, n, "coils");
+    let base = "tracking/T1_ARC_seed3";
+    let mut expected: BTreeMap<String, u64> = BTreeMap::new();
+    for rel in PER_SAMPLE {
+        expected.insert(format!("{base}/{rel}"), n);
+    }
+    for i in 1..=5 {
+        // The bounds: at the first and at the last command.
+        expected.insert(format!("{base}/gamma/g{i}/min"), 2);
+        expected.insert(format!("{base}/gamma/g{i}/max"), 2);
+    }
+    for (record, count) in [(1, fit_counts[0]), (2, fit_counts[1])] {
+        for rel in PER_FIT_SAMPLE {
+            expected.insert(format!("ident/data{record}/{rel}"), count as u64);
+        }
+    }
+    // Exactly these entities: no loss series (nothing was lost), no other subtree.
+    assert_eq!(rows, expected, "scalar rows per entity in the .rrd");
+
+    // The viewer's own account agrees, and it lost nothing.
+    for topic in ["raw", "truth", "measurement", "command"] {
+        assert_eq!(viewer["topics"][topic]["received"], n, "{topic}");
+    }
+    assert_eq!(
+        viewer["topics"]["fit"]["received"],
+        (fit_counts[0] + fit_counts[1]) as u64
+    );
+    for topic in [
+        "raw",
+        "truth",
+        "measurement",
+        "command",
+        "coils",
+        "fit",
+        "episode",
+    ] {
+        assert_eq!(viewer["topics"][topic]["lost"], 0, "{topic}");
+    }
+    // The tracking episode and the idle one after it (the first run's were before it started).
+    assert!(viewer["topics"]["episode"]["received"].as_u64().unwrap() >= 2);
+    for (path, count) in &expected {
+        assert_eq!(viewer["entities"][path], *count, "{path}");
+    }
+    eprintln!(
+        "viewer: {} samples, {} rows, .rrd {} bytes, {:.0} samples/s while busy",
+        viewer["samples"], viewer["rows"], viewer["rrd_bytes"], viewer["samples_per_busy_s"]
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Started and stopped with nothing to record, the viewer still leaves a valid, finished .rrd
+/// (in `--out DIR` as `viewer.rrd`), and it refuses to start without an output.
+#[test]
+fn an_idle_viewer_finishes_a_valid_file_and_needs_an_output() {
+    let dir = std::env::temp_dir().join(format!("frsba-viewer-idle-{}", std::process::id()));
+    let domain = unique_domain("viewer_idle");
+    {
+        let mut pipeline =
+            LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+        let _watchdog = Watchdog::new("viewer-idle", Duration::from_secs(120), Vec::new());
+        pipeline
+            .add("viewer", &["--out", dir.to_str().unwrap()])
+            .unwrap();
+        pipeline.stop_one("viewer");
+    }
+    let rrd = dir.join("viewer.rrd");
+    rerun(&["rrd", "verify"], &rrd);
+    assert!(rerun(&["rrd", "stats"], &rrd).contains("Footer manifest"));
+    assert!(scalar_rows(&rerun(&["rrd", "print"], &rrd)).is_empty());
+    std::fs::remove_dir_all(&dir).unwrap();
+
+    let out = Command::new(bin_dir().join("frsba-viewer"))
+        .args(["--domain", &unique_domain("viewer_noout")])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("no output"), "{stderr}");
+}
+
+/// A viewer started by hand (not through [`LocalPipeline`], which pins every child to the
+/// chain's CPU): SIGTERM and reap on drop.
+struct HandStarted(std::process::Child);
+
+impl Drop for HandStarted {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .arg("-TERM")
+            .arg(self.0.id().to_string())
+            .status();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn start_viewer_by_hand(domain: &str, cpu: usize, rrd: &Path) -> HandStarted {
+    use std::io::{BufRead, BufReader};
+    let mut child = Command::new(bin_dir().join("frsba-viewer"))
+        .args(["--domain", domain, "--cpu", &cpu.to_string(), "--save"])
+        .arg(rrd)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let guard = HandStarted(child);
+    let ready = BufReader::new(stdout)
+        .lines()
+        .map_while(Result::ok)
+        .any(|l| l.trim() == "ready");
+    assert!(ready, "the viewer ended before it was ready");
+    guard
+}
+
+/// What the viewer costs a lockstep chain pinned to one CPU (as `frsba run --cpu` runs it):
+/// no viewer, the viewer on the chain's CPU (what `LocalPipeline::add` does), the viewer on
+/// another CPU. Prints wall times; asserts only that the runs agree.
+#[test]
+#[ignore = "measurement: cargo test --release -p frsba-system-tests --test viewer -- --ignored --nocapture"]
+fn viewer_cost_on_a_pinned_lockstep_chain() {
+    let (configs, model, tuning) = frsba_system_tests::identified(3);
+    let study = &configs.study;
+    let trajectory = configs.trajectories.get("T1").unwrap();
+    let duration_s = 60.0;
+    let chain_cpu = frsba_pipeline::local::lockstep_cpu();
+    let other_cpu = if chain_cpu == 0 { 1 } else { 0 };
+    let dir = std::env::temp_dir().join(format!("frsba-viewer-cost-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut walls: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    let mut indexes = Vec::new();
+    for round in 0..3 {
+        for placement in ["none", "same cpu", "other cpu"] {
+            let domain = unique_domain("viewer_cost");
+            let rrd = dir.join(format!("{round}-{}.rrd", placement.replace(' ', "_")));
+            let mut pipeline =
+                LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, Some(chain_cpu))
+                    .unwrap();
+            let _watchdog = Watchdog::new("viewer-cost", Duration::from_secs(300), Vec::new());
+            let _by_hand = match placement {
+                "same cpu" => {
+                    pipeline
+                        .add("viewer", &["--save", rrd.to_str().unwrap()])
+                        .unwrap();
+                    None
+                }
+                "other cpu" => Some(start_viewer_by_hand(&domain, other_cpu, &rrd)),
+                _ => None,
+            };
+            frsba_pipeline::pin_to_cpu(chain_cpu).unwrap();
+            let bus = Bus::<ipc::Service>::new(&domain, "orchestrator").unwrap();
+            let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
+            let started = Instant::now();
+            let run = orchestrator
+                .track(
+                    ControllerKind::Arc,
+                    &model,
+                    tuning.gains_for(trajectory),
+                    trajectory,
+                    duration_s,
+                    3,
+                    study.comparison.skip_s,
+                )
+                .unwrap();
+            walls
+                .entry(placement)
+                .or_default()
+                .push(started.elapsed().as_secs_f64());
+            indexes.push(run.indexes);
+        }
+    }
+    assert!(indexes.windows(2).all(|w| w[0] == w[1]));
+    let periods = duration_s * study.timing.sample_hz;
+    for (placement, w) in &mut walls {
+        w.sort_by(f64::total_cmp);
+        eprintln!(
+            "viewer {placement:<9}: {duration_s} s of T1/ARC on cpu {chain_cpu}: wall {:?} s \
+             (median {:.3} s = {:.0} periods/s)",
+            w,
+            w[1],
+            periods / w[1]
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
