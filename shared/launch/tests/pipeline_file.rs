@@ -114,7 +114,10 @@ fn pipeline_file_loads_into_the_pipeline_plan() {
             "viewer" => 20,
             _ => 5,
         };
-        assert_eq!((spec.shutdown.signal, spec.shutdown.timeout_s), (15, timeout));
+        assert_eq!(
+            (spec.shutdown.signal, spec.shutdown.timeout_s),
+            (15, timeout)
+        );
         // FRSBA_SERVICE_ARGS (and ident's FRSBA_JOB_ARGS, the sinks' FRSBA_VIEWER_ARGS and
         // FRSBA_SINK_ARGS) default to nothing; the sinks write to FRSBA_OUT's default.
         let sink = if matches!(spec.name.as_str(), "recorder" | "viewer") {

@@ -145,7 +145,9 @@ impl LocalPipeline {
             if let Some(p) = plant {
                 cmd.arg("--plant").arg(p);
             }
-            if let Some(c) = cpu {
+            // Sinks are not in the chain: they stay off its CPU (on one CPU the chain's
+            // wake-ups would wait for them).
+            if let Some(c) = cpu.filter(|_| !SINKS.contains(&name)) {
                 cmd.arg("--cpu").arg(c.to_string());
             }
             cmd.args(extra);

@@ -81,7 +81,10 @@ impl Latency {
 
 /// Called with (what runs, simulated seconds done, simulated seconds in all, wall seconds since
 /// the episode started) while an episode runs, at most every [`PROGRESS_EVERY_S`] and at its end.
-pub struct ProgressFn(pub Box<dyn FnMut(&str, f64, f64, f64) + Send>);
+pub struct ProgressFn(pub Box<ProgressCallback>);
+
+/// What a [`ProgressFn`] holds.
+pub type ProgressCallback = dyn FnMut(&str, f64, f64, f64) + Send;
 
 impl core::fmt::Debug for ProgressFn {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -104,6 +107,8 @@ fn episode_label(e: &EpisodeSample) -> String {
 #[derive(Debug)]
 pub struct Orchestrator<S: Service> {
     progress: Option<ProgressFn>,
+    /// Lockstep: coil schedules of the running episode seen so far (highest k + 1).
+    coils_done: u64,
     episodes: Outbox<S, EpisodeSample>,
     truth: Inbox<S, TruthSample>,
     measurements: Inbox<S, MeasurementSample>,
@@ -126,6 +131,7 @@ impl<S: Service> Orchestrator<S> {
     pub fn new(bus: &Bus<S>, sample_hz: f64) -> Result<Self, PipelineError> {
         Ok(Self {
             progress: None,
+            coils_done: 0,
             episodes: bus.outbox(topic::EPISODE, &ALL_SERVICES)?,
             truth: bus.inbox(topic::TRUTH)?,
             measurements: bus.inbox(topic::MEASUREMENT)?,
@@ -165,7 +171,7 @@ impl<S: Service> Orchestrator<S> {
     }
 
     fn drain(
-        &self,
+        &mut self,
         episode: u64,
         truth: &mut BTreeMap<u64, TruthSample>,
         meas: &mut BTreeMap<u64, MeasurementSample>,
@@ -181,8 +187,12 @@ impl<S: Service> Orchestrator<S> {
             }
         }
         // Lockstep does not use the coil schedules here, but a lossless publisher waits for a
-        // full queue, so it is drained.
-        while self.coils.receive()?.is_some() {}
+        // full queue, so it is drained; how far they got is kept (see `run_episode`).
+        while let Some(c) = self.coils.receive()? {
+            if c.header.episode == episode {
+                self.coils_done = self.coils_done.max(c.header.seq + 1);
+            }
+        }
         Ok(())
     }
 
@@ -207,6 +217,7 @@ impl<S: Service> Orchestrator<S> {
     ) -> Result<(), PipelineError> {
         let mut e = e;
         let mut episode = e.header.episode;
+        self.coils_done = 0;
         // Drop anything left from earlier episodes.
         while self.truth.receive()?.is_some() {}
         while self.measurements.receive()?.is_some() {}
@@ -265,6 +276,7 @@ impl<S: Service> Orchestrator<S> {
                 episode = e.header.episode;
                 truth.clear();
                 meas.clear();
+                self.coils_done = 0;
                 self.episodes.send(e)?;
             }
             if last_progress.elapsed() > STALL_TIMEOUT {
@@ -275,6 +287,14 @@ impl<S: Service> Orchestrator<S> {
                     ),
                 });
             }
+        }
+        // The valve driver's schedule for the last sample comes after its command. Wait for
+        // it before stopping the chain, or the driver may apply Idle first and drop that
+        // command: the episode's every topic then holds the same samples 0..done.
+        let waited = Instant::now();
+        while self.coils_done < done && waited.elapsed() < Duration::from_secs(2) {
+            self.drain(episode, &mut truth, &mut meas)?;
+            std::thread::yield_now();
         }
         // Stop the chain where this episode ended (a relay ends before its sample budget).
         let idle = self.next_episode(EpisodeKind::Idle, 0, 0);

@@ -953,7 +953,10 @@ fn realtime_run_with(
     model: &frsba_control::ControllerModel,
     tuning: &tuning::RelayTuning,
     sinks: Option<&Path>,
-) -> Result<(frsba_pipeline::orchestrator::RealtimeStats, serde_json::Value)> {
+) -> Result<(
+    frsba_pipeline::orchestrator::RealtimeStats,
+    serde_json::Value,
+)> {
     let study = &configs.study;
     let trajectory = configs
         .trajectories
@@ -969,7 +972,9 @@ fn realtime_run_with(
     if let Some(dir) = sinks {
         let d = dir.display().to_string();
         let stats = dir.join("viewer-stats.json").display().to_string();
-        let services = runner.services_mut().context("the runner started no services")?;
+        let services = runner
+            .services_mut()
+            .context("the runner started no services")?;
         services.add("recorder", &["--out", &d])?;
         services.add("viewer", &["--out", &d, "--stats", &stats])?;
     }
@@ -1012,12 +1017,14 @@ fn sinks_bench(args: &BenchArgs) -> Result<()> {
         let (without, _) = realtime_run_with(args, &configs, &id.model, &tuning, None)?;
         let run_dir = dir.join(format!("round{round}"));
         let _ = std::fs::remove_dir_all(&run_dir);
-        let (with, sinks) =
-            realtime_run_with(args, &configs, &id.model, &tuning, Some(&run_dir))?;
+        let (with, sinks) = realtime_run_with(args, &configs, &id.model, &tuning, Some(&run_dir))?;
         let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
         eprintln!(
             "sinks bench round {round}: misses {} without, {} with; latency p99 {:.0} µs without, {:.0} µs with",
-            without.deadline_misses, with.deadline_misses, without.latency_us.p99, with.latency_us.p99
+            without.deadline_misses,
+            with.deadline_misses,
+            without.latency_us.p99,
+            with.latency_us.p99
         );
         pairs.push(serde_json::json!({
             "without": {"deadline_misses": without.deadline_misses, "missing_commands": without.missing_commands, "latency_us": without.latency_us},
