@@ -300,13 +300,18 @@ pub struct SegmentCoverage {
     pub lost: Option<u64>,
 }
 
-/// Measurements of one episode that no segment holds.
+/// Measurements published but in no segment: a jump in the sensor's `pub_seq` between two
+/// recorded ones (the samples a dead recorder missed before its successor started, or a full
+/// queue in real time). Samples the plant never published (after a real-time stall it publishes
+/// only the newest) are not gaps: `pub_seq` counts what was sent.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct Gap {
+    /// The episode of the first measurement after the gap.
     pub episode: u64,
-    /// First and last missing sample.
+    /// The samples between the two recorded measurements (within `episode`).
     pub from_seq: u64,
     pub to_seq: u64,
+    /// Measurements lost (from `pub_seq`).
     pub samples: u64,
 }
 
@@ -319,29 +324,32 @@ pub struct Coverage {
     pub warnings: Vec<String>,
 }
 
-/// Read every segment of run directory `dir` and find the measurement samples none holds,
-/// per episode within its first and last recorded sample and up to the episode's length.
+/// Read every segment of run directory `dir`, in order, and find the measurements published
+/// but recorded in none ([`Gap`]).
 pub fn coverage(dir: &Path) -> Result<Coverage, RecordError> {
     let mut segments = Vec::new();
     let mut warnings = Vec::new();
-    let mut seen: BTreeMap<u64, std::collections::BTreeSet<u64>> = BTreeMap::new();
-    let mut lengths: BTreeMap<u64, u64> = BTreeMap::new();
+    let mut gaps = Vec::new();
+    let mut previous: Option<MeasurementSample> = None;
     for path in crate::reader::segments_in(dir) {
         let rec = crate::reader::read_file(&path)?;
         if let Some(w) = rec.warning() {
             warnings.push(w);
         }
-        // A relay ends when the tuner has its result, before its sample budget: only tracking
-        // and excitation episodes have a known length.
-        for e in &rec.topics.episodes {
-            if e.kind != EpisodeKind::Relay as u8 {
-                lengths.insert(e.header.episode, e.n_samples);
-            }
-        }
         for m in &rec.topics.measurements {
-            seen.entry(m.header.episode)
-                .or_default()
-                .insert(m.header.seq);
+            if let Some(p) = previous
+                && m.header.pub_seq > p.header.pub_seq + 1
+            {
+                let same = p.header.episode == m.header.episode;
+                gaps.push(Gap {
+                    episode: m.header.episode,
+                    from_seq: if same { p.header.seq + 1 } else { 0 },
+                    to_seq: m.header.seq.saturating_sub(1),
+                    samples: m.header.pub_seq - p.header.pub_seq - 1,
+                });
+            }
+            // A jump backwards is a new sensor process (its count starts again): no gap.
+            previous = Some(*m);
         }
         let key = |m: &MeasurementSample| (m.header.episode, m.header.seq);
         segments.push(SegmentCoverage {
@@ -358,38 +366,6 @@ pub fn coverage(dir: &Path) -> Result<Coverage, RecordError> {
                 .and_then(|m| m.get("lost.total"))
                 .and_then(|v| v.parse().ok()),
         });
-    }
-    let mut gaps = Vec::new();
-    for (episode, seqs) in &seen {
-        let end = lengths
-            .get(episode)
-            .copied()
-            .unwrap_or_else(|| seqs.last().map_or(0, |l| l + 1));
-        let start = *seqs.first().unwrap_or(&0);
-        let mut run_start: Option<u64> = None;
-        for k in start..end {
-            match (seqs.contains(&k), run_start) {
-                (false, None) => run_start = Some(k),
-                (true, Some(from)) => {
-                    gaps.push(Gap {
-                        episode: *episode,
-                        from_seq: from,
-                        to_seq: k - 1,
-                        samples: k - from,
-                    });
-                    run_start = None;
-                }
-                _ => {}
-            }
-        }
-        if let Some(from) = run_start {
-            gaps.push(Gap {
-                episode: *episode,
-                from_seq: from,
-                to_seq: end - 1,
-                samples: end - from,
-            });
-        }
     }
     Ok(Coverage {
         segments,
