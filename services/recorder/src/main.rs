@@ -39,6 +39,8 @@ fn main() -> ExitCode {
                 (name.to_string(), path)
             })
             .collect();
+        // A sink yields to the control chain.
+        frsba_pipeline::yield_to_the_chain()?;
         if let Some(cpu) = s.cpu {
             frsba_pipeline::pin_to_cpu(cpu)?;
         }

@@ -9,6 +9,8 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let result = (|| -> anyhow::Result<()> {
         let config = args.config()?;
+        // A sink yields to the control chain (before Rerun starts its threads, so they inherit).
+        frsba_pipeline::yield_to_the_chain().map_err(anyhow::Error::msg)?;
         if let Some(cpu) = args.service.cpu {
             frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
         }

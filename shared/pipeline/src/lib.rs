@@ -75,6 +75,19 @@ pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
         .map_err(|e| format!("cannot pin to cpu {cpu}: {e}"))
 }
 
+/// How much a sink (recorder, viewer) yields to the control chain: its nice value (0 normal,
+/// 19 the lowest). On a shared CPU the chain's processes then always run first, so a sink's
+/// bursts (a chunk compressed, a batch logged) cannot push a control period past its deadline;
+/// a sink that falls behind loses nothing in lockstep (the publishers wait) and, in real time,
+/// drops and counts.
+pub const SINK_NICE: i32 = 19;
+
+/// Lower the calling process (and every thread it starts afterwards) to [`SINK_NICE`].
+pub fn yield_to_the_chain() -> Result<(), String> {
+    rustix::process::setpriority_process(None, SINK_NICE)
+        .map_err(|e| format!("cannot lower the priority to nice {SINK_NICE}: {e}"))
+}
+
 /// A service loop: joins the domain, loads the configuration, runs until SIGINT/SIGTERM.
 pub type ServiceLoop = fn(
     &frsba_wire::Bus<iceoryx2::service::ipc::Service>,

@@ -307,6 +307,9 @@ struct BenchArgs {
     /// alternating).
     #[arg(long)]
     sinks: bool,
+    /// With --sinks: pairs of runs.
+    #[arg(long, default_value_t = 4)]
+    rounds: usize,
 }
 
 /// A run's progress on one terminal line (the caller checks it is a terminal).
@@ -1008,37 +1011,82 @@ fn realtime_run_with(
 }
 
 /// Real time without and with the recorder and the viewer, back to back: misses and latency.
+/// The rounds alternate which goes first, so a drift of the machine's noise cancels; the totals
+/// pool the misses of all rounds and take the median of the rounds' latency percentiles (a VM
+/// stall makes one round's p99, not the sinks).
 fn sinks_bench(args: &BenchArgs) -> Result<()> {
     let configs = args.config.load()?;
     let (id, tuning) = identified(&configs, configs.study.comparison.first_seed)?;
     let dir = std::env::temp_dir().join(format!("frsba-sinks-bench-{}", std::process::id()));
-    let mut pairs = Vec::new();
-    for round in 0..2 {
-        let (without, _) = realtime_run_with(args, &configs, &id.model, &tuning, None)?;
+    let mut rounds = Vec::new();
+    let (mut without_all, mut with_all) = (Vec::new(), Vec::new());
+    for round in 0..args.rounds.max(1) {
         let run_dir = dir.join(format!("round{round}"));
         let _ = std::fs::remove_dir_all(&run_dir);
-        let (with, sinks) = realtime_run_with(args, &configs, &id.model, &tuning, Some(&run_dir))?;
-        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+        let run = |sinks: bool| {
+            realtime_run_with(args, &configs, &id.model, &tuning, sinks.then_some(&*run_dir))
+        };
+        let ((without, _), (with, sinks)) = if round % 2 == 0 {
+            let a = run(false)?;
+            (a, run(true)?)
+        } else {
+            let b = run(true)?;
+            (run(false)?, b)
+        };
         eprintln!(
-            "sinks bench round {round}: misses {} without, {} with; latency p99 {:.0} µs without, {:.0} µs with",
+            "sinks bench round {round}: misses {} without, {} with; latency p50/p99 {:.0}/{:.0} µs without, {:.0}/{:.0} µs with",
             without.deadline_misses,
             with.deadline_misses,
+            without.latency_us.p50,
             without.latency_us.p99,
+            with.latency_us.p50,
             with.latency_us.p99
         );
-        pairs.push(serde_json::json!({
+        rounds.push(serde_json::json!({
+            "first": if round % 2 == 0 { "without" } else { "with" },
             "without": {"deadline_misses": without.deadline_misses, "missing_commands": without.missing_commands, "latency_us": without.latency_us},
             "with_recorder_and_viewer": {"deadline_misses": with.deadline_misses, "missing_commands": with.missing_commands, "latency_us": with.latency_us, "sinks": sinks},
-            "ratio_latency_p99": ratio(with.latency_us.p99, without.latency_us.p99),
-            "ratio_misses": ratio(with.deadline_misses as f64, without.deadline_misses as f64),
         }));
+        without_all.push(without);
+        with_all.push(with);
     }
     let _ = std::fs::remove_dir_all(&dir);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            (v[n / 2 - 1] + v[n / 2]) / 2.0
+        }
+    };
+    let misses = |v: &[frsba_pipeline::orchestrator::RealtimeStats]| {
+        v.iter().map(|s| s.deadline_misses).sum::<u64>()
+    };
+    let pct = |v: &[frsba_pipeline::orchestrator::RealtimeStats],
+               f: fn(&frsba_pipeline::orchestrator::Latency) -> f64| {
+        median(v.iter().map(|s| f(&s.latency_us)).collect())
+    };
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    let (m0, m1) = (misses(&without_all), misses(&with_all));
+    let (p99_0, p99_1) = (pct(&without_all, |l| l.p99), pct(&with_all, |l| l.p99));
+    let (p50_0, p50_1) = (pct(&without_all, |l| l.p50), pct(&with_all, |l| l.p50));
     let json = serde_json::json!({
         "created": outputs::timestamp(),
-        "what": "real time, back to back, alternating: the pipeline (ARC on T3, 200 Hz on CLOCK_MONOTONIC) without and with the recorder and the viewer running (viewer saving .rrd)",
-        "duration_s": args.duration_s,
-        "rounds": pairs,
+        "what": "real time, back to back, alternating order: the pipeline (ARC on T3, 200 Hz on CLOCK_MONOTONIC) without and with the recorder and the viewer running (viewer saving .rrd)",
+        "duration_s_per_run": args.duration_s,
+        "rounds": rounds,
+        "total": {
+            "deadline_misses_without": m0,
+            "deadline_misses_with": m1,
+            "ratio_misses": ratio(m1 as f64, m0 as f64),
+            "median_latency_p99_us_without": p99_0,
+            "median_latency_p99_us_with": p99_1,
+            "ratio_latency_p99": ratio(p99_1, p99_0),
+            "median_latency_p50_us_without": p50_0,
+            "median_latency_p50_us_with": p50_1,
+            "ratio_latency_p50": ratio(p50_1, p50_0),
+        },
     });
     println!("{}", serde_json::to_string_pretty(&json)?);
     if let Some(path) = &args.write {
