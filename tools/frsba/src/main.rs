@@ -1024,7 +1024,13 @@ fn sinks_bench(args: &BenchArgs) -> Result<()> {
         let run_dir = dir.join(format!("round{round}"));
         let _ = std::fs::remove_dir_all(&run_dir);
         let run = |sinks: bool| {
-            realtime_run_with(args, &configs, &id.model, &tuning, sinks.then_some(&*run_dir))
+            realtime_run_with(
+                args,
+                &configs,
+                &id.model,
+                &tuning,
+                sinks.then_some(&*run_dir),
+            )
         };
         let ((without, _), (with, sinks)) = if round % 2 == 0 {
             let a = run(false)?;
