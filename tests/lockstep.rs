@@ -7,7 +7,7 @@ use std::time::Duration;
 use frsba_pipeline::orchestrator::Orchestrator;
 use frsba_study::ConfigSet;
 use frsba_study::claims::ControllerKind;
-use frsba_study::identification::{identify_plant, valve_bench};
+use frsba_study::identification::{identify_plant, valve_bench_of};
 use frsba_study::study::{plant_with_seed, tracking_run};
 use frsba_study::tuning::relay_tuning;
 use frsba_system_tests::{
@@ -22,13 +22,7 @@ fn ipc_lockstep_equals_in_process_for_every_controller_and_trajectory() {
     let study = &configs.study;
     let seed = 3;
     let plant = plant_with_seed(&configs.plant, seed);
-    let bench = valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )
-    .unwrap();
+    let bench = valve_bench_of(&configs).unwrap();
     let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
     let tuning = relay_tuning(&configs, &plant).unwrap();
 

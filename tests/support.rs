@@ -18,18 +18,11 @@ pub fn identified(
     frsba_control::ControllerModel,
     frsba_study::tuning::RelayTuning,
 ) {
-    use frsba_study::identification::{identify_plant, valve_bench};
+    use frsba_study::identification::{identify_plant, valve_bench_of};
     use frsba_study::study::plant_with_seed;
     let configs = frsba_study::ConfigSet::load(&config_dir(), None).expect("config/");
-    let study = &configs.study;
     let plant = plant_with_seed(&configs.plant, seed);
-    let bench = valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )
-    .expect("valve bench");
+    let bench = valve_bench_of(&configs).expect("valve bench");
     let id = identify_plant(&configs, &plant, &bench, "test").expect("identification");
     let tuning = frsba_study::tuning::relay_tuning(&configs, &plant).expect("relay tuning");
     (configs, id.model, tuning)

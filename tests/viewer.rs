@@ -12,7 +12,7 @@ use frsba_pipeline::convert::header;
 use frsba_pipeline::orchestrator::Orchestrator;
 use frsba_study::ConfigSet;
 use frsba_study::claims::ControllerKind;
-use frsba_study::identification::{Identification, identify_plant, valve_bench};
+use frsba_study::identification::{Identification, identify_plant, valve_bench_of};
 use frsba_study::study::plant_with_seed;
 use frsba_study::tuning::relay_tuning;
 use frsba_system_tests::{
@@ -153,13 +153,7 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
     let study = &configs.study;
     let seed = 3;
     let plant = plant_with_seed(&configs.plant, seed);
-    let bench = valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )
-    .unwrap();
+    let bench = valve_bench_of(&configs).unwrap();
     let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
     let tuning = relay_tuning(&configs, &plant).unwrap();
     let trajectory = configs.trajectories.get("T1").unwrap();

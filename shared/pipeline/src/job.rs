@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use frsba_study::claims::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
-use frsba_study::identification::{Identification, identify_plant_with, valve_bench};
+use frsba_study::identification::{Identification, identify_plant_with, valve_bench_of};
 use frsba_study::report::RunJson;
 use frsba_study::runner::Runner;
 use frsba_study::study::plant_with_seed;
@@ -129,12 +129,7 @@ pub fn run(
         "ident: valve bench ({} conditions)",
         study.valve_bench.conditions_kpa.len()
     );
-    let bench = valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )?;
+    let bench = valve_bench_of(configs)?;
     eprintln!(
         "ident: Data 1 ({} s) and Data 2 ({} s) through the pipeline",
         study.data1.duration_s, study.data2.duration_s

@@ -45,6 +45,16 @@ fn ident_error(stage: &'static str) -> impl Fn(frsba_ident::IdentError) -> Study
     move |source| StudyError::Ident { stage, source }
 }
 
+/// [`valve_bench`] with the plant, timing, bench and fit options of `configs`.
+pub fn valve_bench_of(configs: &ConfigSet) -> Result<ValveBench, StudyError> {
+    valve_bench(
+        &configs.plant,
+        &configs.study.timing,
+        &configs.study.valve_bench,
+        &configs.ident.valve_fit,
+    )
+}
+
 /// Measure v(u) for both valves at every condition and fit Eq. 8 (SPEC §2.4, §5).
 pub fn valve_bench(
     plant: &PlantConfig,

@@ -12,7 +12,7 @@ use crate::StudyError;
 use crate::claims::{ClaimResult, ControllerKind, Triple, judge};
 use crate::closed_loop::{TrackingRun, track};
 use crate::config::ConfigSet;
-use crate::identification::{Identification, ValveBench, identify_plant_with, valve_bench};
+use crate::identification::{Identification, ValveBench, identify_plant_with, valve_bench_of};
 use crate::rig::SimulatedRig;
 use crate::runner::{InProcess, Runner, RunnerFactory};
 use crate::tuning::RelayTuning;
@@ -233,12 +233,7 @@ pub fn run_study_with(
     let started = std::time::Instant::now();
     let study = &configs.study;
     let first_seed = study.comparison.first_seed;
-    let bench = valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )?;
+    let bench = valve_bench_of(configs)?;
     let tuning = make_runner(0)?.relay(configs, &plant_with_seed(&configs.plant, first_seed))?;
     let trajectories: Vec<Trajectory> = study
         .comparison

@@ -435,12 +435,7 @@ fn run(args: &RunArgs) -> Result<()> {
     let seed = args.seed.unwrap_or(configs.study.comparison.first_seed);
     let plant = plant_with_seed(&configs.plant, seed);
     let study = &configs.study;
-    let bench = identification::valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )?;
+    let bench = identification::valve_bench_of(&configs)?;
     let model_file = match &args.model {
         Some(path) => frsba_ident::ModelFile::load(path)?,
         None => {
@@ -769,14 +764,8 @@ fn identified(
     configs: &ConfigSet,
     seed: u64,
 ) -> Result<(identification::Identification, tuning::RelayTuning)> {
-    let study = &configs.study;
     let plant = plant_with_seed(&configs.plant, seed);
-    let bench = identification::valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )?;
+    let bench = identification::valve_bench_of(configs)?;
     let id = identification::identify_plant(configs, &plant, &bench, &outputs::timestamp())?;
     let tuning = tuning::relay_tuning(configs, &plant)?;
     Ok((id, tuning))
@@ -842,23 +831,32 @@ fn lockstep_bench(args: &BenchArgs) -> Result<()> {
 
 /// Real time: the pipeline's missed periods and latency against a bare 200 Hz timer loop that
 /// drives the same number of event hops per period, measured back to back.
+/// The real-time benchmarks' run: T3 on a fresh, unpinned pipeline.
+fn t3_pipeline<'a>(
+    args: &BenchArgs,
+    configs: &'a ConfigSet,
+) -> Result<(IpcRunner, &'a frsba_signal::Trajectory)> {
+    let trajectory = configs
+        .trajectories
+        .get("T3")
+        .context("trajectories.toml has no T3")?;
+    let runner = IpcRunner::start(
+        &local::own_bin_dir(),
+        &args.config.dir(),
+        args.config.plant.as_deref(),
+        configs.study.timing.sample_hz,
+        None,
+    )?;
+    Ok((runner, trajectory))
+}
+
 fn realtime_bench(args: &BenchArgs) -> Result<()> {
     use frsba_pipeline::orchestrator::Latency;
     let configs = args.config.load()?;
     let study = &configs.study;
     let seed = study.comparison.first_seed;
     let (id, tuning) = identified(&configs, seed)?;
-    let trajectory = configs
-        .trajectories
-        .get("T3")
-        .context("trajectories.toml has no T3")?;
-    let mut runner = IpcRunner::start(
-        &local::own_bin_dir(),
-        &args.config.dir(),
-        args.config.plant.as_deref(),
-        study.timing.sample_hz,
-        None,
-    )?;
+    let (mut runner, trajectory) = t3_pipeline(args, &configs)?;
     let orchestrator = runner.orchestrator();
     let (run, stats) = orchestrator.track_realtime(
         ControllerKind::Arc,
@@ -961,17 +959,7 @@ fn realtime_run_with(
     serde_json::Value,
 )> {
     let study = &configs.study;
-    let trajectory = configs
-        .trajectories
-        .get("T3")
-        .context("trajectories.toml has no T3")?;
-    let mut runner = IpcRunner::start(
-        &local::own_bin_dir(),
-        &args.config.dir(),
-        args.config.plant.as_deref(),
-        study.timing.sample_hz,
-        None,
-    )?;
+    let (mut runner, trajectory) = t3_pipeline(args, configs)?;
     if let Some(dir) = sinks {
         let d = dir.display().to_string();
         let stats = dir.join("viewer-stats.json").display().to_string();

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, Result, bail};
 use frsba_record::Recording;
 use frsba_record::replay::{self, RecordedRunner};
-use frsba_study::identification::{identify_plant_with, valve_bench};
+use frsba_study::identification::{identify_plant_with, valve_bench_of};
 use frsba_study::report::{self, IdentifyJson, RunJson};
 use frsba_study::study::plant_with_seed;
 use frsba_study::{ConfigSet, outputs};
@@ -225,12 +225,7 @@ pub fn identify(
         .map(|e| e.seed)
         .with_context(|| format!("{}: no excitation episode recorded", input.display()))?;
     let plant = plant_with_seed(&configs.plant, seed);
-    let bench = valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )?;
+    let bench = valve_bench_of(&configs)?;
     let mut runner = RecordedRunner::new(&rec);
     let id = identify_plant_with(&mut runner, &configs, &plant, &bench, &outputs::timestamp())?;
     println!(
