@@ -247,6 +247,46 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
         e["model"]["gamma_max"][0].as_f64().unwrap(),
         t.episodes.last().unwrap().model.gamma_max[0]
     );
+
+    // Rerun's own MCAP import (its ROS 2 reflection decoder, same version as the viewer) turns
+    // every message into a row.
+    let rerun = python().with_file_name("rerun");
+    let rrd = out.join("imported.rrd");
+    let convert = Command::new(&rerun)
+        .env("RERUN_ANALYTICS", "0")
+        .args([
+            "mcap",
+            "convert",
+            "-d",
+            "ros2_reflection",
+            "--disable-raw-fallback",
+        ])
+        .arg(&path)
+        .arg("-o")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        convert.status.success(),
+        "{}",
+        String::from_utf8_lossy(&convert.stderr)
+    );
+    let stats = Command::new(&rerun)
+        .env("RERUN_ANALYTICS", "0")
+        .args(["rrd", "stats"])
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    // Numbers are printed with (narrow, no-break) spaces between the thousands.
+    let text: String = String::from_utf8_lossy(&stats.stdout)
+        .chars()
+        .filter(|c| *c == '\n' || !c.is_whitespace())
+        .collect();
+    let total: usize = topic::ALL.iter().map(|n| t.count(n)).sum();
+    assert!(
+        text.contains(&format!("num_rows={total}\n")) && text.contains("num_entity_paths=7\n"),
+        "rerun's import of the recording: {text}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 

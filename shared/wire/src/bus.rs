@@ -49,8 +49,11 @@ pub enum Delivery {
     Lossy = 1,
 }
 
-/// How long a lossless publisher waits for a full subscriber.
-pub const LOSSLESS_PATIENCE: Duration = Duration::from_secs(5);
+/// How long a lossless publisher waits for a full subscriber: longer than any starvation a
+/// loaded machine imposes on a live one (the orchestrator, a sink), and longer than the
+/// orchestrator's own stall timeout (10 s), so a dead subscriber in lockstep ends the run with
+/// that message instead of silently losing samples.
+pub const LOSSLESS_PATIENCE: Duration = Duration::from_secs(30);
 
 /// The delivery of this process's publishers; services set it from each episode's clock.
 static DELIVERY: AtomicU8 = AtomicU8::new(Delivery::Lossless as u8);
