@@ -158,6 +158,17 @@ impl Recording {
     }
 }
 
+/// Whether `path` is a recording: a run directory, or a file that starts with MCAP's magic.
+pub fn is_recording(path: &Path) -> bool {
+    if path.is_dir() {
+        return true;
+    }
+    let mut magic = [0u8; 8];
+    std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic))
+        .is_ok_and(|()| magic == mcap::MAGIC)
+}
+
 /// The segment files of a run directory, in segment order.
 pub fn segments_in(dir: &Path) -> Vec<PathBuf> {
     let mut found = Vec::new();

@@ -712,7 +712,7 @@ fn report_recording(out: &Path, json_path: &Path) -> Result<()> {
 }
 
 fn identify(args: &IdentifyArgs) -> Result<()> {
-    if recordings::is_recording(&args.input) {
+    if frsba_record::reader::is_recording(&args.input) {
         return recordings::identify(
             &args.input,
             args.config.as_deref(),

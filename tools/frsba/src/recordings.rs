@@ -261,15 +261,3 @@ pub fn identify(
     }
     Ok(())
 }
-
-/// Whether `path` is a recording (an MCAP file or a run directory holding one) rather than a
-/// CSV bench log.
-pub fn is_recording(path: &Path) -> bool {
-    if path.is_dir() {
-        return true;
-    }
-    let mut magic = [0u8; 8];
-    std::fs::File::open(path)
-        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic))
-        .is_ok_and(|()| magic == *b"\x89MCAP0\r\n")
-}
