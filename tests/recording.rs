@@ -362,6 +362,15 @@ fn a_copy_cut_at_any_byte_still_reports_and_exports_with_a_warning() {
         );
         assert!(report["warning"].as_str().unwrap().contains("truncated"));
 
+        // The excitations come before the cut: the identification from the copy works too.
+        let (ok, stdout, stderr) = frsba(
+            "reccut-identify",
+            &["identify", "--input", cut_path.to_str().unwrap()],
+        );
+        assert!(ok, "identify on a copy cut at {cut}:\n{stdout}\n{stderr}");
+        assert!(stderr.contains("is truncated"), "no warning: {stderr}");
+        assert!(stdout.contains("fit Data 1 validation"), "{stdout}");
+
         let csv_dir = out.join(format!("cut{i}-csv"));
         let (ok, stdout, stderr) = frsba(
             "reccut-export",
