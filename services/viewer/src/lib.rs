@@ -9,7 +9,8 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod cli;
-pub mod loss;
+/// The loss counter the recorder uses too (it lives beside `pub_seq`, in `frsba-wire`).
+pub use frsba_wire::loss;
 pub mod mapping;
 pub mod service;
 pub mod sink;

@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use frsba_wire::loss::LossCounter;
 use frsba_wire::{
     Bus, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample, RawSample,
     TruthSample, WireSample, topic,
@@ -27,13 +28,11 @@ use crate::writer::{FLUSH_EVERY, SegmentInfo, SegmentWriter, next_segment, segme
 /// How long the recorder sleeps when every inbox is empty.
 pub const POLL: Duration = Duration::from_millis(10);
 
-/// Samples received and lost per topic, from the publishers' running counts.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+/// Samples received and lost per topic, from the publishers' running counts
+/// ([`frsba_wire::loss::LossCounter`] per topic, as the viewer counts).
+#[derive(Debug, Clone, Default)]
 pub struct Gaps {
-    /// Per topic: the next `pub_seq` expected from each publisher port.
-    next: BTreeMap<String, BTreeMap<u128, u64>>,
-    /// Per topic: (received, lost).
-    counts: BTreeMap<String, (u64, u64)>,
+    counters: BTreeMap<String, LossCounter>,
 }
 
 impl Gaps {
@@ -41,37 +40,35 @@ impl Gaps {
     /// first sample of a publisher starts its count (a subscriber that joins late has not lost
     /// what came before it joined).
     pub fn observe(&mut self, topic: &str, origin: u128, pub_seq: u64) {
-        let next = self.next.entry(topic.to_string()).or_default();
-        let counts = self.counts.entry(topic.to_string()).or_default();
-        counts.0 += 1;
-        if let Some(&expected) = next.get(&origin)
-            && pub_seq > expected
-        {
-            counts.1 += pub_seq - expected;
+        if let Some(c) = self.counters.get_mut(topic) {
+            c.observe(origin, pub_seq);
+        } else {
+            let mut c = LossCounter::default();
+            c.observe(origin, pub_seq);
+            self.counters.insert(topic.to_string(), c);
         }
-        next.insert(origin, pub_seq + 1);
     }
 
     pub fn received(&self, topic: &str) -> u64 {
-        self.counts.get(topic).map_or(0, |c| c.0)
+        self.counters.get(topic).map_or(0, |c| c.count().received)
     }
 
     pub fn lost(&self, topic: &str) -> u64 {
-        self.counts.get(topic).map_or(0, |c| c.1)
+        self.counters.get(topic).map_or(0, |c| c.count().lost)
     }
 
     pub fn total_lost(&self) -> u64 {
-        self.counts.values().map(|c| c.1).sum()
+        self.counters.values().map(|c| c.count().lost).sum()
     }
 
     /// As metadata: `received.<topic>`, `lost.<topic>`, `publishers.<topic>`.
     pub fn to_metadata(&self) -> BTreeMap<String, String> {
         let mut m = BTreeMap::new();
-        for (t, (received, lost)) in &self.counts {
-            m.insert(format!("received.{t}"), received.to_string());
-            m.insert(format!("lost.{t}"), lost.to_string());
-            let publishers = self.next.get(t).map_or(0, BTreeMap::len);
-            m.insert(format!("publishers.{t}"), publishers.to_string());
+        for (t, c) in &self.counters {
+            let n = c.count();
+            m.insert(format!("received.{t}"), n.received.to_string());
+            m.insert(format!("lost.{t}"), n.lost.to_string());
+            m.insert(format!("publishers.{t}"), n.publishers.to_string());
         }
         m.insert("lost.total".into(), self.total_lost().to_string());
         m

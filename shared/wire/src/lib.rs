@@ -12,6 +12,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod bus;
+pub mod loss;
 pub mod types;
 
 pub use bus::{Bus, BusError, Delivery, Doorbell, Inbox, Outbox, delivery, set_delivery};

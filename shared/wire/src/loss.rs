@@ -1,14 +1,15 @@
-//! Counting what the viewer missed, from the publishers' own numbering.
+//! Counting what a subscriber (the recorder, the viewer) missed, from the publishers' own
+//! numbering.
 //!
-//! Every [`frsba_wire::Outbox`] stamps `header.pub_seq` = 0, 1, 2, … per publisher port. The
-//! viewer never makes a publisher wait in real time (a full queue loses the new sample), so a
-//! jump in `pub_seq` of one (topic, publisher) pair is exactly the number of samples this
-//! subscriber lost. `seq` (the control index k) cannot be used: it restarts with every episode
+//! Every [`crate::Outbox`] stamps `header.pub_seq` = 0, 1, 2, … per publisher port. In real time
+//! a publisher never waits for a sink (a full queue loses the new sample), so a jump in
+//! `pub_seq` of one (topic, publisher) pair is exactly the number of samples this subscriber
+//! lost. `seq` (the control index k) cannot be used: it restarts with every episode
 //! and is the same for samples of different publishers.
 //!
-//! A publisher's first sample may carry `pub_seq > 0` when the viewer subscribed after that
+//! A publisher's first sample may carry `pub_seq > 0` when the subscriber joined after that
 //! publisher had already sent (a late start, or history): those samples were never queued for
-//! the viewer, so they are counted apart (`before_first`), not as lost.
+//! it, so they are counted apart (`before_first`), not as lost.
 
 use std::collections::HashMap;
 
@@ -19,9 +20,9 @@ pub enum Seen {
     InOrder,
     /// `lost` samples of a known publisher were skipped before this one.
     Gap { lost: u64 },
-    /// The first sample of a new publisher; `before` samples were sent before the viewer saw it.
+    /// The first sample of a new publisher; `before` samples were sent before the subscriber saw it.
     FirstOfPublisher { before: u64 },
-    /// `pub_seq` went backwards (not produced by [`frsba_wire::Outbox`]); counting restarts there.
+    /// `pub_seq` went backwards (not produced by [`crate::Outbox`]); counting restarts there.
     Backwards,
 }
 
@@ -32,7 +33,7 @@ pub struct TopicCount {
     pub received: u64,
     /// Samples lost between received ones (sum of the `pub_seq` jumps).
     pub lost: u64,
-    /// Samples publishers sent before the viewer received their first one (not lost).
+    /// Samples publishers sent before the subscriber received their first one (not lost).
     pub before_first: u64,
     /// Publisher ports seen.
     pub publishers: u64,
