@@ -297,8 +297,11 @@ fn every_command_has_help() {
 fn up_runs_identification_then_tracking_and_cleans_up() {
     let dir = TempConfig::new("up");
     let json = dir.path("up.json");
+    let run_dir = dir.path("run");
     let out = frsba(&[
         "up",
+        "--out",
+        run_dir.to_str().unwrap(),
         "--config",
         dir.dir.to_str().unwrap(),
         "--trajectory",
@@ -340,7 +343,14 @@ fn up_with_a_bad_config_starts_nothing() {
         "sample_hz = 200.0    # Ts",
         "sample_hz = -5.0    # Ts",
     );
-    let out = frsba(&["up", "--config", c.dir.to_str().unwrap()]);
+    let run_dir = c.path("run");
+    let out = frsba(&[
+        "up",
+        "--out",
+        run_dir.to_str().unwrap(),
+        "--config",
+        c.dir.to_str().unwrap(),
+    ]);
     assert_fails_naming(
         &out,
         &[
@@ -365,8 +375,11 @@ fn up_with_a_missing_service_binary_names_it_and_stops_the_rest() {
         text.replace("frsba-controller ", "frsba-no-such-controller "),
     )
     .unwrap();
+    let run_dir = c.path("run");
     let out = frsba(&[
         "up",
+        "--out",
+        run_dir.to_str().unwrap(),
         "--config",
         c.dir.to_str().unwrap(),
         "--compose",
@@ -388,9 +401,12 @@ fn up_restarts_a_killed_controller_and_tracking_resumes() {
     use std::io::{BufRead, BufReader};
     let c = TempConfig::new("upkill");
     let json = c.path("up.json");
+    let run_dir = c.path("run");
     let mut child = Command::new(env!("CARGO_BIN_EXE_frsba"))
         .args([
             "up",
+            "--out",
+            run_dir.to_str().unwrap(),
             "--config",
             c.dir.to_str().unwrap(),
             "--clock",
