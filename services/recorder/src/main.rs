@@ -44,8 +44,9 @@ fn main() -> ExitCode {
         if let Some(cpu) = s.cpu {
             frsba_pipeline::pin_to_cpu(cpu)?;
         }
-        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(&s.domain, "recorder")
-            .map_err(|e| e.to_string())?;
+        let bus =
+            frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_service(&s.domain, "recorder")
+                .map_err(|e| e.to_string())?;
         let options = RecorderOptions {
             out_dir: args.out.clone(),
             attach,

@@ -14,7 +14,7 @@ fn main() -> ExitCode {
         if let Some(cpu) = args.service.cpu {
             frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
         }
-        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(
+        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_service(
             &args.service.domain,
             frsba_pipeline::names::VIEWER,
         )?;

@@ -104,7 +104,7 @@ pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
         }
         let configs = frsba_study::ConfigSet::load(&args.config, args.plant.as_deref())
             .map_err(|e| e.to_string())?;
-        let bus = frsba_wire::Bus::new(&args.domain, name).map_err(|e| e.to_string())?;
+        let bus = frsba_wire::Bus::for_service(&args.domain, name).map_err(|e| e.to_string())?;
         run(&bus, &configs).map_err(|e| e.to_string())
     })();
     match result {

@@ -120,6 +120,8 @@ pub fn doorbell_name(process: &str) -> String {
 pub struct Bus<S: Service> {
     node: Node<S>,
     domain: String,
+    /// Set once a SIGINT/SIGTERM was seen (iceoryx2 hands each signal out only once).
+    stop: Cell<bool>,
 }
 
 impl<S: Service> Bus<S> {
@@ -145,7 +147,20 @@ impl<S: Service> Bus<S> {
         Ok(Self {
             node,
             domain: domain.to_string(),
+            stop: Cell::new(false),
         })
+    }
+
+    /// The bus of a service whose loop ends on SIGINT/SIGTERM ([`Bus::termination_requested`]).
+    /// iceoryx2 installs its signal handler on the first look at the signals; this looks now,
+    /// so a stop request that comes right after the service said `ready`, before its first loop
+    /// turn, ends the loop instead of killing the process with a file half written. (A plain
+    /// [`Bus::new`] keeps the default actions until that first look: a tool that never looks
+    /// still dies on Ctrl-C.)
+    pub fn for_service(domain: &str, name: &str) -> Result<Self, BusError> {
+        let bus = Self::new(domain, name)?;
+        bus.termination_requested();
+        Ok(bus)
     }
 
     pub fn domain(&self) -> &str {
@@ -156,12 +171,17 @@ impl<S: Service> Bus<S> {
         &self.node
     }
 
-    /// True once SIGINT or SIGTERM arrived.
+    /// True once SIGINT or SIGTERM arrived (and from then on: the answer sticks).
     pub fn termination_requested(&self) -> bool {
-        matches!(
-            self.node.wait(Duration::ZERO),
-            Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt)
-        )
+        if !self.stop.get()
+            && matches!(
+                self.node.wait(Duration::ZERO),
+                Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt)
+            )
+        {
+            self.stop.set(true);
+        }
+        self.stop.get()
     }
 
     fn service_name(topic: &str) -> Result<ServiceName, BusError> {
@@ -421,5 +441,41 @@ mod tests {
         let (got, lost) = slow_subscriber("lossy", Delivery::Lossy, n);
         assert!(got < n && lost > 0, "got {got}, lost {lost}");
         assert_eq!(got + lost, n + 1);
+    }
+
+    /// A SIGTERM that arrives right after `Bus::for_service` — before any loop looked at the
+    /// signals — is caught, not fatal, and stays seen. Run in a child process of this test binary, since
+    /// the signal goes to the whole process.
+    #[test]
+    fn a_sigterm_right_after_the_bus_is_up_is_caught_and_sticks() {
+        const CHILD: &str = "FRSBA_WIRE_SIGTERM_CHILD";
+        let name = "bus::tests::a_sigterm_right_after_the_bus_is_up_is_caught_and_sticks";
+        if std::env::var_os(CHILD).is_some() {
+            let bus = Bus::<ipc::Service>::for_service(&domain("sigterm"), "child").unwrap();
+            let sent = std::process::Command::new("kill")
+                .args(["-TERM", &std::process::id().to_string()])
+                .status()
+                .unwrap();
+            assert!(sent.success());
+            let deadline = std::time::Instant::now() + Duration::from_secs(5);
+            while !bus.termination_requested() {
+                assert!(std::time::Instant::now() < deadline, "SIGTERM not seen");
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            assert!(bus.termination_requested(), "the request must stick");
+            return;
+        }
+        let out = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", name, "--nocapture", "--test-threads=1"])
+            .env(CHILD, "1")
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success() && stdout.contains("1 passed"),
+            "child: {} \n{stdout}\n{}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
 }

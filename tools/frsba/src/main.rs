@@ -1176,7 +1176,7 @@ fn bench(args: &BenchArgs) -> Result<()> {
 }
 
 fn ipc_pong(domain: &str) -> Result<()> {
-    let bus = Bus::<ipc::Service>::new(domain, "bench-pong")?;
+    let bus = Bus::<ipc::Service>::for_service(domain, "bench-pong")?;
     frsba_pipeline::hop::pong(&bus)?;
     Ok(())
 }
