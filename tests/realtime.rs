@@ -116,12 +116,26 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
         (closed.stamp_ns - last_stamp) as f64 / 1e6,
         stats.deadline_misses
     );
-    // The watchdog closes from window k_last + 2 (the pure core's tests pin that exactly:
-    // `frsba-valve`'s `watchdog_closes_two_periods_after_the_last_command_and_never_earlier`).
-    // Across processes on this VM one window more was seen twice on noisy days (stalls of
-    // 5–20 ms around the kill; both in CI-like full runs): the bound here is k_last + 3, 15 ms.
+    // The windows from the last command to the closure, as the driver published them (to
+    // tell, when the closure comes late, whether a window was missing or still open).
+    for c in stats
+        .coils
+        .iter()
+        .filter(|c| c.k >= k_last && c.k <= closed.k)
+    {
+        eprintln!(
+            "  window {}: any on {}, safety state {}, published {:.2} ms after the last command",
+            c.k,
+            c.any_on,
+            c.safety_state,
+            (c.stamp_ns as f64 - last_stamp as f64) / 1e6
+        );
+    }
+    // The watchdog closes from window k_last + 2, as the pure core's tests pin exactly
+    // (`frsba-valve`'s `watchdog_closes_two_periods_after_the_last_command_and_never_earlier`).
+    // (A pulse in progress at that window's start is cut there: zero on-time, so off.)
     assert!(
-        closed.k <= k_last + 3,
+        closed.k <= k_last + 2,
         "closed in window {} after the last command in {k_last}",
         closed.k
     );

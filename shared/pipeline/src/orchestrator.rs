@@ -16,7 +16,7 @@ use frsba_wire::{
 use iceoryx2::service::Service;
 
 use crate::PipelineError;
-use crate::convert::{header, measurement_from_wire, model_to_wire};
+use crate::convert::{coils_from_wire, header, measurement_from_wire, model_to_wire};
 use crate::names::{ALL_SERVICES, ORCHESTRATOR};
 
 /// An episode that has not produced its first sample after this long is published again.
@@ -49,9 +49,22 @@ pub struct CoilSummary {
     pub k: u64,
     /// 0 normal, 1 watchdog, 2 over-pressure, 3 fault.
     pub safety_state: u8,
-    /// Either coil on at any time of the window.
+    /// Either coil energized for some time of the window. A coil the safety core cuts at the
+    /// window's start (on when the window begins, off at its first instant) is off.
     pub any_on: bool,
     pub stamp_ns: u64,
+}
+
+impl CoilSummary {
+    pub fn of(c: &CoilSample) -> Self {
+        let schedule = coils_from_wire(c);
+        Self {
+            k: c.header.seq,
+            safety_state: c.safety_state,
+            any_on: (0..2).any(|v| schedule.on_time_s(v) > 0.0),
+            stamp_ns: c.header.stamp_ns,
+        }
+    }
 }
 
 /// Percentiles of a latency distribution, µs.
@@ -462,20 +475,9 @@ impl<S: Service> Orchestrator<S> {
             while let Some(c) = self.coils.receive()? {
                 if c.header.episode == episode {
                     coil_stamp.entry(c.header.seq).or_insert(c.header.stamp_ns);
-                    coil_log.entry(c.header.seq).or_insert_with(|| {
-                        let on = (0..2).any(|v| {
-                            c.initial_on[v] != 0
-                                || c.edge_on[v][..usize::from(c.n_edges[v])]
-                                    .iter()
-                                    .any(|&e| e != 0)
-                        });
-                        CoilSummary {
-                            k: c.header.seq,
-                            safety_state: c.safety_state,
-                            any_on: on,
-                            stamp_ns: c.header.stamp_ns,
-                        }
-                    });
+                    coil_log
+                        .entry(c.header.seq)
+                        .or_insert_with(|| CoilSummary::of(&c));
                 }
             }
             if truth.contains_key(&(n as u64 - 1)) && coil_stamp.contains_key(&(n as u64 - 1)) {
@@ -592,5 +594,41 @@ pub fn row(
         gamma3: c.gamma_hat[2],
         gamma4: c.gamma_hat[3],
         gamma5: c.gamma_hat[4],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::convert::coils_to_wire;
+    use frsba_valve::PwmGenerator;
+
+    /// A coil latched on when the watchdog cuts it at the window's start is off in that window
+    /// (it was counted as on, which put the real-time kill test's closure one window late
+    /// whenever a pulse was in progress at the cut).
+    #[test]
+    fn a_coil_cut_at_the_window_start_counts_as_off() {
+        let mut pwm = PwmGenerator::new(60.0, 200.0).unwrap();
+        // Duty 0.9 on the charging valve until a window ends with its coil on.
+        let mut k = 0;
+        while !pwm.window(k, [0.9, 0.0]).final_on(0) {
+            k += 1;
+        }
+        let held = pwm.window(k + 1, [0.9, 0.0]);
+        assert!(held.final_on(0));
+        let summary = |k, s| {
+            CoilSummary::of(&coils_to_wire(
+                header(k, 1, 200.0, SourceId::ValveDriver),
+                s,
+                [0.0; 2],
+                1,
+            ))
+        };
+        assert!(summary(k + 1, &held).any_on);
+        let cut = pwm.window_cut(k + 2, [0.0; 2], [true; 2]);
+        assert!(cut.initial_on[0], "the coil enters the window on");
+        assert!(!summary(k + 2, &cut).any_on);
+        let after = pwm.window_cut(k + 3, [0.0; 2], [true; 2]);
+        assert!(!summary(k + 3, &after).any_on);
     }
 }
