@@ -136,15 +136,7 @@ pub fn run(
     );
     let identification =
         identify_plant_with(&mut runner, configs, &plant, &bench, &outputs::timestamp())?;
-    println!(
-        "ident: a0 {:.2} a1 {:.3} b0 {:.2} d {:.3}; fit Data 1 validation {:.2} %, Data 2 {:.2} %",
-        identification.estimate.a0.value,
-        identification.estimate.a1.value,
-        identification.estimate.b0.value,
-        identification.estimate.offset.value,
-        identification.fit_data1_validation_pct,
-        identification.fit_data2_pct
-    );
+    println!("ident: {}", identification.summary());
     publish_fit(&fit_out, &identification, &plant, study.timing.sample_hz)
         .map_err(|e| StudyError::Other(format!("ident: publishing the fit: {e}")))?;
     let tuning = runner.relay(configs, &plant)?;

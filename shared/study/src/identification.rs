@@ -245,6 +245,23 @@ pub struct Identification {
     pub model: ControllerModel,
 }
 
+impl Identification {
+    /// One line: the nominal parameters and the two fits (what ident and `frsba identify
+    /// --input REC` print).
+    pub fn summary(&self) -> String {
+        let e = &self.estimate;
+        format!(
+            "a0 {:.2} a1 {:.3} b0 {:.2} d {:.3}; fit Data 1 validation {:.2} %, Data 2 {:.2} %",
+            e.a0.value,
+            e.a1.value,
+            e.b0.value,
+            e.offset.value,
+            self.fit_data1_validation_pct,
+            self.fit_data2_pct
+        )
+    }
+}
+
 /// Samples the angle reading lags the pressure reading (the sensors' configured latencies).
 pub fn output_lag(plant: &PlantConfig) -> usize {
     let sensors = &plant.sensors;

@@ -740,17 +740,7 @@ fn identify(args: &IdentifyArgs) -> Result<()> {
         log.time_s.len(),
         log.sample_time_s
     );
-    for (name, p) in [
-        ("a0", &json.a0),
-        ("a1", &json.a1),
-        ("b0", &json.b0),
-        ("d", &json.offset_deg),
-    ] {
-        println!(
-            "  {name:<3} {:>12.4}   99.7 % [{:>12.4}, {:>12.4}]",
-            p.value, p.ci_low, p.ci_high
-        );
-    }
+    print_parameters(&json);
     println!("  fit {:.2} %", json.fit_pct);
     if let Some(path) = &args.json {
         write_json_file(path, &json)?;
@@ -1179,6 +1169,21 @@ fn ipc_pong(domain: &str) -> Result<()> {
     let bus = Bus::<ipc::Service>::for_service(domain, "bench-pong")?;
     frsba_pipeline::hop::pong(&bus)?;
     Ok(())
+}
+
+/// The identified parameters with their 99.7 % intervals, one per line.
+fn print_parameters(json: &IdentifyJson) {
+    for (name, p) in [
+        ("a0", &json.a0),
+        ("a1", &json.a1),
+        ("b0", &json.b0),
+        ("d", &json.offset_deg),
+    ] {
+        println!(
+            "  {name:<3} {:>12.4}   99.7 % [{:>12.4}, {:>12.4}]",
+            p.value, p.ci_low, p.ci_high
+        );
+    }
 }
 
 /// Library errors often repeat their source in their own message; each cause once.

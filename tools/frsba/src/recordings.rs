@@ -228,28 +228,9 @@ pub fn identify(
     let bench = valve_bench_of(&configs)?;
     let mut runner = RecordedRunner::new(&rec);
     let id = identify_plant_with(&mut runner, &configs, &plant, &bench, &outputs::timestamp())?;
-    println!(
-        "{}: a0 {:.2} a1 {:.3} b0 {:.2} d {:.3}; fit Data 1 validation {:.2} %, Data 2 {:.2} %",
-        input.display(),
-        id.estimate.a0.value,
-        id.estimate.a1.value,
-        id.estimate.b0.value,
-        id.estimate.offset.value,
-        id.fit_data1_validation_pct,
-        id.fit_data2_pct
-    );
+    println!("{}: {}", input.display(), id.summary());
     let j = IdentifyJson::new(&id.estimate, study.timing.sample_time_s());
-    for (name, p) in [
-        ("a0", &j.a0),
-        ("a1", &j.a1),
-        ("b0", &j.b0),
-        ("d", &j.offset_deg),
-    ] {
-        println!(
-            "  {name:<3} {:>12.4}   99.7 % [{:>12.4}, {:>12.4}]",
-            p.value, p.ci_low, p.ci_high
-        );
-    }
+    crate::print_parameters(&j);
     if let Some(path) = json {
         crate::write_json_file(path, &j)?;
     }
