@@ -27,7 +27,8 @@ fn start_realtime_run(
     String,
     std::thread::JoinHandle<(TrackingRun, RealtimeStats)>,
 ) {
-    let (configs, model, tuning) = identified(seed);
+    let (configs, id, tuning) = identified(seed);
+    let model = id.model;
     let study = configs.study.clone();
     let trajectory = configs.trajectories.get("T3").unwrap().clone();
     let domain = unique_domain(tag);

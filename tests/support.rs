@@ -9,13 +9,14 @@ use std::time::{Duration, Instant};
 
 pub use frsba_pipeline::local::{LocalPipeline, unique_domain};
 
-/// The repository's configuration and, for the plant of `seed`, the identified model and the
-/// relay tuning (computed in process: the cross-process tests start from them).
+/// The repository's configuration and, for the plant of `seed`, the identification (its
+/// `model` is the controllers') and the relay tuning (computed in process: the cross-process
+/// tests start from them).
 pub fn identified(
     seed: u64,
 ) -> (
     frsba_study::ConfigSet,
-    frsba_control::ControllerModel,
+    frsba_study::identification::Identification,
     frsba_study::tuning::RelayTuning,
 ) {
     use frsba_study::identification::{identify_plant, valve_bench_of};
@@ -25,7 +26,7 @@ pub fn identified(
     let bench = valve_bench_of(&configs).expect("valve bench");
     let id = identify_plant(&configs, &plant, &bench, "test").expect("identification");
     let tuning = frsba_study::tuning::relay_tuning(&configs, &plant).expect("relay tuning");
-    (configs, id.model, tuning)
+    (configs, id, tuning)
 }
 
 /// `config/` of the repository.

@@ -10,11 +10,8 @@ use std::time::{Duration, Instant};
 
 use frsba_pipeline::convert::header;
 use frsba_pipeline::orchestrator::Orchestrator;
-use frsba_study::ConfigSet;
 use frsba_study::claims::ControllerKind;
-use frsba_study::identification::{Identification, identify_plant, valve_bench_of};
-use frsba_study::study::plant_with_seed;
-use frsba_study::tuning::relay_tuning;
+use frsba_study::identification::Identification;
 use frsba_system_tests::{
     LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
 };
@@ -149,13 +146,9 @@ const PER_FIT_SAMPLE: [&str; 4] = ["angle/measured", "angle/model", "pressure/in
 
 #[test]
 fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
-    let configs = ConfigSet::load(&config_dir(), None).unwrap();
-    let study = &configs.study;
     let seed = 3;
-    let plant = plant_with_seed(&configs.plant, seed);
-    let bench = valve_bench_of(&configs).unwrap();
-    let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
-    let tuning = relay_tuning(&configs, &plant).unwrap();
+    let (configs, id, tuning) = frsba_system_tests::identified(seed);
+    let study = &configs.study;
     let trajectory = configs.trajectories.get("T1").unwrap();
     let duration_s = 15.0;
 
@@ -381,7 +374,8 @@ fn start_viewer_by_hand(domain: &str, cpu: usize, rrd: &Path) -> HandStarted {
 #[test]
 #[ignore = "measurement: cargo test --release -p frsba-system-tests --test viewer -- --ignored --nocapture"]
 fn viewer_cost_on_a_pinned_lockstep_chain() {
-    let (configs, model, tuning) = frsba_system_tests::identified(3);
+    let (configs, id, tuning) = frsba_system_tests::identified(3);
+    let model = id.model;
     let study = &configs.study;
     let trajectory = configs.trajectories.get("T1").unwrap();
     let duration_s = 60.0;
