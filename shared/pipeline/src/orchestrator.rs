@@ -444,8 +444,7 @@ impl<S: Service> Orchestrator<S> {
         let mut truth = BTreeMap::new();
         let mut meas = BTreeMap::new();
         let mut cmds = BTreeMap::new();
-        let mut coil_stamp = BTreeMap::new();
-        let mut coil_log = BTreeMap::new();
+        let mut coil_log: BTreeMap<u64, CoilSummary> = BTreeMap::new();
         let mut misses = 0u64;
         let limit = Duration::from_secs_f64(duration_s + 2.0);
         let label = episode_label(&e);
@@ -474,13 +473,12 @@ impl<S: Service> Orchestrator<S> {
             }
             while let Some(c) = self.coils.receive()? {
                 if c.header.episode == episode {
-                    coil_stamp.entry(c.header.seq).or_insert(c.header.stamp_ns);
                     coil_log
                         .entry(c.header.seq)
                         .or_insert_with(|| CoilSummary::of(&c));
                 }
             }
-            if truth.contains_key(&(n as u64 - 1)) && coil_stamp.contains_key(&(n as u64 - 1)) {
+            if truth.contains_key(&(n as u64 - 1)) && coil_log.contains_key(&(n as u64 - 1)) {
                 break;
             }
         }
@@ -498,7 +496,7 @@ impl<S: Service> Orchestrator<S> {
                 missing += 1;
                 continue;
             };
-            if let Some(stamp) = coil_stamp.get(&k) {
+            if let Some(stamp) = coil_log.get(&k).map(|c| c.stamp_ns) {
                 latencies.push(stamp.saturating_sub(t.header.stamp_ns) as f64 / 1e3);
             }
             let Some(c) = cmds.get(&k) else {
