@@ -11,7 +11,7 @@ use frsba_study::identification::{identify_plant, valve_bench_of};
 use frsba_study::study::{plant_with_seed, tracking_run};
 use frsba_study::tuning::relay_tuning;
 use frsba_system_tests::{
-    LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
+    LocalPipeline, OwnedDomain, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
 };
 use frsba_wire::Bus;
 use iceoryx2::service::ipc;
@@ -26,16 +26,16 @@ fn ipc_lockstep_equals_in_process_for_every_controller_and_trajectory() {
     let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
     let tuning = relay_tuning(&configs, &plant).unwrap();
 
-    let domain = unique_domain("lockstep");
+    let owned = OwnedDomain::new("lockstep");
+    let domain = owned.name();
     {
-        let services =
-            LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+        let services = LocalPipeline::spawn(&bin_dir(), &config_dir(), None, domain, None).unwrap();
         let pids = ["plant-sim", "sensor", "controller", "valve-driver"]
             .iter()
             .filter_map(|n| services.pid(n))
             .collect();
         let _watchdog = Watchdog::new("lockstep", Duration::from_secs(300), pids);
-        let bus = Bus::<ipc::Service>::new(&domain, "orchestrator").unwrap();
+        let bus = Bus::<ipc::Service>::new(domain, "orchestrator").unwrap();
         let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
         for name in &study.comparison.trajectories {
             let trajectory = configs.trajectories.get(name).unwrap();
@@ -77,7 +77,7 @@ fn ipc_lockstep_equals_in_process_for_every_controller_and_trajectory() {
     }
     // Every service stopped on SIGTERM and released its ports.
     assert!(
-        domain_is_clean(&domain),
+        domain_is_clean(domain),
         "iceoryx2 resources of {domain} left in /dev/shm"
     );
 }

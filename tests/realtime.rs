@@ -9,7 +9,7 @@ use frsba_pipeline::orchestrator::{Orchestrator, RealtimeStats};
 use frsba_study::claims::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_system_tests::{
-    LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, identified, unique_domain,
+    LocalPipeline, OwnedDomain, Watchdog, bin_dir, config_dir, domain_is_clean, identified,
 };
 use frsba_wire::Bus;
 use iceoryx2::service::ipc;
@@ -22,18 +22,18 @@ fn start_realtime_run(
     duration_s: f64,
     sinks: &[(&str, Vec<String>)],
 ) -> (
+    OwnedDomain,
     LocalPipeline,
     Watchdog,
-    String,
     std::thread::JoinHandle<(TrackingRun, RealtimeStats)>,
 ) {
     let (configs, id, tuning) = identified(seed);
     let model = id.model;
     let study = configs.study.clone();
     let trajectory = configs.trajectories.get("T3").unwrap().clone();
-    let domain = unique_domain(tag);
+    let domain = OwnedDomain::new(tag);
     let mut services =
-        LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+        LocalPipeline::spawn(&bin_dir(), &config_dir(), None, domain.name(), None).unwrap();
     for (name, args) in sinks {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         services.add(name, &args).unwrap();
@@ -50,7 +50,7 @@ fn start_realtime_run(
     .filter_map(|n| services.pid(n))
     .collect();
     let watchdog = Watchdog::new(tag, Duration::from_secs(120), pids);
-    let orchestrator_domain = domain.clone();
+    let orchestrator_domain = domain.name().to_string();
     let gains = tuning.gains_for(&trajectory);
     let run = std::thread::spawn(move || {
         let bus = Bus::<ipc::Service>::new(&orchestrator_domain, "orchestrator").unwrap();
@@ -67,7 +67,7 @@ fn start_realtime_run(
             )
             .unwrap()
     });
-    (services, watchdog, domain, run)
+    (domain, services, watchdog, run)
 }
 
 /// The real-time tests pace themselves at 200 Hz; run one at a time so they do not load each
@@ -79,7 +79,7 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
     let _one_at_a_time = REALTIME
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
-    let (mut services, _watchdog, domain, run) = start_realtime_run("kill", 1, 8.0, &[]);
+    let (domain, mut services, _watchdog, run) = start_realtime_run("kill", 1, 8.0, &[]);
     // The episode starts 0.1 s after it is published; kill at ≈ 3 s, restart at ≈ 4 s.
     std::thread::sleep(Duration::from_millis(3100));
     services.kill("controller");
@@ -161,8 +161,9 @@ fn killed_controller_closes_the_valves_and_a_restarted_one_resumes() {
     );
     drop(services);
     assert!(
-        domain_is_clean(&domain),
-        "iceoryx2 resources of {domain} left in /dev/shm"
+        domain_is_clean(domain.name()),
+        "iceoryx2 resources of {} left in /dev/shm",
+        domain.name()
     );
 }
 
@@ -173,7 +174,7 @@ fn arc_can_be_swapped_for_pid_mid_run() {
     let _one_at_a_time = REALTIME
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
-    let (mut services, _watchdog, domain, run) = start_realtime_run("swap", 2, 6.0, &[]);
+    let (domain, mut services, _watchdog, run) = start_realtime_run("swap", 2, 6.0, &[]);
     std::thread::sleep(Duration::from_millis(2600));
     services.swap("controller", &["--kind", "pid"]).unwrap();
     let (run, stats) = run.join().unwrap();
@@ -211,7 +212,7 @@ fn arc_can_be_swapped_for_pid_mid_run() {
         stats.deadline_misses
     );
     drop(services);
-    assert!(domain_is_clean(&domain));
+    assert!(domain_is_clean(domain.name()));
 }
 
 #[test]
@@ -222,7 +223,7 @@ fn a_killed_recorder_restarts_into_a_new_segment_and_the_gap_is_reported() {
     let out = std::env::temp_dir().join(format!("frsba-test-recgap-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let recorder = vec!["--out".to_string(), out.display().to_string()];
-    let (mut services, _watchdog, _domain, run) =
+    let (_domain, mut services, _watchdog, run) =
         start_realtime_run("recgap", 3, 6.0, &[("recorder", recorder)]);
     // Kill at ≈ 2 s, restart at ≈ 3 s of the 6 s run.
     std::thread::sleep(Duration::from_millis(2100));

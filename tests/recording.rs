@@ -76,6 +76,21 @@ fn up(tag: &str, duration_s: f64) -> PathBuf {
         !stdout.contains("s simulated ("),
         "progress lines in a pipe:\n{stdout}"
     );
+    // The run's iceoryx2 domain (the viewer names it) leaves nothing in /dev/shm, iceoryx2's
+    // management file of the domain included.
+    let log = std::fs::read_to_string(out.join("launcher.log")).unwrap();
+    let domain = log
+        .split("topics in domain `")
+        .nth(1)
+        .and_then(|rest| rest.split('`').next())
+        .unwrap_or_else(|| panic!("no domain in launcher.log:\n{log}"));
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| name.starts_with(domain))
+        .collect();
+    assert!(left.is_empty(), "frsba up left in /dev/shm: {left:?}");
     out
 }
 

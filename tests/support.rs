@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-pub use frsba_pipeline::local::{LocalPipeline, unique_domain};
+pub use frsba_pipeline::local::{LocalPipeline, OwnedDomain, unique_domain};
 
 /// The repository's configuration and, for the plant of `seed`, the identification (its
 /// `model` is the controllers') and the relay tuning (computed in process: the cross-process
@@ -92,18 +92,8 @@ impl Drop for Watchdog {
     }
 }
 
-/// True when no iceoryx2 node of `domain` is left (its node directories are gone).
+/// True when no iceoryx2 node or service of `domain` is left in /dev/shm (iceoryx2's own
+/// management file of the domain goes with its [`OwnedDomain`]).
 pub fn domain_is_clean(domain: &str) -> bool {
-    let leftovers = |dir: &str| {
-        std::fs::read_dir(dir)
-            .map(|entries| {
-                entries
-                    .filter_map(Result::ok)
-                    .filter(|e| e.file_name().to_string_lossy().starts_with(domain))
-                    .filter(|e| !e.file_name().to_string_lossy().ends_with("global_mgmt"))
-                    .count()
-            })
-            .unwrap_or(0)
-    };
-    leftovers("/dev/shm") == 0
+    frsba_pipeline::local::domain_leftovers(domain).is_empty()
 }

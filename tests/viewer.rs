@@ -13,7 +13,7 @@ use frsba_pipeline::orchestrator::Orchestrator;
 use frsba_study::claims::ControllerKind;
 use frsba_study::identification::Identification;
 use frsba_system_tests::{
-    LocalPipeline, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
+    LocalPipeline, OwnedDomain, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
 };
 use frsba_wire::{Bus, FitSample, Outbox, SourceId, topic};
 use iceoryx2::service::ipc;
@@ -156,16 +156,17 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
     std::fs::create_dir_all(&dir).unwrap();
     let rrd = dir.join("viewer.rrd");
     let stats_path = dir.join("viewer-stats.json");
-    let domain = unique_domain("viewer");
+    let owned = OwnedDomain::new("viewer");
+    let domain = owned.name();
     let (n, fit_counts, wall_without, wall_with) = {
         let mut pipeline =
-            LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+            LocalPipeline::spawn(&bin_dir(), &config_dir(), None, domain, None).unwrap();
         let chain: Vec<u32> = ["plant-sim", "sensor", "controller", "valve-driver"]
             .iter()
             .filter_map(|n| pipeline.pid(n))
             .collect();
         let _chain_watchdog = Watchdog::new("viewer (chain)", Duration::from_secs(300), chain);
-        let bus = Bus::<ipc::Service>::new(&domain, "orchestrator").unwrap();
+        let bus = Bus::<ipc::Service>::new(domain, "orchestrator").unwrap();
         let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
         let track = |o: &mut Orchestrator<ipc::Service>| {
             let started = Instant::now();
@@ -219,7 +220,7 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
         )
     };
     assert!(
-        domain_is_clean(&domain),
+        domain_is_clean(domain),
         "iceoryx2 resources of {domain} left in /dev/shm"
     );
     eprintln!(
@@ -303,10 +304,11 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
 #[test]
 fn an_idle_viewer_finishes_a_valid_file_and_needs_an_output() {
     let dir = std::env::temp_dir().join(format!("frsba-viewer-idle-{}", std::process::id()));
-    let domain = unique_domain("viewer_idle");
+    let owned = OwnedDomain::new("viewer_idle");
+    let domain = owned.name();
     {
         let mut pipeline =
-            LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, None).unwrap();
+            LocalPipeline::spawn(&bin_dir(), &config_dir(), None, domain, None).unwrap();
         let _watchdog = Watchdog::new("viewer-idle", Duration::from_secs(120), Vec::new());
         pipeline
             .add("viewer", &["--out", dir.to_str().unwrap()])
@@ -387,10 +389,11 @@ fn viewer_cost_on_a_pinned_lockstep_chain() {
     let mut indexes = Vec::new();
     for round in 0..3 {
         for placement in ["none", "same cpu", "other cpu"] {
-            let domain = unique_domain("viewer_cost");
+            let owned = OwnedDomain::new("viewer_cost");
+            let domain = owned.name();
             let rrd = dir.join(format!("{round}-{}.rrd", placement.replace(' ', "_")));
             let mut pipeline =
-                LocalPipeline::spawn(&bin_dir(), &config_dir(), None, &domain, Some(chain_cpu))
+                LocalPipeline::spawn(&bin_dir(), &config_dir(), None, domain, Some(chain_cpu))
                     .unwrap();
             let _watchdog = Watchdog::new("viewer-cost", Duration::from_secs(300), Vec::new());
             let _by_hand = match placement {
@@ -400,11 +403,11 @@ fn viewer_cost_on_a_pinned_lockstep_chain() {
                         .unwrap();
                     None
                 }
-                "other cpu" => Some(start_viewer_by_hand(&domain, other_cpu, &rrd)),
+                "other cpu" => Some(start_viewer_by_hand(domain, other_cpu, &rrd)),
                 _ => None,
             };
             frsba_pipeline::pin_to_cpu(chain_cpu).unwrap();
-            let bus = Bus::<ipc::Service>::new(&domain, "orchestrator").unwrap();
+            let bus = Bus::<ipc::Service>::new(domain, "orchestrator").unwrap();
             let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
             let started = Instant::now();
             let run = orchestrator

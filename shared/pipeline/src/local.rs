@@ -10,6 +10,10 @@ use std::time::{Duration, Instant};
 
 use crate::names::{ALL_SERVICES, SINKS};
 
+pub use frsba_wire::domain::{
+    OwnedDomain, domain_leftovers, remove_domain_leftovers, unique_domain,
+};
+
 /// A service name of the pipeline (chain or sink) as the `'static` str the children keep.
 fn known(name: &str) -> Option<&'static str> {
     ALL_SERVICES
@@ -38,34 +42,10 @@ pub enum LaunchError {
     NotReady { name: String },
 }
 
-/// A unique iceoryx2 domain for one run of this process.
-pub fn unique_domain(tag: &str) -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.subsec_nanos());
-    format!("frsba_{tag}_{}_{nanos}", std::process::id())
-}
-
 /// The CPU a lockstep pipeline runs on: the last one (the first is where the OS tends to put
 /// interrupts and other work).
 pub fn lockstep_cpu() -> usize {
     std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get) - 1
-}
-
-/// Remove what processes of `domain` killed without cleanup left in /dev/shm (iceoryx2's small
-/// per-domain management file stays: iceoryx2 keeps it by design). Returns how many were removed.
-pub fn remove_domain_leftovers(domain: &str) -> usize {
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return 0;
-    };
-    entries
-        .filter_map(Result::ok)
-        .filter(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            name.starts_with(domain) && !name.ends_with("global_mgmt")
-        })
-        .filter(|e| std::fs::remove_file(e.path()).is_ok())
-        .count()
 }
 
 /// The directory of the running executable (where cargo puts the service binaries too).

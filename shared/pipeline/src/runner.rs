@@ -17,7 +17,7 @@ use frsba_study::{ConfigSet, StudyError};
 use frsba_wire::Bus;
 use iceoryx2::service::ipc;
 
-use crate::local::{LocalPipeline, unique_domain};
+use crate::local::{LocalPipeline, OwnedDomain};
 use crate::orchestrator::Orchestrator;
 
 fn other(e: impl std::fmt::Display) -> StudyError {
@@ -33,6 +33,9 @@ pub struct IpcRunner {
     realtime: bool,
     _bus: Option<Bus<ipc::Service>>,
     _services: Option<LocalPipeline>,
+    /// The domain of the services this runner started: the last field, so it is dropped (and
+    /// its files removed) after the bus and the services.
+    _domain: Option<OwnedDomain>,
 }
 
 impl IpcRunner {
@@ -48,16 +51,17 @@ impl IpcRunner {
         if let Some(c) = cpu {
             crate::pin_to_cpu(c).map_err(other)?;
         }
-        let domain = unique_domain("study");
+        let domain = OwnedDomain::new("study");
         let services =
-            LocalPipeline::spawn(bin_dir, config_dir, plant, &domain, cpu).map_err(other)?;
-        let bus = Bus::<ipc::Service>::new(&domain, "orchestrator").map_err(other)?;
+            LocalPipeline::spawn(bin_dir, config_dir, plant, domain.name(), cpu).map_err(other)?;
+        let bus = Bus::<ipc::Service>::new(domain.name(), "orchestrator").map_err(other)?;
         let orchestrator = Orchestrator::new(&bus, sample_hz).map_err(other)?;
         Ok(Self {
             orchestrator,
             realtime: false,
             _bus: Some(bus),
             _services: Some(services),
+            _domain: Some(domain),
         })
     }
 
@@ -83,6 +87,7 @@ impl IpcRunner {
             realtime: false,
             _bus: None,
             _services: None,
+            _domain: None,
         })
     }
 

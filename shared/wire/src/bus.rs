@@ -378,21 +378,22 @@ impl<S: Service> Doorbell<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{MeasurementSample, topic};
+    use crate::{MeasurementSample, OwnedDomain, topic};
 
-    fn domain(tag: &str) -> String {
-        format!("frsba_wiretest_{tag}_{}", std::process::id())
+    fn domain(tag: &str) -> OwnedDomain {
+        OwnedDomain::new(&format!("wiretest_{tag}"))
     }
 
     /// Publish `n` samples while a thread drains slowly; returns (received, lost by pub_seq).
     fn slow_subscriber(tag: &str, d: Delivery, n: u64) -> (u64, u64) {
-        let name = domain(tag);
+        let domain = domain(tag);
+        let name = domain.name();
         // The subscriber is there first, as the recorder is before a publisher starts.
-        let sub_bus = Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(&name, "sub").unwrap();
+        let sub_bus = Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(name, "sub").unwrap();
         let inbox = sub_bus
             .inbox::<MeasurementSample>(topic::MEASUREMENT)
             .unwrap();
-        let bus = Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(&name, "pub").unwrap();
+        let bus = Bus::<iceoryx2::service::ipc_threadsafe::Service>::new(name, "pub").unwrap();
         let out = bus
             .outbox::<MeasurementSample>(topic::MEASUREMENT, &[])
             .unwrap();
@@ -451,7 +452,8 @@ mod tests {
         const CHILD: &str = "FRSBA_WIRE_SIGTERM_CHILD";
         let name = "bus::tests::a_sigterm_right_after_the_bus_is_up_is_caught_and_sticks";
         if std::env::var_os(CHILD).is_some() {
-            let bus = Bus::<ipc::Service>::for_service(&domain("sigterm"), "child").unwrap();
+            let domain = domain("sigterm");
+            let bus = Bus::<ipc::Service>::for_service(domain.name(), "child").unwrap();
             let sent = std::process::Command::new("kill")
                 .args(["-TERM", &std::process::id().to_string()])
                 .status()

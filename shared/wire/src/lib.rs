@@ -12,10 +12,12 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod bus;
+pub mod domain;
 pub mod loss;
 pub mod types;
 
 pub use bus::{Bus, BusError, Delivery, Doorbell, Inbox, Outbox, delivery, set_delivery};
+pub use domain::{OwnedDomain, unique_domain};
 pub use types::*;
 
 /// Topic names (iceoryx2 service names). Each topic is a publish–subscribe service and an event

@@ -555,7 +555,9 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
             key.field
         );
     }
-    let domain = local::unique_domain("up");
+    // Dropped when `up` returns, after the supervisor has reaped every process of the domain.
+    let owned_domain = local::OwnedDomain::new("up");
+    let domain = owned_domain.name().to_string();
     let quote = |p: &Path| format!("'{}'", p.display().to_string().replace('\'', "'\\''"));
     let mut job = format!(
         "--controller {} --trajectory {}",
@@ -889,23 +891,16 @@ fn realtime_bench(args: &BenchArgs) -> Result<()> {
     // valve-driver → plant.
     let periods = run.log.len() as u64;
     let period_ns = (1e9 / study.timing.sample_hz).round() as u64;
-    let hop_domain = local::unique_domain("rtbase");
-    let exe = std::env::current_exe()?;
-    let mut child = std::process::Command::new(&exe)
-        .args(["ipc-pong", "--domain", &hop_domain])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .context("start the pong process")?;
-    let mut line = String::new();
-    if let Some(out) = child.stdout.as_mut() {
-        std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line)?;
-    }
-    let hop_bus = Bus::<ipc::Service>::new(&hop_domain, "bench-ping")?;
+    let owned_hop_domain = local::OwnedDomain::new("rtbase");
+    let hop_domain = owned_hop_domain.name();
+    let pong = Pong::start(
+        std::process::Command::new(std::env::current_exe()?),
+        hop_domain,
+    )?;
+    let hop_bus = Bus::<ipc::Service>::new(hop_domain, "bench-ping")?;
     let baseline = frsba_pipeline::hop::paced_chain(&hop_bus, periods, 2, period_ns);
-    let _ = std::process::Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status();
-    let _ = child.wait();
+    drop(hop_bus);
+    drop(pong);
     let (base_latency, base_misses) = baseline?;
     let base = Latency::of(base_latency);
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
@@ -1098,9 +1093,10 @@ fn ipc_hop(rounds: usize, cpu: Option<usize>, write: Option<&Path>) -> Result<()
 
 /// Sorted one-way hop latencies (µs) against a pong child process.
 fn hop_samples(rounds: usize, cpu: Option<usize>) -> Result<Vec<f64>> {
-    let domain = local::unique_domain("hop");
+    let owned_domain = local::OwnedDomain::new("hop");
+    let domain = owned_domain.name();
     let exe = std::env::current_exe()?;
-    let mut cmd = match cpu {
+    let cmd = match cpu {
         Some(c) => {
             let mut t = std::process::Command::new("taskset");
             t.arg("-c").arg(c.to_string()).arg(&exe);
@@ -1108,15 +1104,7 @@ fn hop_samples(rounds: usize, cpu: Option<usize>) -> Result<Vec<f64>> {
         }
         None => std::process::Command::new(&exe),
     };
-    let mut child = cmd
-        .args(["ipc-pong", "--domain", &domain])
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .context("start the pong process")?;
-    let mut line = String::new();
-    if let Some(out) = child.stdout.as_mut() {
-        std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line)?;
-    }
+    let _pong = Pong::start(cmd, domain)?;
     if let Some(c) = cpu {
         // Pin this process too (taskset on our own pid).
         let _ = std::process::Command::new("taskset")
@@ -1124,13 +1112,39 @@ fn hop_samples(rounds: usize, cpu: Option<usize>) -> Result<Vec<f64>> {
             .stdout(std::process::Stdio::null())
             .status();
     }
-    let bus = Bus::<ipc::Service>::new(&domain, "bench-ping")?;
-    let result = frsba_pipeline::hop::ping(&bus, rounds);
-    let _ = std::process::Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status();
-    let _ = child.wait();
-    Ok(result?)
+    let bus = Bus::<ipc::Service>::new(domain, "bench-ping")?;
+    Ok(frsba_pipeline::hop::ping(&bus, rounds)?)
+}
+
+/// The `ipc-pong` child of a hop benchmark, started and ready; dropping it stops it (SIGTERM)
+/// and reaps it, also when the benchmark fails half way.
+struct Pong(std::process::Child);
+
+impl Pong {
+    /// Run `cmd` (this executable, or taskset in front of it) as `ipc-pong` in `domain`.
+    fn start(mut cmd: std::process::Command, domain: &str) -> Result<Self> {
+        let child = cmd
+            .args(["ipc-pong", "--domain", domain])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .context("start the pong process")?;
+        let mut pong = Self(child);
+        let mut line = String::new();
+        if let Some(out) = pong.0.stdout.as_mut() {
+            std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line)
+                .context("wait for the pong process to be ready")?;
+        }
+        Ok(pong)
+    }
+}
+
+impl Drop for Pong {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("kill")
+            .args(["-TERM", &self.0.id().to_string()])
+            .status();
+        let _ = self.0.wait();
+    }
 }
 
 fn bench(args: &BenchArgs) -> Result<()> {
