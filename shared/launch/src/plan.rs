@@ -300,47 +300,46 @@ fn check_executable(path: &Path) -> Result<(), String> {
 
 impl Program {
     /// The script given to `sh -c`: `exec command` when the command is one simple command that
-    /// starts with a path (no operators, quotes, expansions or redirections), else the command.
+    /// starts with a path (no operators, expansions or redirections outside quotes; quoted
+    /// words are literal: anything in single quotes, no `$`, backquote or backslash in double
+    /// quotes), else the command.
     ///
     /// Why: Debian's `sh` (dash) forks even for a single command, so the shell would be the
     /// process the supervisor waits for, and a service that ends cleanly on SIGTERM would be
-    /// reported as "killed by SIGTERM" (the shell's death). With `exec` the service is the
-    /// process itself, as with process-compose's default `bash -c`, which execs a lone command.
+    /// reported as "killed by SIGTERM" (the shell's death); and the service, a grandchild,
+    /// would not see the supervisor die (PR_SET_PDEATHSIG watches the parent, the shell). With
+    /// `exec` the service is the process itself, as with process-compose's default `bash -c`,
+    /// which execs a lone command.
     pub fn shell_script(command: &str) -> String {
-        let simple = !command.chars().any(|c| {
-            matches!(
-                c,
-                ';' | '&'
-                    | '|'
-                    | '<'
-                    | '>'
-                    | '('
-                    | ')'
-                    | '`'
-                    | '$'
-                    | '\\'
-                    | '\''
-                    | '"'
-                    | '*'
-                    | '?'
-                    | '['
-                    | ']'
-                    | '{'
-                    | '}'
-                    | '!'
-                    | '#'
-                    | '~'
-                    | '='
-                    | '\n'
-            )
-        });
         let first = command.split_whitespace().next().unwrap_or_default();
-        if simple && first.contains('/') {
+        if is_simple(command) && first.contains('/') && !first.contains(['\'', '"']) {
             format!("exec {}", command.trim())
         } else {
             command.to_string()
         }
     }
+}
+
+/// One simple command: no shell syntax outside quotes but words, and quotes whose text the
+/// shell takes literally.
+fn is_simple(command: &str) -> bool {
+    let mut quote = None;
+    for c in command.chars() {
+        match (quote, c) {
+            (Some('\''), '\'') | (Some('"'), '"') => quote = None,
+            (Some('\''), _) => {}
+            (Some(_), '$' | '`' | '\\') => return false,
+            (Some(_), _) => {}
+            (None, '\'' | '"') => quote = Some(c),
+            (
+                None,
+                ';' | '&' | '|' | '<' | '>' | '(' | ')' | '`' | '$' | '\\' | '*' | '?' | '[' | ']'
+                | '{' | '}' | '!' | '#' | '~' | '=' | '\n',
+            ) => return false,
+            (None, _) => {}
+        }
+    }
+    quote.is_none()
 }
 
 /// The first word of a shell command if it is a plain path (no expansions we cannot judge).
@@ -566,6 +565,10 @@ processes:
             "exec target/release/frsba-sensor --config config --domain frsba"
         );
         assert_eq!(Program::shell_script(" /bin/x "), "exec /bin/x");
+        // Quoted words are literal: the command stays one simple command.
+        for execed in ["./a --out '/tmp/my run; x'", "./a \"two words\" 'a|b'"] {
+            assert_eq!(Program::shell_script(execed), format!("exec {execed}"));
+        }
         for kept in [
             "sleep 5",
             "./a; ./b",
@@ -573,7 +576,9 @@ processes:
             "./a | ./b",
             "./a > out",
             "./a $HOME",
-            "./a 'quoted arg'",
+            "./a \"$HOME\"",
+            "./a 'open",
+            "./a 'it'\\''s'",
             "A=1 ./a",
             "exec ./a",
             "cd /tmp",
