@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use frsba_record::replay;
 use frsba_record::{End, Recording};
-use frsba_system_tests::{Watchdog, bin_dir, config_dir};
+use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir, pyenv_bin, rerun};
 use frsba_wire::{EpisodeKind, WireSample, topic};
 
 fn scratch(tag: &str) -> PathBuf {
@@ -20,19 +20,9 @@ fn scratch(tag: &str) -> PathBuf {
     d
 }
 
-/// The virtualenv `tools/setup` makes (or FRSBA_PYENV).
+/// The Python of the virtualenv `tools/setup` makes (it has the `mcap` reader).
 fn python() -> PathBuf {
-    let venv = std::env::var_os("FRSBA_PYENV").map_or_else(
-        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv"),
-        PathBuf::from,
-    );
-    let py = venv.join("bin/python");
-    assert!(
-        py.is_file(),
-        "{} missing: run tools/setup (it installs the Python mcap reader)",
-        py.display()
-    );
-    py
+    pyenv_bin("python")
 }
 
 /// `frsba <args>` under a watchdog; returns (success, stdout, stderr).
@@ -405,4 +395,156 @@ fn a_copy_cut_at_any_byte_still_reports_and_exports_with_a_warning() {
         }
     }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The state letter of process `pid` in /proc (None when it is gone; `Z` for a zombie, which
+/// has ended and only waits for whoever adopted it to reap it).
+fn proc_state(pid: u32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // "pid (comm) S ...": the state follows the last ')'.
+    stat.rsplit_once(')')
+        .and_then(|(_, rest)| rest.trim_start().chars().next())
+}
+
+/// A launcher killed with SIGKILL cannot stop its processes; they notice its death
+/// (PR_SET_PDEATHSIG) and stop on their clean path: each ends, the recorder finishes its
+/// MCAP file, the viewer its .rrd, and no node of the run is left in /dev/shm.
+#[test]
+fn a_killed_launcher_takes_its_processes_down_cleanly() {
+    let out = scratch("orphans");
+    let launcher = Command::new(bin_dir().join("frsba"))
+        .args([
+            "up",
+            "--config",
+            config_dir().to_str().unwrap(),
+            "--clock",
+            "realtime",
+            "--duration-s",
+            "60",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let launcher_pid = launcher.id();
+    let mut launcher = KillOnDrop(launcher);
+    let _watchdog = Watchdog::new("orphans", Duration::from_secs(120), vec![launcher_pid]);
+    // Wait until the tracking run has started (identification and relay are done).
+    let log_path = out.join("launcher.log");
+    let started = std::time::Instant::now();
+    let log = loop {
+        let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+        if log.contains("ident: relay Ku") {
+            break log;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(90),
+            "no tracking run in time:\n{log}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let pids: Vec<u32> = log
+        .lines()
+        .filter_map(|l| l.split("(pid ").nth(1))
+        .filter_map(|rest| rest.trim_end_matches(')').parse().ok())
+        .collect();
+    assert_eq!(
+        pids.len(),
+        7,
+        "the seven processes of process-compose.yaml:\n{log}"
+    );
+    let domain = log
+        .split("topics in domain `")
+        .nth(1)
+        .and_then(|rest| rest.split('`').next())
+        .unwrap()
+        .to_string();
+    let _orphan_watchdog =
+        Watchdog::new("orphans (services)", Duration::from_secs(120), pids.clone());
+    std::thread::sleep(Duration::from_secs(1));
+    launcher.0.kill().unwrap();
+    launcher.0.wait().unwrap();
+
+    let killed = std::time::Instant::now();
+    let alive = |pids: &[u32]| -> Vec<u32> {
+        pids.iter()
+            .copied()
+            .filter(|&p| proc_state(p).is_some_and(|s| s != 'Z'))
+            .collect()
+    };
+    while !alive(&pids).is_empty() && killed.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(
+        alive(&pids),
+        Vec::<u32>::new(),
+        "still running 30 s after the launcher died"
+    );
+    eprintln!(
+        "all 7 processes ended {:.2} s after the launcher was killed",
+        killed.elapsed().as_secs_f64()
+    );
+    let rec = Recording::open(&out.join("recording.mcap")).unwrap();
+    assert_eq!(
+        rec.end,
+        End::Complete,
+        "the recorder did not finish its file"
+    );
+    rerun(&["rrd", "verify"], &out.join("viewer.rrd"));
+    let left = frsba_pipeline::local::domain_leftovers(&domain);
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
+    // The launcher's domain outlived it: remove the management file it would have removed.
+    frsba_pipeline::local::remove_domain(&domain);
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// A service whose stdout and stderr are gone (the launcher that read them died) still stops
+/// cleanly on SIGTERM: its last lines must not panic it (exit status 101) before it has
+/// finished.
+#[test]
+fn services_whose_output_is_gone_still_stop_cleanly() {
+    let out = scratch("no-output");
+    for service in [
+        "plant-sim",
+        "sensor",
+        "controller",
+        "valve-driver",
+        "recorder",
+        "viewer",
+    ] {
+        let domain = frsba_pipeline::local::OwnedDomain::new("no_output");
+        let mut cmd = Command::new(bin_dir().join(format!("frsba-{service}")));
+        cmd.args(["--config", config_dir().to_str().unwrap()])
+            .args(["--domain", domain.name()]);
+        if matches!(service, "recorder" | "viewer") {
+            cmd.args(["--out", out.join(service).to_str().unwrap()]);
+        }
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut child = KillOnDrop(child);
+        let _watchdog = Watchdog::new(service, Duration::from_secs(60), vec![child.0.id()]);
+        let mut line = String::new();
+        let stdout = child.0.stdout.take().unwrap();
+        std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut line).unwrap();
+        assert_eq!(line.trim(), "ready", "{service}");
+        // Both pipes closed: every later write of the service fails (EPIPE).
+        drop(child.0.stderr.take());
+        let term = Command::new("kill")
+            .args(["-TERM", &child.0.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(term.success());
+        let status = child.0.wait().unwrap();
+        assert!(status.success(), "{service}: {status}");
+    }
+    if matches!(std::fs::exists(&out), Ok(true)) {
+        std::fs::remove_dir_all(&out).unwrap();
+    }
 }

@@ -97,3 +97,54 @@ impl Drop for Watchdog {
 pub fn domain_is_clean(domain: &str) -> bool {
     frsba_pipeline::local::domain_leftovers(domain).is_empty()
 }
+
+/// `bin/<name>` of the virtualenv `tools/setup` makes under `target/` (or `$FRSBA_PYENV`): the
+/// tests' independent readers, Python's `mcap` package and the `rerun` CLI of rerun-sdk 0.36.3.
+pub fn pyenv_bin(name: &str) -> PathBuf {
+    let venv = std::env::var_os("FRSBA_PYENV").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv"),
+        PathBuf::from,
+    );
+    let bin = venv.join("bin").join(name);
+    assert!(
+        bin.is_file(),
+        "{} not found: run tools/setup (it installs mcap and rerun-sdk 0.36.3 into \
+         target/pyenv), or point FRSBA_PYENV at a venv that has them",
+        bin.display()
+    );
+    bin
+}
+
+/// `rerun <args> <rrd>` with the venv's CLI; its output (stdout and stderr). Panics, with the
+/// output, when it fails.
+pub fn rerun(args: &[&str], rrd: &Path) -> String {
+    let out = std::process::Command::new(pyenv_bin("rerun"))
+        .args(args)
+        .arg(rrd)
+        .env("RERUN_ANALYTICS", "0")
+        .output()
+        .expect("run the rerun CLI");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "rerun {args:?} {} failed ({}):\n{text}",
+        rrd.display(),
+        out.status
+    );
+    text
+}
+
+/// A child process that is killed (SIGKILL) and reaped when dropped, also when the test fails.
+#[derive(Debug)]
+pub struct KillOnDrop(pub std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

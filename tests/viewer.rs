@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)] // Tests panic on failure by design.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -13,46 +13,11 @@ use frsba_pipeline::orchestrator::Orchestrator;
 use frsba_study::claims::ControllerKind;
 use frsba_study::identification::Identification;
 use frsba_system_tests::{
-    LocalPipeline, OwnedDomain, Watchdog, bin_dir, config_dir, domain_is_clean, unique_domain,
+    LocalPipeline, OwnedDomain, Watchdog, bin_dir, config_dir, domain_is_clean, rerun,
+    unique_domain,
 };
 use frsba_wire::{Bus, FitSample, Outbox, SourceId, topic};
 use iceoryx2::service::ipc;
-
-/// The `rerun` CLI of the venv `tools/setup` installs (`$FRSBA_PYENV/bin/rerun` if set).
-fn rerun_cli() -> PathBuf {
-    let venv = std::env::var_os("FRSBA_PYENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/pyenv"));
-    let cli = venv.join("bin/rerun");
-    assert!(
-        cli.is_file(),
-        "{} not found: run tools/setup (it installs rerun-sdk 0.36.3 into target/pyenv), \
-         or point FRSBA_PYENV at a venv that has it",
-        cli.display()
-    );
-    cli
-}
-
-fn rerun(args: &[&str], rrd: &Path) -> String {
-    let out = Command::new(rerun_cli())
-        .args(args)
-        .arg(rrd)
-        .env("RERUN_ANALYTICS", "0")
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        out.status.success(),
-        "rerun {args:?} {} failed ({}):\n{text}",
-        rrd.display(),
-        out.status
-    );
-    text
-}
 
 /// Rows of scalar data per entity path, summed over the chunks `rerun rrd print` lists
 /// (`Chunk(…) with N rows (…) - /path - data columns: […Scalars:scalars…]`).

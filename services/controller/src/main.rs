@@ -44,11 +44,11 @@ fn main() -> ExitCode {
     })();
     match result {
         Ok(()) => {
-            eprintln!("controller: stopped");
+            frsba_wire::say!("controller: stopped");
             ExitCode::SUCCESS
         }
         Err(message) => {
-            eprintln!("controller: error: {message}");
+            frsba_wire::say!("controller: error: {message}");
             ExitCode::FAILURE
         }
     }

@@ -70,7 +70,10 @@ fn main() -> ExitCode {
         }
         let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(&s.domain, "ident")
             .map_err(|e| e.to_string())?;
-        println!("ready");
+        // A killed launcher takes the job with it (SIGTERM, whose default action ends it).
+        frsba_wire::bus::stop_with_parent()
+            .map_err(|e| format!("cannot ask for SIGTERM when the parent dies: {e}"))?;
+        frsba_wire::say_stdout!("ready");
         let job = frsba_pipeline::job::Job {
             controller,
             trajectory: args.trajectory.clone(),
@@ -87,7 +90,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
-            eprintln!("ident: error: {message}");
+            frsba_wire::say!("ident: error: {message}");
             ExitCode::FAILURE
         }
     }

@@ -52,12 +52,12 @@ fn main() -> ExitCode {
             attach,
         };
         let report = record(&bus, &options, |path| {
-            println!("ready");
-            eprintln!("recorder: writing {}", path.display());
+            frsba_wire::say_stdout!("ready");
+            frsba_wire::say!("recorder: writing {}", path.display());
         })
         .map_err(|e| e.to_string())?;
         let lost = report.gaps.total_lost();
-        eprintln!(
+        frsba_wire::say!(
             "recorder: {} messages in {}; {lost} lost{}",
             report.messages,
             report.path.display(),
@@ -72,7 +72,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
-            eprintln!("recorder: error: {message}");
+            frsba_wire::say!("recorder: error: {message}");
             ExitCode::FAILURE
         }
     }

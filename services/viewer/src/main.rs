@@ -23,11 +23,11 @@ fn main() -> ExitCode {
     })();
     match result {
         Ok(()) => {
-            eprintln!("viewer: stopped");
+            frsba_wire::say!("viewer: stopped");
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("viewer: error: {e:#}");
+            frsba_wire::say!("viewer: error: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -150,8 +150,8 @@ pub fn run<S: Service + 'static>(
 ) -> Result<ViewerStats, ViewerError> {
     let inboxes = subscribe_all(bus)?;
     let mut sink = RerunSink::open(&config.outputs, &config.recording_name)?;
-    println!("ready");
-    eprintln!(
+    frsba_wire::say_stdout!("ready");
+    frsba_wire::say!(
         "viewer: subscribed to {} topics in domain `{}`, recording to {}",
         inboxes.len(),
         bus.domain(),
@@ -199,7 +199,7 @@ pub fn run<S: Service + 'static>(
     match sink.close(&mapper.summary_markdown()) {
         // The file is complete: a live viewer that went away is worth a warning, not a failure.
         Err(e @ SinkError::Flush(_)) if config.outputs.save.is_some() => {
-            eprintln!("viewer: warning: {e}; the .rrd file is complete");
+            frsba_wire::say!("viewer: warning: {e}; the .rrd file is complete");
         }
         other => other?,
     }
@@ -241,12 +241,16 @@ pub fn run<S: Service + 'static>(
 /// The exit report on stderr.
 fn report(stats: &ViewerStats) {
     for (topic, t) in &stats.topics {
-        eprintln!(
+        frsba_wire::say!(
             "viewer: {topic:<12} received {:>9}  lost {:>6}  (before first {}, publishers {}, ignored {})",
-            t.count.received, t.count.lost, t.count.before_first, t.count.publishers, t.ignored
+            t.count.received,
+            t.count.lost,
+            t.count.before_first,
+            t.count.publishers,
+            t.ignored
         );
     }
-    eprintln!(
+    frsba_wire::say!(
         "viewer: {} samples → {} rows in {} subtrees; busy {:.3} s of {:.3} s, closing {:.3} s ({:.0} samples/s, {:.0} rows/s while busy){}",
         stats.samples,
         stats.rows,

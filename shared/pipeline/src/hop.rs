@@ -17,7 +17,7 @@ pub fn pong<S: Service>(bus: &Bus<S>) -> Result<(), PipelineError> {
     let inbox = bus.inbox::<MeasurementSample>(PING)?;
     let outbox = bus.outbox::<MeasurementSample>(PONG, &["bench-ping"])?;
     let doorbell = bus.doorbell("bench-pong")?;
-    println!("ready");
+    frsba_wire::say_stdout!("ready");
     loop {
         if !doorbell.wait(Duration::from_millis(100))? && bus.termination_requested() {
             return Ok(());

@@ -116,7 +116,7 @@ pub fn run(
             .set_progress(Some(crate::orchestrator::ProgressFn(Box::new(
                 |what, done_s, total_s, elapsed_s| {
                     let line = frsba_study::progress::line(what, done_s, total_s, elapsed_s);
-                    println!("ident: {line}");
+                    frsba_wire::say_stdout!("ident: {line}");
                 },
             ))));
     }
@@ -125,24 +125,26 @@ pub fn run(
     let fit_out = bus
         .outbox::<FitSample>(topic::FIT, &[])
         .map_err(|e| StudyError::Other(format!("ident: {e}")))?;
-    eprintln!(
+    frsba_wire::say!(
         "ident: valve bench ({} conditions)",
         study.valve_bench.conditions_kpa.len()
     );
     let bench = valve_bench_of(configs)?;
-    eprintln!(
+    frsba_wire::say!(
         "ident: Data 1 ({} s) and Data 2 ({} s) through the pipeline",
-        study.data1.duration_s, study.data2.duration_s
+        study.data1.duration_s,
+        study.data2.duration_s
     );
     let identification =
         identify_plant_with(&mut runner, configs, &plant, &bench, &outputs::timestamp())?;
-    println!("ident: {}", identification.summary());
+    frsba_wire::say_stdout!("ident: {}", identification.summary());
     publish_fit(&fit_out, &identification, &plant, study.timing.sample_hz)
         .map_err(|e| StudyError::Other(format!("ident: publishing the fit: {e}")))?;
     let tuning = runner.relay(configs, &plant)?;
-    println!(
+    frsba_wire::say_stdout!(
         "ident: relay Ku {:.3} %/deg, Tu {:.4} s",
-        tuning.result.ku, tuning.result.tu_s
+        tuning.result.ku,
+        tuning.result.tu_s
     );
     let duration_s = job.duration_s.unwrap_or_else(|| trajectory.duration_s());
     let started = std::time::Instant::now();
@@ -156,7 +158,7 @@ pub fn run(
             job.seed,
             study.comparison.skip_s,
         )?;
-        println!(
+        frsba_wire::say_stdout!(
             "ident: real time: {} deadline misses, {} samples without command, latency µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
             stats.deadline_misses,
             stats.missing_commands,
@@ -183,11 +185,11 @@ pub fn run(
         )?;
         (run, 0, None, started.elapsed().as_secs_f64())
     };
-    println!("{}", frsba_study::report::run_text(job.controller, &run));
+    frsba_wire::say_stdout!("{}", frsba_study::report::run_text(job.controller, &run));
     let json = RunJson::new(job.controller, &run);
     if let Some(dir) = &job.out {
         outputs::write_run(dir, &run, &json, &identification.model_file)?;
-        println!("ident: wrote {}", dir.display());
+        frsba_wire::say_stdout!("ident: wrote {}", dir.display());
     }
     if let Some(path) = &job.json {
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {

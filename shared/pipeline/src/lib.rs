@@ -109,11 +109,11 @@ pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
     })();
     match result {
         Ok(()) => {
-            eprintln!("{name}: stopped");
+            frsba_wire::say!("{name}: stopped");
             std::process::ExitCode::SUCCESS
         }
         Err(message) => {
-            eprintln!("{name}: error: {message}");
+            frsba_wire::say!("{name}: error: {message}");
             std::process::ExitCode::FAILURE
         }
     }

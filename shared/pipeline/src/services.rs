@@ -81,8 +81,8 @@ fn episode_error(e: &EpisodeSample, message: impl Into<String>) -> PipelineError
 
 /// Print the readiness line process-compose waits for.
 fn announce_ready(name: &str) {
-    println!("ready");
-    eprintln!("{name}: ports up, waiting for episodes");
+    frsba_wire::say_stdout!("ready");
+    frsba_wire::say!("{name}: ports up, waiting for episodes");
 }
 
 /// `plant-sim`: the simulated hardware. Time master of the chain: in lockstep it advances when

@@ -157,9 +157,17 @@ impl<S: Service> Bus<S> {
     /// turn, ends the loop instead of killing the process with a file half written. (A plain
     /// [`Bus::new`] keeps the default actions until that first look: a tool that never looks
     /// still dies on Ctrl-C.)
+    ///
+    /// The service also asks for SIGTERM when the process that started it dies (a launcher or a
+    /// test killed with SIGKILL), so it then stops on its clean path — valves closed, files
+    /// finished — instead of running on unsupervised.
     pub fn for_service(domain: &str, name: &str) -> Result<Self, BusError> {
         let bus = Self::new(domain, name)?;
         bus.termination_requested();
+        stop_with_parent().map_err(|e| BusError::Setup {
+            domain: domain.to_string(),
+            message: format!("cannot ask for SIGTERM when the parent dies: {e}"),
+        })?;
         Ok(bus)
     }
 
@@ -373,6 +381,19 @@ impl<S: Service> Doorbell<S> {
             Err(e) => Err(port_error(&self.name, e)),
         }
     }
+}
+
+/// SIGTERM to this process when its parent dies; sent at once if the parent is already gone
+/// (it died before the request was made). [`Bus::for_service`] asks for it; a job that keeps
+/// the default signal actions (`ident`) calls it itself.
+pub fn stop_with_parent() -> std::io::Result<()> {
+    use rustix::process::{Signal, getpid, getppid, kill_process, set_parent_process_death_signal};
+    let parent = getppid();
+    set_parent_process_death_signal(Some(Signal::TERM))?;
+    if getppid() != parent {
+        kill_process(getpid(), Signal::TERM)?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -39,8 +39,15 @@ impl OwnedDomain {
 
 impl Drop for OwnedDomain {
     fn drop(&mut self) {
-        remove_files(&self.name, Files::All);
+        remove_domain(&self.name);
     }
+}
+
+/// Remove every file of `domain` in /dev/shm, iceoryx2's management file included: what an
+/// [`OwnedDomain`] does when dropped, for a domain whose owner died before it could. Only when
+/// no process of the domain is left. Returns how many were removed.
+pub fn remove_domain(domain: &str) -> usize {
+    remove_files(domain, Files::All)
 }
 
 /// Remove what processes of `domain` killed without cleanup left in /dev/shm (iceoryx2's small

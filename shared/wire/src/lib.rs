@@ -40,3 +40,23 @@ pub mod topic {
     /// Every topic, in chain order (what the recorder and the viewer subscribe to).
     pub const ALL: [&str; 7] = [EPISODE, RAW, TRUTH, MEASUREMENT, COMMAND, COILS, FIT];
 }
+
+/// `eprintln!` for the services: a line to stderr, or nothing when stderr is gone. A service's
+/// stderr is a pipe its launcher reads; when the launcher died, `eprintln!` would panic the
+/// service on its way out (its last "stopped" line), before it has finished its file.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stderr(), $($arg)*);
+    }};
+}
+
+/// [`say!`] to stdout (`println!` that does not panic when stdout is gone).
+#[macro_export]
+macro_rules! say_stdout {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stdout(), $($arg)*);
+    }};
+}
