@@ -1,6 +1,7 @@
 //! `frsba`: the paper's study, single closed-loop runs, identification from a bench log, and the
 //! closed-loop benchmark. Arguments are parsed once into typed commands; every failure ends in
 //! one clear message and a non-zero exit code.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
 
 mod recordings;
 
@@ -701,16 +702,24 @@ fn report_recording(out: &Path, json_path: &Path) -> Result<()> {
         );
     }
     if json_path.is_file() {
-        let text = std::fs::read_to_string(json_path)
-            .with_context(|| format!("cannot read {}", json_path.display()))?;
-        let mut value: serde_json::Value = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not JSON", json_path.display()))?;
-        if let Some(map) = value.as_object_mut() {
-            map.insert("recording".into(), serde_json::to_value(&coverage)?);
-        }
-        write_json_file(json_path, &value)?;
+        add_to_json_file(json_path, "recording", serde_json::to_value(&coverage)?)?;
     }
     Ok(())
+}
+
+/// Add `key` to the JSON object in `path`, every other number kept bit for bit (serde_json's
+/// `float_roundtrip`: its default parser reads some numbers one ulp off, and the run JSON's
+/// indexes would then differ from `frsba report`'s).
+fn add_to_json_file(path: &Path, key: &str, item: serde_json::Value) -> Result<()> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut value: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let Some(map) = value.as_object_mut() else {
+        bail!("{}: not a JSON object", path.display());
+    };
+    map.insert(key.into(), item);
+    write_json_file(path, &value)
 }
 
 fn identify(args: &IdentifyArgs) -> Result<()> {
@@ -1245,5 +1254,27 @@ fn main() -> ExitCode {
             eprintln!("frsba: error: {}", error_text(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn adding_to_a_json_file_keeps_every_number_bit_for_bit() {
+        // Numbers the default parser reads one ulp off (eM and C[u1] of a 120 s T3 run).
+        let numbers = [1.6863605411956257_f64, 0.20133563390317638];
+        let path = std::env::temp_dir().join(format!("frsba-json-{}.json", std::process::id()));
+        write_json_file(&path, &serde_json::json!({ "indexes": numbers })).unwrap();
+        add_to_json_file(&path, "recording", serde_json::json!({ "gaps": [] })).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let back: serde_json::Value = serde_json::from_str(&text).unwrap();
+        for (i, n) in numbers.iter().enumerate() {
+            let read = back["indexes"][i].as_f64().unwrap();
+            assert_eq!(read.to_bits(), n.to_bits(), "{n} came back as {read}");
+        }
+        assert_eq!(back["recording"]["gaps"], serde_json::json!([]));
     }
 }
