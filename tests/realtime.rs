@@ -5,6 +5,7 @@
 
 use std::time::Duration;
 
+use frsba_pipeline::names::{ALL_SERVICES, SINKS};
 use frsba_pipeline::orchestrator::{Orchestrator, RealtimeStats};
 use frsba_study::claims::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
@@ -38,17 +39,11 @@ fn start_realtime_run(
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         services.add(name, &args).unwrap();
     }
-    let pids = [
-        "plant-sim",
-        "sensor",
-        "controller",
-        "valve-driver",
-        "recorder",
-        "viewer",
-    ]
-    .iter()
-    .filter_map(|n| services.pid(n))
-    .collect();
+    let pids = ALL_SERVICES
+        .iter()
+        .chain(&SINKS)
+        .filter_map(|n| services.pid(n))
+        .collect();
     let watchdog = Watchdog::new(tag, Duration::from_secs(120), pids);
     let orchestrator_domain = domain.name().to_string();
     let gains = tuning.gains_for(&trajectory);

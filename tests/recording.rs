@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+use frsba_pipeline::names::{ALL_SERVICES, SINKS};
 use frsba_record::replay;
 use frsba_record::{End, Recording};
 use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir, pyenv_bin, rerun};
@@ -69,19 +70,17 @@ fn up(tag: &str, duration_s: f64) -> PathBuf {
     // The run's iceoryx2 domain (the viewer names it) leaves nothing in /dev/shm, iceoryx2's
     // management file of the domain included.
     let log = std::fs::read_to_string(out.join("launcher.log")).unwrap();
-    let domain = log
-        .split("topics in domain `")
-        .nth(1)
-        .and_then(|rest| rest.split('`').next())
-        .unwrap_or_else(|| panic!("no domain in launcher.log:\n{log}"));
-    let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(Result::ok)
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|name| name.starts_with(domain))
-        .collect();
+    let left = frsba_pipeline::local::domain_files(run_domain(&log));
     assert!(left.is_empty(), "frsba up left in /dev/shm: {left:?}");
     out
+}
+
+/// The iceoryx2 domain of a run, from its launcher log (the viewer names it).
+fn run_domain(log: &str) -> &str {
+    log.split("topics in domain `")
+        .nth(1)
+        .and_then(|rest| rest.split('`').next())
+        .unwrap_or_else(|| panic!("no domain in launcher.log:\n{log}"))
 }
 
 fn seqs<T: WireSample>(samples: &[T], episode: u64) -> Vec<u64> {
@@ -456,12 +455,7 @@ fn a_killed_launcher_takes_its_processes_down_cleanly() {
         7,
         "the seven processes of process-compose.yaml:\n{log}"
     );
-    let domain = log
-        .split("topics in domain `")
-        .nth(1)
-        .and_then(|rest| rest.split('`').next())
-        .unwrap()
-        .to_string();
+    let domain = run_domain(&log).to_string();
     let _orphan_watchdog =
         Watchdog::new("orphans (services)", Duration::from_secs(120), pids.clone());
     std::thread::sleep(Duration::from_secs(1));
@@ -507,19 +501,12 @@ fn a_killed_launcher_takes_its_processes_down_cleanly() {
 #[test]
 fn services_whose_output_is_gone_still_stop_cleanly() {
     let out = scratch("no-output");
-    for service in [
-        "plant-sim",
-        "sensor",
-        "controller",
-        "valve-driver",
-        "recorder",
-        "viewer",
-    ] {
+    for service in ALL_SERVICES.iter().chain(&SINKS) {
         let domain = frsba_pipeline::local::OwnedDomain::new("no_output");
         let mut cmd = Command::new(bin_dir().join(format!("frsba-{service}")));
         cmd.args(["--config", config_dir().to_str().unwrap()])
             .args(["--domain", domain.name()]);
-        if matches!(service, "recorder" | "viewer") {
+        if SINKS.contains(service) {
             cmd.args(["--out", out.join(service).to_str().unwrap()]);
         }
         let child = cmd

@@ -11,7 +11,8 @@ use std::time::{Duration, Instant};
 use crate::names::{ALL_SERVICES, SINKS};
 
 pub use frsba_wire::domain::{
-    OwnedDomain, domain_leftovers, remove_domain, remove_domain_leftovers, unique_domain,
+    OwnedDomain, domain_files, domain_leftovers, remove_domain, remove_domain_leftovers,
+    unique_domain,
 };
 
 /// A service name of the pipeline (chain or sink) as the `'static` str the children keep.

@@ -57,6 +57,11 @@ pub fn remove_domain_leftovers(domain: &str) -> usize {
     remove_files(domain, Files::ButManagement)
 }
 
+/// Every file of `domain` in /dev/shm, iceoryx2's management file included.
+pub fn domain_files(domain: &str) -> Vec<String> {
+    files(domain, Files::All)
+}
+
 /// The files of `domain` in /dev/shm, but iceoryx2's management file (what is left of nodes
 /// and services that did not clean up).
 pub fn domain_leftovers(domain: &str) -> Vec<String> {
