@@ -3,6 +3,7 @@
 //! one clear message and a non-zero exit code.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+mod bench_repeat;
 mod recordings;
 
 use std::io::IsTerminal as _;
@@ -311,6 +312,22 @@ struct BenchArgs {
     /// With --sinks: pairs of runs.
     #[arg(long, default_value_t = 4)]
     rounds: usize,
+    /// `frsba up` this many times back to back (default 200), a share of the runs beside a busy
+    /// core: failures and their messages, wall time per run, what each run left behind.
+    #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "200")]
+    repeat_up: Option<usize>,
+    /// With --repeat-up: share of the runs beside a core kept busy by a spinning thread.
+    #[arg(long, value_name = "SHARE", default_value_t = 0.5)]
+    busy_share: f64,
+    /// With --repeat-up: pin the spinning thread to this CPU (default: unpinned).
+    #[arg(long, value_name = "CPU")]
+    busy_cpu: Option<usize>,
+    /// With --repeat-up: a run still going after this long is stopped and counted as failed.
+    #[arg(long, value_name = "S", default_value_t = 600.0)]
+    run_timeout_s: f64,
+    /// With --repeat-up: arguments for every `frsba up`, after `--` (e.g. `-- --duration-s 5`).
+    #[arg(last = true, value_name = "UP_ARGS")]
+    up_args: Vec<String>,
 }
 
 /// A run's progress on one terminal line (the caller checks it is a terminal).
@@ -1157,6 +1174,9 @@ impl Drop for Pong {
 }
 
 fn bench(args: &BenchArgs) -> Result<()> {
+    if let Some(runs) = args.repeat_up {
+        return bench_repeat::run(args, runs);
+    }
     if let Some(rounds) = args.ipc_hop {
         return ipc_hop(rounds.max(1), args.cpu, args.write.as_deref());
     }
