@@ -4,6 +4,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 mod bench_repeat;
+mod bench_soak;
 mod recordings;
 
 use std::io::IsTerminal as _;
@@ -325,6 +326,17 @@ struct BenchArgs {
     /// With --repeat-up: a run still going after this long is stopped and counted as failed.
     #[arg(long, value_name = "S", default_value_t = 600.0)]
     run_timeout_s: f64,
+    /// A real-time soak for --duration-s: one pipeline with the recorder and the viewer,
+    /// tracking episodes back to back, its processes' RSS, descriptors, CPU and /dev/shm
+    /// sampled, beside the bare 200 Hz hop loop.
+    #[arg(long)]
+    soak: bool,
+    /// With --soak: seconds between two samples of the processes.
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    sample_every_s: f64,
+    /// With --soak: seconds per tracking episode (T1..T4 in turn).
+    #[arg(long, value_name = "S", default_value_t = 60.0)]
+    episode_s: f64,
     /// With --repeat-up: arguments for every `frsba up`, after `--` (e.g. `-- --duration-s 5`).
     #[arg(last = true, value_name = "UP_ARGS")]
     up_args: Vec<String>,
@@ -1176,6 +1188,9 @@ impl Drop for Pong {
 fn bench(args: &BenchArgs) -> Result<()> {
     if let Some(runs) = args.repeat_up {
         return bench_repeat::run(args, runs);
+    }
+    if args.soak {
+        return bench_soak::run(args);
     }
     if let Some(rounds) = args.ipc_hop {
         return ipc_hop(rounds.max(1), args.cpu, args.write.as_deref());
