@@ -1,20 +1,36 @@
-//! Reading a recording back — also one cut short by a crash.
+//! Reading a recording back — also one cut short by a crash, or damaged on disk.
 //!
 //! A complete MCAP file ends with its summary, footer and magic. A segment whose recorder was
 //! killed ends somewhere inside a record. The reader first walks the top-level record framing
-//! (opcode, 64-bit length) to find where the last complete record ends, then decodes everything
-//! up to there with the `mcap` crate's linear reader: every complete chunk yields all its
-//! messages, the cut one yields none, and [`Recording::end`] says where the file ends.
+//! (opcode, 64-bit length) to find where the last complete record ends, then decodes every
+//! record up to there: every complete chunk yields all its messages, the cut one yields none,
+//! and [`Recording::end`] says where the file ends.
+//!
+//! A damaged file (flipped bits, a block of zeros) must not take the tools down, and must not
+//! cost more than the damaged part. Every length in it is untrusted: the `mcap` crate allocates
+//! what a length field claims, so each record is checked against the bytes it really holds
+//! before the crate parses it (module `frame`), and a chunk is decompressed with a record
+//! length limit no larger than its checked uncompressed size. A record that fails is skipped
+//! and noted in [`Recording::damage`] with its byte offset; a chunk is read whole or skipped
+//! whole (its CRC is checked); where the framing itself breaks, the walk goes on at the next
+//! record that checks out. [`Recording::warning`] says all of it, naming the file.
+
+mod frame;
 
 use std::collections::BTreeMap;
+use std::fmt;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use frsba_wire::{
     CoilSample, CommandSample, EpisodeSample, FitSample, MeasurementSample, RawSample, TruthSample,
     topic,
 };
-use mcap::read::{ChunkReader, LinearReader, Options};
-use mcap::records::Record;
+use mcap::records::{Record, op};
+use mcap::sans_io::LinearReadEvent;
+
+use frame::RECORD_HEAD_BYTES;
+pub use frame::{MAX_CHUNK_UNCOMPRESSED_BYTES, ZSTD_MAX_RATIO};
 
 use crate::RecordError;
 use crate::writer::{RUN_METADATA, STATS_METADATA};
@@ -83,25 +99,67 @@ pub struct Recording {
     /// Complete chunks read.
     pub chunks: usize,
     pub end: End,
+    /// The parts of the file that could not be read (the first [`MAX_DAMAGE_LISTED`]).
+    pub damage: Vec<Damage>,
+    /// Further damaged parts, counted but not listed.
+    pub damage_omitted: usize,
+}
+
+/// A part of a recording that could not be read: where and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    pub file: PathBuf,
+    /// Offset in the file of the record (or the stretch of bytes) that was skipped.
+    pub offset: u64,
+    pub message: String,
+}
+
+impl fmt::Display for Damage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} at byte {}: {}",
+            self.file.display(),
+            self.offset,
+            self.message
+        )
+    }
 }
 
 impl Recording {
-    /// The warning to print when the file is cut short (None when complete).
+    /// The warning to print when the file is cut short or damaged (None when it read whole).
     pub fn warning(&self) -> Option<String> {
-        match &self.end {
-            End::Complete => None,
-            End::Truncated {
-                file_bytes,
-                complete_bytes,
-                reason,
-            } => Some(format!(
+        let mut lines = Vec::new();
+        if let End::Truncated {
+            file_bytes,
+            complete_bytes,
+            reason,
+        } = &self.end
+        {
+            lines.push(format!(
                 "warning: {} is truncated ({reason}): read the {} complete chunks in its first {complete_bytes} of {file_bytes} bytes; {} messages; the data ends at {}",
                 self.path.display(),
                 self.chunks,
                 self.message_count(),
                 self.last_sample_text()
-            )),
+            ));
         }
+        if !self.damage.is_empty() {
+            let parts = self.damage.len() + self.damage_omitted;
+            lines.push(format!(
+                "warning: {} is damaged: {parts} unreadable part{} skipped; read {} chunks, {} messages; the data ends at {}",
+                self.path.display(),
+                if parts == 1 { "" } else { "s" },
+                self.chunks,
+                self.message_count(),
+                self.last_sample_text()
+            ));
+            lines.extend(self.damage.iter().map(|d| format!("  {d}")));
+            if self.damage_omitted > 0 {
+                lines.push(format!("  … and {} more", self.damage_omitted));
+            }
+        }
+        (!lines.is_empty()).then(|| lines.join("\n"))
     }
 
     pub fn message_count(&self) -> usize {
@@ -147,6 +205,8 @@ impl Recording {
                 let next = read_file(p)?;
                 all.topics.append(next.topics);
                 all.chunks += next.chunks;
+                all.damage.extend(next.damage);
+                all.damage_omitted += next.damage_omitted;
                 if all.end == End::Complete {
                     all.end = next.end;
                 }
@@ -189,44 +249,383 @@ pub fn segments_in(dir: &Path) -> Vec<PathBuf> {
     found
 }
 
-/// Where the last complete top-level record ends (after the 8 magic bytes), and whether the
-/// data-end record was among them.
-fn complete_prefix(buf: &[u8]) -> (usize, bool, bool) {
-    let mut at = mcap::MAGIC.len();
-    let mut data_end = false;
-    let mut footer = false;
-    while at + 9 <= buf.len() {
-        let op = buf[at];
-        let mut len_bytes = [0u8; 8];
-        len_bytes.copy_from_slice(&buf[at + 1..at + 9]);
-        let len = u64::from_le_bytes(len_bytes);
-        let Some(end) = (at as u64 + 9).checked_add(len) else {
-            break;
-        };
-        if end > buf.len() as u64 {
-            break;
-        }
-        at = end as usize;
-        data_end |= op == mcap::records::op::DATA_END;
-        footer |= op == mcap::records::op::FOOTER;
-        if footer {
-            break;
-        }
-    }
-    (at, data_end, footer)
+/// At most this many damaged parts are listed one by one; the rest are counted.
+const MAX_DAMAGE_LISTED: usize = 20;
+
+/// The damaged parts of a file found so far, capped at [`MAX_DAMAGE_LISTED`].
+struct DamageLog<'a> {
+    path: &'a Path,
+    listed: Vec<Damage>,
+    omitted: usize,
 }
 
-fn decode_into(
-    topics: &mut Topics,
-    path: &Path,
-    topic_name: &str,
-    data: &[u8],
-) -> Result<(), RecordError> {
-    let err = |e: cdr::Error| RecordError::Read {
-        path: path.to_path_buf(),
-        message: format!("{topic_name}: cannot decode a message: {e}"),
+impl DamageLog<'_> {
+    fn note(&mut self, offset: usize, message: String) {
+        if self.listed.len() < MAX_DAMAGE_LISTED {
+            self.listed.push(Damage {
+                file: self.path.to_path_buf(),
+                offset: offset as u64,
+                message,
+            });
+        } else {
+            self.omitted += 1;
+        }
+    }
+}
+
+/// The top-level records of a file, as far as their framing holds.
+struct Walk {
+    /// Opcode, offset of the record, and the range of its body.
+    records: Vec<(u8, usize, Range<usize>)>,
+    /// Where the walk stopped: the end of the footer, or the first record that could not be
+    /// framed and after which nothing readable follows.
+    complete: usize,
+    data_end: bool,
+    footer: bool,
+}
+
+/// Walk the top-level framing (opcode, 64-bit length) from after the magic. A record that
+/// cannot be framed (a length past the end of the file) or does not hold what its kind holds
+/// ([`frame::check`]: a length that grew but still fits would swallow the records after it)
+/// ends the walk, unless a trustworthy record follows somewhere after it ([`frame::resync`]):
+/// then the stretch in between is noted as damaged and the walk goes on there.
+fn walk(buf: &[u8], damage: &mut DamageLog<'_>) -> Walk {
+    let mut w = Walk {
+        records: Vec::new(),
+        complete: mcap::MAGIC.len(),
+        data_end: false,
+        footer: false,
     };
+    let mut at = mcap::MAGIC.len();
+    while at < buf.len() {
+        let why = match frame::framed(buf, at) {
+            Some((op, body)) => {
+                let b = &buf[body.clone()];
+                let shape = frame::check(op, b);
+                // A chunk whose opcode byte was damaged is still a chunk (its data starts with
+                // zstd's magic, and its CRC guards what is read from it).
+                let op = if shape.is_err() && op != op::CHUNK && frame::is_zstd_chunk(b) {
+                    damage.note(
+                        at,
+                        format!("a record with opcode 0x{op:02x} holds a chunk: the opcode is damaged, read as a chunk"),
+                    );
+                    op::CHUNK
+                } else {
+                    op
+                };
+                match shape {
+                    Err(e) if op != op::CHUNK || frame::chunk_header(b).is_err() => {
+                        format!("record 0x{op:02x} of {} bytes is not one: {e}", body.len())
+                    }
+                    _ => {
+                        w.records.push((op, at, body.clone()));
+                        at = body.end;
+                        w.data_end |= op == op::DATA_END;
+                        if op == op::FOOTER {
+                            w.footer = true;
+                            break;
+                        }
+                        continue;
+                    }
+                }
+            }
+            None if at + RECORD_HEAD_BYTES > buf.len() => "the record header is cut short".into(),
+            None => {
+                let mut len = [0u8; 8];
+                len.copy_from_slice(&buf[at + 1..at + RECORD_HEAD_BYTES]);
+                format!(
+                    "record 0x{:02x} claims {} bytes, {} are left in the file",
+                    buf[at],
+                    u64::from_le_bytes(len),
+                    buf.len() - at - RECORD_HEAD_BYTES
+                )
+            }
+        };
+        match frame::resync(buf, at + 1) {
+            Some(next) => {
+                damage.note(
+                    at,
+                    format!(
+                        "{why}: skipped {} bytes to the next readable record at byte {next}",
+                        next - at
+                    ),
+                );
+                at = next;
+            }
+            None => break,
+        }
+    }
+    w.complete = at;
+    w
+}
+
+/// What a run of records adds to the recording; a chunk's is kept only when the whole chunk
+/// reads (its CRC last), so a damaged chunk adds nothing half-read.
+#[derive(Default)]
+struct Batch {
+    topics: Topics,
+    channels: BTreeMap<u16, String>,
+    metadata: Vec<(String, BTreeMap<String, String>)>,
+    attachments: Vec<(String, Vec<u8>)>,
+    /// Messages on a channel no readable record defines: (count, offset of the first).
+    unknown_channel: BTreeMap<u16, (u64, usize)>,
+    /// Messages that do not decode, per topic: (count, offset of the first, its error).
+    undecodable: BTreeMap<String, (u64, usize, String)>,
+}
+
+/// Everything decoded so far, and what the file's summary says about channels.
+struct Decoder<'a> {
+    rec: Recording,
+    damage: DamageLog<'a>,
+    channels: BTreeMap<u16, String>,
+    /// Channels from top-level channel records anywhere in the file (the summary repeats them),
+    /// for messages whose own channel record was in a damaged chunk.
+    fallback: BTreeMap<u16, String>,
+    unknown_channel: BTreeMap<u16, (u64, usize)>,
+    undecodable: BTreeMap<String, (u64, usize, String)>,
+}
+
+impl Decoder<'_> {
+    fn topic_of(&self, batch: &Batch, id: u16) -> Option<String> {
+        batch
+            .channels
+            .get(&id)
+            .or_else(|| self.channels.get(&id))
+            .or_else(|| self.fallback.get(&id))
+            .cloned()
+    }
+
+    /// Decode one channel, message, metadata or attachment record into `batch` (others are
+    /// skipped). `at` is the record's offset, for the messages.
+    fn record(&self, batch: &mut Batch, op: u8, body: &[u8], at: usize) -> Result<(), String> {
+        if !matches!(
+            op,
+            op::CHANNEL | op::MESSAGE | op::METADATA | op::ATTACHMENT
+        ) {
+            return Ok(());
+        }
+        frame::check(op, body)?;
+        match mcap::parse_record(op, body).map_err(|e| e.to_string())? {
+            Record::Channel(c) => {
+                // Against the definitions read so far, not the summary's (which may be the
+                // damaged one).
+                let known = batch
+                    .channels
+                    .get(&c.id)
+                    .or_else(|| self.channels.get(&c.id));
+                if known.is_some_and(|t| *t != c.topic) {
+                    return Err(format!(
+                        "channel {} is `{}` here but `{}` before",
+                        c.id,
+                        c.topic,
+                        known.map_or("", String::as_str)
+                    ));
+                }
+                batch.channels.insert(c.id, c.topic);
+            }
+            Record::Message { header, data } => match self.topic_of(batch, header.channel_id) {
+                Some(name) => {
+                    if let Err(e) = decode_into(&mut batch.topics, &name, &data) {
+                        let entry = batch.undecodable.entry(name).or_insert((0, at, e));
+                        entry.0 += 1;
+                    }
+                }
+                None => {
+                    batch
+                        .unknown_channel
+                        .entry(header.channel_id)
+                        .or_insert((0, at))
+                        .0 += 1;
+                }
+            },
+            Record::Metadata(m) => batch.metadata.push((m.name, m.metadata)),
+            Record::Attachment { header, data, .. } => {
+                batch.attachments.push((header.name, data.into_owned()));
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn commit(&mut self, batch: Batch) {
+        self.rec.topics.append(batch.topics);
+        self.channels.extend(batch.channels);
+        self.rec.metadata.extend(batch.metadata);
+        self.rec.attachments.extend(batch.attachments);
+        for (id, (n, at)) in batch.unknown_channel {
+            let e = self.unknown_channel.entry(id).or_insert((0, at));
+            e.0 += n;
+        }
+        for (topic, (n, at, error)) in batch.undecodable {
+            let e = self.undecodable.entry(topic).or_insert((0, at, error));
+            e.0 += n;
+        }
+    }
+
+    /// The records of the chunk at `at` (`record` is the whole record, header included), all
+    /// or none. The chunk's header is checked first ([`frame::chunk_header`]), so the `mcap`
+    /// reader that decompresses it is given a record length limit no larger than the chunk can
+    /// be: no record inside can make it allocate more.
+    fn chunk(&self, record: &[u8], at: usize) -> Result<Batch, String> {
+        let frame = frame::chunk_header(&record[RECORD_HEAD_BYTES..])?;
+        let limit = frame.uncompressed_bytes.max(record.len() as u64);
+        let mut reader = mcap::sans_io::LinearReader::new_with_options(
+            mcap::sans_io::LinearReaderOptions::default()
+                .with_skip_start_magic(true)
+                .with_skip_end_magic(true)
+                .with_emit_chunks(false)
+                .with_validate_chunk_crcs(true)
+                .with_record_length_limit(usize::try_from(limit).unwrap_or(usize::MAX)),
+        );
+        let mut batch = Batch::default();
+        let mut src = record;
+        let mut inner = 0u64;
+        while let Some(event) = reader.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(src.len());
+                    reader.insert(n).copy_from_slice(&src[..n]);
+                    reader.notify_read(n);
+                    src = &src[n..];
+                }
+                Ok(LinearReadEvent::Record { opcode, data }) => {
+                    let here = |e: String| {
+                        format!("record 0x{opcode:02x} at byte {inner} of its data: {e}")
+                    };
+                    if opcode == 0 {
+                        return Err(here("opcode 0x00 is not an MCAP record".into()));
+                    }
+                    self.record(&mut batch, opcode, data, at).map_err(here)?;
+                    inner += (RECORD_HEAD_BYTES + data.len()) as u64;
+                }
+                Err(e) => return Err(format!("after byte {inner} of its data: {e}")),
+            }
+        }
+        Ok(batch)
+    }
+}
+
+/// Read one file.
+pub fn read_file(path: &Path) -> Result<Recording, RecordError> {
+    let buf = std::fs::read(path).map_err(|e| RecordError::Io {
+        path: path.to_path_buf(),
+        error: e,
+    })?;
+    read_bytes(&buf, path)
+}
+
+/// Read a recording held in memory; `path` names it in errors and warnings.
+///
+/// Never fails on the contents once the MCAP magic is there: a record that cannot be read is
+/// noted in [`Recording::damage`] (file, byte offset, what is wrong) and skipped, a damaged
+/// chunk is skipped whole, and where the framing breaks the reader goes on at the next record
+/// it can trust; a file that stops early is [`End::Truncated`].
+pub fn read_bytes(buf: &[u8], path: &Path) -> Result<Recording, RecordError> {
+    if buf.len() < mcap::MAGIC.len() || &buf[..mcap::MAGIC.len()] != mcap::MAGIC {
+        return Err(RecordError::Read {
+            path: path.to_path_buf(),
+            message: format!(
+                "not an MCAP file ({} bytes, no MCAP magic at the start)",
+                buf.len()
+            ),
+        });
+    }
+    let mut damage = DamageLog {
+        path,
+        listed: Vec::new(),
+        omitted: 0,
+    };
+    let w = walk(buf, &mut damage);
+    let end = if w.footer && w.complete + mcap::MAGIC.len() <= buf.len() {
+        if &buf[w.complete..w.complete + mcap::MAGIC.len()] != mcap::MAGIC {
+            damage.note(w.complete, "the closing MCAP magic is damaged".into());
+        }
+        End::Complete
+    } else {
+        End::Truncated {
+            file_bytes: buf.len() as u64,
+            complete_bytes: w.complete as u64,
+            reason: if w.data_end {
+                "the summary section is cut short; every message is there".into()
+            } else if w.complete < buf.len() {
+                format!("a record starting at byte {} is incomplete", w.complete)
+            } else {
+                "it ends without the data-end record".into()
+            },
+        }
+    };
+    // Top-level channel records (the summary's): a fallback for messages whose channel record
+    // was lost with a damaged chunk.
+    let mut fallback = BTreeMap::new();
+    for (op, _, body) in w.records.iter().filter(|r| r.0 == op::CHANNEL) {
+        if frame::check(*op, &buf[body.clone()]).is_ok()
+            && let Ok(Record::Channel(c)) = mcap::parse_record(*op, &buf[body.clone()])
+        {
+            fallback.entry(c.id).or_insert(c.topic);
+        }
+    }
+    let mut d = Decoder {
+        rec: Recording {
+            path: path.to_path_buf(),
+            topics: Topics::default(),
+            metadata: BTreeMap::new(),
+            attachments: BTreeMap::new(),
+            chunks: 0,
+            end,
+            damage: Vec::new(),
+            damage_omitted: 0,
+        },
+        damage,
+        channels: BTreeMap::new(),
+        fallback,
+        unknown_channel: BTreeMap::new(),
+        undecodable: BTreeMap::new(),
+    };
+    for (op, at, body) in &w.records {
+        if *op == op::CHUNK {
+            match d.chunk(&buf[*at..body.end], *at) {
+                Ok(batch) => {
+                    d.commit(batch);
+                    d.rec.chunks += 1;
+                }
+                Err(e) => d
+                    .damage
+                    .note(*at, format!("chunk skipped, its messages lost: {e}")),
+            }
+            continue;
+        }
+        let mut batch = Batch::default();
+        match d.record(&mut batch, *op, &buf[body.clone()], *at) {
+            Ok(()) => d.commit(batch),
+            Err(e) => d
+                .damage
+                .note(*at, format!("record 0x{op:02x} skipped: {e}")),
+        }
+    }
+    for (id, (n, at)) in std::mem::take(&mut d.unknown_channel) {
+        d.damage.note(
+            at,
+            format!("{n} messages on channel {id}, which no readable channel record defines, skipped (the first here)"),
+        );
+    }
+    for (topic, (n, at, e)) in std::mem::take(&mut d.undecodable) {
+        d.damage.note(
+            at,
+            format!(
+                "{n} messages of {topic} do not decode, skipped (the first in the record here: {e})"
+            ),
+        );
+    }
+    let mut rec = d.rec;
+    rec.damage = d.damage.listed;
+    rec.damage_omitted = d.damage.omitted;
+    Ok(rec)
+}
+
+/// Decode one message of `topic_name` into `topics` (another writer's topic is skipped).
+fn decode_into(topics: &mut Topics, topic_name: &str, data: &[u8]) -> Result<(), String> {
     use crate::codec::decode;
+    let err = |e: cdr::Error| e.to_string();
     match topic_name {
         topic::EPISODE => topics.episodes.push(decode(data).map_err(err)?),
         topic::RAW => topics.raw.push(decode(data).map_err(err)?),
@@ -239,106 +638,6 @@ fn decode_into(
         _ => {}
     }
     Ok(())
-}
-
-/// Read one file.
-pub fn read_file(path: &Path) -> Result<Recording, RecordError> {
-    let buf = std::fs::read(path).map_err(|e| RecordError::Io {
-        path: path.to_path_buf(),
-        error: e,
-    })?;
-    if buf.len() < mcap::MAGIC.len() || &buf[..mcap::MAGIC.len()] != mcap::MAGIC {
-        return Err(RecordError::Read {
-            path: path.to_path_buf(),
-            message: format!(
-                "not an MCAP file ({} bytes, no MCAP magic at the start)",
-                buf.len()
-            ),
-        });
-    }
-    let (complete, data_end, footer) = complete_prefix(&buf);
-    let end = if footer && complete + mcap::MAGIC.len() <= buf.len() {
-        End::Complete
-    } else {
-        End::Truncated {
-            file_bytes: buf.len() as u64,
-            complete_bytes: complete as u64,
-            reason: if data_end {
-                "the summary section is cut short; every message is there".into()
-            } else if complete < buf.len() {
-                format!("a record starting at byte {complete} is incomplete")
-            } else {
-                "it ends without the data-end record".into()
-            },
-        }
-    };
-    let mut rec = Recording {
-        path: path.to_path_buf(),
-        topics: Topics::default(),
-        metadata: BTreeMap::new(),
-        attachments: BTreeMap::new(),
-        chunks: 0,
-        end,
-    };
-    let mut channels: BTreeMap<u16, String> = BTreeMap::new();
-    let read_err = |e: mcap::McapError| RecordError::Read {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    let handle = |rec: &mut Recording,
-                  channels: &mut BTreeMap<u16, String>,
-                  record: Record<'_>|
-     -> Result<(), RecordError> {
-        match record {
-            Record::Channel(c) => {
-                channels.insert(c.id, c.topic);
-            }
-            Record::Message { header, data } => {
-                let Some(name) = channels.get(&header.channel_id) else {
-                    return Err(RecordError::Read {
-                        path: path.to_path_buf(),
-                        message: format!(
-                            "message on channel {} before its channel record",
-                            header.channel_id
-                        ),
-                    });
-                };
-                decode_into(&mut rec.topics, path, name, &data)?;
-            }
-            Record::Metadata(m) => {
-                rec.metadata.insert(m.name, m.metadata);
-            }
-            Record::Attachment { header, data, .. } => {
-                rec.attachments.insert(header.name, data.into_owned());
-            }
-            _ => {}
-        }
-        Ok(())
-    };
-    let body = &buf[..complete];
-    for record in
-        LinearReader::new_with_options(body, Options::IgnoreEndMagic.into()).map_err(read_err)?
-    {
-        let record = match record {
-            Ok(r) => r,
-            // Past the complete prefix there is nothing more to read; the end says why.
-            Err(_) if rec.end != End::Complete => break,
-            Err(e) => return Err(read_err(e)),
-        };
-        if let Record::Chunk { header, data } = record {
-            let mut inner = Vec::new();
-            for r in ChunkReader::new(header, &data).map_err(read_err)? {
-                inner.push(r.map_err(read_err)?);
-            }
-            for r in inner {
-                handle(&mut rec, &mut channels, r)?;
-            }
-            rec.chunks += 1;
-        } else {
-            handle(&mut rec, &mut channels, record)?;
-        }
-    }
-    Ok(rec)
 }
 
 #[cfg(test)]
@@ -453,6 +752,164 @@ mod tests {
             e.contains("cut.mcap") && e.contains("not an MCAP file"),
             "{e}"
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The top-level records of a well-formed file: (offset, opcode, end).
+    fn top_level(bytes: &[u8]) -> Vec<(usize, u8, usize)> {
+        let mut out = Vec::new();
+        let mut at = 8;
+        while let Some((op, body)) = frame::framed(bytes, at) {
+            out.push((at, op, body.end));
+            at = body.end;
+        }
+        out
+    }
+
+    /// A zstd frame of one raw block: what zstd decodes whatever the block holds.
+    fn raw_zstd(data: &[u8]) -> Vec<u8> {
+        let mut out = vec![0x28, 0xB5, 0x2F, 0xFD, 0xA0];
+        out.extend((data.len() as u32).to_le_bytes());
+        out.extend(&(((data.len() as u32) << 3) | 1).to_le_bytes()[..3]);
+        out.extend(data);
+        out
+    }
+
+    /// A zstd chunk whose one record claims `len` bytes: what the reported bit flips made of a
+    /// chunk (zstd decodes damaged data into garbage lengths; the CRC is checked only at the
+    /// chunk's end).
+    fn chunk_claiming(len: u64) -> Vec<u8> {
+        let mut content = vec![mcap::records::op::MESSAGE];
+        content.extend(len.to_le_bytes());
+        content.extend([7u8; 30]);
+        let data = raw_zstd(&content);
+        let mut body = vec![0u8; 16];
+        body.extend((content.len() as u64).to_le_bytes());
+        body.extend(0u32.to_le_bytes());
+        body.extend(4u32.to_le_bytes());
+        body.extend(b"zstd");
+        body.extend((data.len() as u64).to_le_bytes());
+        body.extend(data);
+        let mut record = vec![mcap::records::op::CHUNK];
+        record.extend((body.len() as u64).to_le_bytes());
+        record.extend(body);
+        record
+    }
+
+    /// The measurements read are `all` minus whole chunks, in order.
+    fn assert_in_order(got: &[MeasurementSample], all: &[MeasurementSample], what: &str) {
+        let mut i = 0;
+        for m in got {
+            while i < all.len() && all[i] != *m {
+                i += 1;
+            }
+            assert!(i < all.len(), "{what}: a message that was never written");
+            i += 1;
+        }
+    }
+
+    #[test]
+    fn a_chunk_whose_record_claims_a_huge_length_is_skipped_and_the_rest_is_read() {
+        let dir = scratch("huge");
+        let (path, all) = write_file(&dir);
+        let bytes = std::fs::read(&path).unwrap();
+        // After the second chunk (the first data chunk).
+        let chunks: Vec<_> = top_level(&bytes)
+            .into_iter()
+            .filter(|r| r.1 == mcap::records::op::CHUNK)
+            .collect();
+        let at = chunks[1].2;
+        // 2^62: `capacity overflow` in the mcap crate's buffer; 2^40: an allocation of 1 TiB
+        // that aborts the process. Both came from trusting the length.
+        for len in [1u64 << 62, 1 << 40, u64::MAX] {
+            let mut damaged = bytes[..at].to_vec();
+            damaged.extend(chunk_claiming(len));
+            damaged.extend(&bytes[at..]);
+            let bad = dir.join("huge.mcap");
+            std::fs::write(&bad, &damaged).unwrap();
+            let rec = Recording::open(&bad).unwrap();
+            assert_eq!(rec.topics.measurements, all, "len {len}");
+            assert_eq!(rec.end, End::Complete);
+            assert_eq!(rec.damage.len(), 1, "{:?}", rec.damage);
+            assert_eq!(rec.damage[0].offset, at as u64);
+            let w = rec.warning().unwrap();
+            assert!(
+                w.contains("huge.mcap is damaged")
+                    && w.contains(&format!("at byte {at}"))
+                    && w.contains("chunk skipped"),
+                "{w}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn four_kib_of_zeros_anywhere_cost_at_most_the_chunks_they_touch() {
+        let dir = scratch("zeros");
+        let (path, all) = write_file(&dir);
+        let bytes = std::fs::read(&path).unwrap();
+        let bad = dir.join("zeros.mcap");
+        for at in (8..bytes.len()).step_by(997) {
+            let mut damaged = bytes.clone();
+            let end = (at + 4096).min(damaged.len());
+            damaged[at..end].fill(0);
+            std::fs::write(&bad, &damaged).unwrap();
+            let rec = Recording::open(&bad).unwrap();
+            let n = rec.topics.measurements.len();
+            assert_in_order(&rec.topics.measurements, &all, &format!("zeros at {at}"));
+            // 4 KiB reach into two chunks of 500 at most.
+            assert!(n >= 2000, "zeros at {at}: {n} messages");
+            if n < 3000 {
+                let w = rec.warning().unwrap();
+                assert!(w.contains("zeros.mcap"), "{w}");
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_flipped_bit_anywhere_costs_at_most_the_chunk_it_is_in() {
+        let dir = scratch("flips");
+        let (path, all) = write_file(&dir);
+        let bytes = std::fs::read(&path).unwrap();
+        let bad = dir.join("flip.mcap");
+        // Every 61st byte past the magic (a prime: every record kind and field offset gets
+        // hit), a different bit each time.
+        for (i, at) in (8..bytes.len()).step_by(61).enumerate() {
+            let mut damaged = bytes.clone();
+            damaged[at] ^= 1 << (i % 8);
+            let rec = read_bytes(&damaged, &bad).unwrap();
+            let n = rec.topics.measurements.len();
+            assert_in_order(&rec.topics.measurements, &all, &format!("flip at {at}"));
+            assert!(n >= 2500, "flip at {at}: {n} messages: {:?}", rec.warning());
+            if n < 3000 {
+                let w = rec.warning();
+                assert!(
+                    w.as_ref().is_some_and(|w| w.contains("flip.mcap")),
+                    "flip at {at}: {n} messages, {} chunks, {:?}",
+                    rec.chunks,
+                    w
+                );
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_chunk_lost_with_the_channels_still_decodes_the_rest_through_the_summary() {
+        let dir = scratch("channels");
+        let (path, all) = write_file(&dir);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let first = top_level(&bytes)
+            .into_iter()
+            .find(|r| r.1 == mcap::records::op::CHUNK)
+            .unwrap();
+        // The chunk that holds the schemas and channels: its data blanked.
+        bytes[first.0 + 60..first.2].fill(0xFF);
+        let rec = read_bytes(&bytes, &path).unwrap();
+        assert_eq!(rec.topics.measurements, all);
+        assert_eq!(rec.damage.len(), 1, "{:?}", rec.damage);
+        assert_eq!(rec.damage[0].offset, first.0 as u64);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
