@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
 
+pub mod private;
+
 /// A field that failed validation: where it is, what it holds, and why that is wrong.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Invalid {
