@@ -29,7 +29,7 @@ pub use model_file::{
 pub use options::{SignalHold, SrivcOptions, ValveFitOptions};
 pub use srivc::{
     Identified, Interval, Method, ParamBounds, SrivcStop, WhiteNoiseIntervals, identify,
-    identify_windows,
+    identify_windows, min_record_samples,
 };
 pub use tf::{TfModel, TfSimulator, fit_pct};
 pub use valve::{

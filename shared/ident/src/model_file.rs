@@ -12,6 +12,13 @@
 //! times the caller's factors [low, high], applied to kv's own bounds:
 //! γ4 ∈ [low·R·T·kv_min/(Sp·V), high·R·T·kv_max/(Sp·V)]; γ5 = γ4·udz with the product of the
 //! (positive) bounds.
+//!
+//! a0, a1 and b0 are positive for every actuator (a stable second-order system with a positive
+//! gain), and the controller divides by them. Their ±kσ interval need not be: a wide one (many
+//! σ, a short or weakly exciting record) reaches below zero. Such an interval end says only that
+//! the data do not bound the parameter on that side, so it is left out of Ωγ, the bound there
+//! stays at the point estimates', and `meta.warnings` records why, with the settings that set
+//! the interval's width (the caller names them) — instead of a file its own validation refuses.
 
 use std::path::Path;
 
@@ -60,6 +67,10 @@ pub struct ModelMeta {
     pub temperature_k: f64,
     /// Factors [low, high] on the nominal R·T/(Sp·V) that bound γ4 (volume uncertainty).
     pub gamma4_factors: [f64; 2],
+    /// What the identification changed to make the bounds physical (an interval end left out
+    /// of Ωγ), with the settings that led there. Empty (and absent from the file) normally.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// NRMSE fits on held-out records, %.
     pub fit_validation_pct: Vec<NamedFit>,
 }
@@ -202,8 +213,10 @@ impl ModelFile {
     /// Assemble the file from the identification pieces. Pure: `created` is the caller's.
     ///
     /// γ1..γ3 take their nominal from `identified` and their bounds from `bounds` widened to
-    /// hold `identified`'s own interval; γ4, γ5 and `[valve]` follow from `valve` and `gas`
-    /// (module docs). The result is validated like a loaded file.
+    /// hold `identified`'s own interval, but for an interval end at or below zero, which is left
+    /// out with a warning in `meta.warnings` naming `interval_settings` (what set the
+    /// intervals' width, e.g. `ident.toml srivc.interval_sigmas = 3`); γ4, γ5 and `[valve]`
+    /// follow from `valve` and `gas` (module docs). The result is validated like a loaded file.
     pub fn from_identification(
         created: &str,
         source: &str,
@@ -213,9 +226,9 @@ impl ModelFile {
         ranges: &DataRanges,
         valve: &ValveCompensation,
         gas: &GasNominal,
+        interval_settings: &str,
     ) -> Result<Self, IdentError> {
-        let mut b = *bounds;
-        b.include_identified(identified);
+        let (b, warnings) = physical_bounds(bounds, identified, interval_settings);
         let m = &identified.model;
         let rt_over_spv = R_AIR * gas.temperature_k / (SP * gas.volume_m3);
         let [f_low, f_high] = gas.gamma4_factors;
@@ -242,6 +255,7 @@ impl ModelFile {
                 volume_m3: gas.volume_m3,
                 temperature_k: gas.temperature_k,
                 gamma4_factors: gas.gamma4_factors,
+                warnings,
                 fit_validation_pct: fit_validation_pct.to_vec(),
             },
             transfer_function: TransferFunctionEntry {
@@ -323,6 +337,46 @@ impl ModelFile {
     pub fn gamma_max(&self) -> [f64; 5] {
         self.gammas().map(|b| b.max)
     }
+}
+
+/// `bounds` widened to hold `id` and its interval, without the interval ends of a0, a1 and b0
+/// at or below zero; one warning per end left out (module docs).
+fn physical_bounds(
+    bounds: &ParamBounds,
+    id: &Identified,
+    interval_settings: &str,
+) -> (ParamBounds, Vec<String>) {
+    // TfModel's array order: [a1, a0, b0, offset]; the offset may have either sign.
+    let intervals = [&id.a1, &id.a0, &id.b0, &id.offset];
+    let names = [("a1", "gamma2"), ("a0", "gamma1"), ("b0", "gamma3")];
+    let mut lows = intervals.map(|i| i.ci_low);
+    let mut dropped = [false; 3];
+    for i in 0..3 {
+        if lows[i] <= 0.0 {
+            lows[i] = intervals[i].value;
+            dropped[i] = true;
+        }
+    }
+    let mut b = *bounds;
+    b.include_model(&id.model)
+        .include_model(&TfModel::from_array(lows))
+        .include_model(&TfModel::from_array(intervals.map(|i| i.ci_high)));
+    let min = b.min.as_array();
+    let warnings = (0..3)
+        .filter(|&i| dropped[i])
+        .map(|i| {
+            let (param, gamma) = names[i];
+            let iv = intervals[i];
+            let sigmas = (iv.value - iv.ci_low) / iv.std;
+            format!(
+                "gamma.{gamma}.min: the interval of {param}, {:.4} - {sigmas:.3} σ (σ = {:.4}), \
+                 reaches {:.4}, but {param} > 0 for every actuator: that end is left out of Ωγ \
+                 and the bound is the smallest point estimate, {:.4} ({interval_settings})",
+                iv.value, iv.std, iv.ci_low, min[i]
+            )
+        })
+        .collect();
+    (b, warnings)
 }
 
 fn bounded(field: &str, b: &Bounded) -> Result<(), Invalid> {
@@ -480,6 +534,12 @@ mod tests {
         let u = multisine(20, 30.0, 20.0, 90.0);
         let y = simulate_truth(TRUTH, &u);
         let id = identify(&u, &y, TS, &SrivcOptions::default()).unwrap();
+        file_of(&id).unwrap()
+    }
+
+    fn file_of(id: &Identified) -> Result<ModelFile, IdentError> {
+        let u = multisine(20, 30.0, 20.0, 90.0);
+        let y = simulate_truth(TRUTH, &u);
         let mut bounds = ParamBounds::point(&id.model);
         bounds.include_model(&TfModel::new(25.0, 380.0, 340.0, 1.0));
         let curve = |kv, udz, u_min, u_sat| ValveCurve {
@@ -496,7 +556,7 @@ mod tests {
         ModelFile::from_identification(
             "2026-05-01T12:00:00Z",
             "synthetic multisine, seed 0",
-            &id,
+            id,
             &bounds,
             &[NamedFit {
                 name: "data1 second half".into(),
@@ -509,8 +569,47 @@ mod tests {
                 temperature_k: 293.15,
                 gamma4_factors: [0.6, 1.4],
             },
+            "srivc.interval_sigmas = 3",
         )
-        .unwrap()
+    }
+
+    /// The issue's case: an interval so wide that it reaches below zero (many σ, a short
+    /// record) made a file whose own validation refused `gamma.gamma1.min`. Now that end is left
+    /// out with a warning that names the setting, and the file is valid and keeps the warning.
+    #[test]
+    fn an_interval_below_zero_is_left_out_with_a_warning_naming_the_settings() {
+        let u = multisine(20, 30.0, 20.0, 90.0);
+        let y = simulate_truth(TRUTH, &u);
+        let mut id = identify(&u, &y, TS, &SrivcOptions::default()).unwrap();
+        assert!(sample_file().meta.warnings.is_empty());
+        id.a0.std = 1000.0;
+        id.a0.ci_low = id.a0.value - 30.0 * id.a0.std;
+        id.a0.ci_high = id.a0.value + 30.0 * id.a0.std;
+        let f = file_of(&id).unwrap();
+        // The smallest point estimate: the extra point 380 of `file_of`'s bounds.
+        assert_eq!(f.gamma.gamma1.min, 380.0);
+        assert_eq!(f.gamma.gamma1.max, id.a0.ci_high);
+        assert_eq!(
+            f.transfer_function.a0.ci_low, id.a0.ci_low,
+            "the estimate keeps its CI"
+        );
+        assert_eq!(f.meta.warnings.len(), 1, "{:?}", f.meta.warnings);
+        let w = &f.meta.warnings[0];
+        let reach = format!("reaches {:.4}", id.a0.ci_low);
+        for part in [
+            "gamma.gamma1.min",
+            "30.000 σ",
+            &reach,
+            "380.0000",
+            "interval_sigmas = 3",
+        ] {
+            assert!(w.contains(part), "`{part}` not in: {w}");
+        }
+        let path = temp_path("clipped.toml");
+        f.save(&path).unwrap();
+        let back = ModelFile::load(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(back.meta.warnings, f.meta.warnings);
     }
 
     #[test]

@@ -200,6 +200,15 @@ pub(crate) fn check_record(u: &[f64], y: &[f64], ts_s: f64) -> Result<(), IdentE
     Ok(())
 }
 
+/// The fewest samples [`identify`] accepts at sample time `ts_s`: the discarded warm-up
+/// (`discard_s`) and then at least [`MIN_USABLE_SAMPLES`] and two Newey–West lag windows
+/// (`nw_lag_s`). A configuration can check its record lengths against it before any data exist.
+pub fn min_record_samples(opts: &SrivcOptions, ts_s: f64) -> usize {
+    let n0 = (opts.discard_s / ts_s).round() as usize;
+    let lag = (opts.nw_lag_s / ts_s).round() as usize;
+    n0 + MIN_USABLE_SAMPLES.max(2 * (lag + 1))
+}
+
 /// Identify the model from the pressure record `u` (kPa) and the angle record `y` (deg),
 /// sampled every `ts_s`. Pure: no I/O.
 pub fn identify(
@@ -212,7 +221,7 @@ pub fn identify(
     check_record(u, y, ts_s)?;
     let n0 = (opts.discard_s / ts_s).round() as usize;
     let lag = (opts.nw_lag_s / ts_s).round() as usize;
-    let needed = n0 + MIN_USABLE_SAMPLES.max(2 * (lag + 1));
+    let needed = min_record_samples(opts, ts_s);
     if u.len() < needed {
         return Err(IdentError::TooShort {
             samples: u.len(),

@@ -138,6 +138,9 @@ pub fn run(
     let identification =
         identify_plant_with(&mut runner, configs, &plant, &bench, &outputs::timestamp())?;
     frsba_wire::say_stdout!("ident: {}", identification.summary());
+    for w in identification.warnings() {
+        frsba_wire::say!("ident: warning: {w}");
+    }
     publish_fit(&fit_out, &identification, &plant, study.timing.sample_hz)
         .map_err(|e| StudyError::Other(format!("ident: publishing the fit: {e}")))?;
     let tuning = runner.relay(configs, &plant)?;

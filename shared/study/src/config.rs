@@ -78,7 +78,18 @@ impl Validate for ValveBenchConfig {
             ));
         }
         for (i, p) in self.conditions_kpa.iter().enumerate() {
-            in_range(&format!("conditions_kpa[{i}]"), *p, 0.0, 240.0)?;
+            let field = format!("conditions_kpa[{i}]");
+            in_range(&field, *p, 0.0, 240.0)?;
+            // The exhaust valve is measured too: it passes nothing from a chamber at the
+            // atmosphere's pressure, and its curve could not be fitted.
+            if *p <= 0.0 {
+                return Err(Invalid::new(
+                    field,
+                    p,
+                    "must be > 0 kPa gauge: the exhaust valve passes no air from a chamber at \
+                     atmospheric pressure",
+                ));
+            }
         }
         in_range("duty_step", self.duty_step, 1e-4, 0.1)?;
         if self.measure_periods == 0 {
@@ -201,6 +212,46 @@ impl Validate for StudyConfig {
             1.0,
             self.data1.duration_s - 1.0,
         )?;
+        // A multi-sine resolves its lines only over whole periods: on less than one the lowest
+        // line is not even a cycle, and the estimate's interval grows past zero.
+        let period_s = 1.0 / self.data1.signal.f0_hz;
+        if self.estimation_s < period_s {
+            return Err(Invalid::new(
+                "estimation_s",
+                self.estimation_s,
+                format!(
+                    "must span at least one period of Data 1's multi-sine, 1/data1.signal.f0_hz \
+                     = {period_s} s"
+                ),
+            ));
+        }
+        self.valve_safety
+            .validate()
+            .map_err(|e| e.within("valve_safety"))?;
+        for (name, data) in [("data1", &self.data1), ("data2", &self.data2)] {
+            let signal = &data.signal;
+            // The chamber exhausts to the atmosphere: it cannot go below 0 kPa gauge.
+            if signal.min < 0.0 {
+                return Err(Invalid::new(
+                    format!("{name}.signal.min"),
+                    signal.min,
+                    "must be >= 0 kPa gauge: the chamber exhausts to the atmosphere and cannot \
+                     be brought below it",
+                ));
+            }
+            let limit = self.valve_safety.pressure_limit_kpa;
+            if signal.max >= limit {
+                return Err(Invalid::new(
+                    format!("{name}.signal.max"),
+                    signal.max,
+                    format!(
+                        "must be below valve_safety.pressure_limit_kpa = {limit}: the valve \
+                         driver closes the charging valve there, so the multi-sine could not be \
+                         tracked"
+                    ),
+                ));
+            }
+        }
         self.valve_bench
             .validate()
             .map_err(|e| e.within("valve_bench"))?;
@@ -282,13 +333,139 @@ impl ConfigSet {
                 });
             }
         }
-        Ok(Self {
+        let set = Self {
             plant: frsba_config::load(&plant_path)?,
             plant_path,
             control: frsba_config::load(&dir.join("control.toml"))?,
             ident: frsba_config::load(&dir.join("ident.toml"))?,
             trajectories,
             study,
-        })
+        };
+        set.check_across().map_err(|invalid| ConfigError::Invalid {
+            path: dir.join("study.toml"),
+            invalid,
+        })?;
+        Ok(set)
+    }
+
+    /// The rules between `study.toml` and the other files, each of which is valid alone; the
+    /// field named is study.toml's, the reason names the other file's setting. Without them the
+    /// study stops later with an error about something else (a record "too short", a plant
+    /// valve that "passes no air").
+    fn check_across(&self) -> Result<(), Invalid> {
+        let study = &self.study;
+        let srivc = &self.ident.srivc;
+        let ts = study.timing.sample_time_s();
+        let needed = frsba_ident::min_record_samples(srivc, ts);
+        let have = crate::closed_loop::sample_count(study.estimation_s, study.timing.sample_hz);
+        if have < needed {
+            return Err(Invalid::new(
+                "estimation_s",
+                study.estimation_s,
+                format!(
+                    "must hold at least {needed} samples ({} s) for the identification: \
+                     ident.toml srivc.discard_s = {} s of warm-up, then two Newey–West lag \
+                     windows of srivc.nw_lag_s = {} s (and at least 40 samples)",
+                    needed as f64 * ts,
+                    srivc.discard_s,
+                    srivc.nw_lag_s
+                ),
+            ));
+        }
+        let supply = &self.plant.supply;
+        let lowest_supply_kpa = supply.pressure_kpa - supply.ripple_kpa.abs();
+        for (i, p) in study.valve_bench.conditions_kpa.iter().enumerate() {
+            if *p >= lowest_supply_kpa {
+                return Err(Invalid::new(
+                    format!("valve_bench.conditions_kpa[{i}]"),
+                    p,
+                    format!(
+                        "must be below the supply pressure of {}, supply.pressure_kpa − \
+                         ripple_kpa = {lowest_supply_kpa} kPa: the charging valve passes no air \
+                         into a chamber at or above it",
+                        self.plant_path.display()
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // Tests panic on failure by design.
+    use super::*;
+
+    fn repo() -> ConfigSet {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
+        ConfigSet::load(&dir, None).unwrap()
+    }
+
+    /// Each value below passes its own field's check but stopped the study later with an
+    /// error about something else (a model bound, a record "too short", a plant valve).
+    #[test]
+    fn values_that_cannot_work_are_rejected_by_name() {
+        let check = |edit: &dyn Fn(&mut ConfigSet), field: &str, reason: &str| {
+            let mut set = repo();
+            edit(&mut set);
+            let err = set
+                .study
+                .validate()
+                .and_then(|()| set.check_across())
+                .unwrap_err();
+            assert_eq!(err.field, field, "{err}");
+            assert!(err.reason.contains(reason), "`{reason}` not in: {err}");
+        };
+        check(
+            &|s| {
+                s.study.data1.signal.f0_hz = 0.5;
+                s.study.estimation_s = 2.5;
+            },
+            "estimation_s",
+            "ident.toml srivc.discard_s = 2 s",
+        );
+        check(
+            &|s| s.ident.srivc.nw_lag_s = 40.0,
+            "estimation_s",
+            "srivc.nw_lag_s = 40 s",
+        );
+        check(
+            &|s| s.study.data1.signal.f0_hz = 0.01,
+            "estimation_s",
+            "1/data1.signal.f0_hz = 100 s",
+        );
+        check(
+            &|s| s.study.data1.signal.min = -20.0,
+            "data1.signal.min",
+            "atmosphere",
+        );
+        check(
+            &|s| s.study.data2.signal.max = 150.0,
+            "data2.signal.max",
+            "valve_safety.pressure_limit_kpa = 150",
+        );
+        check(
+            &|s| s.study.valve_bench.conditions_kpa[0] = 0.0,
+            "valve_bench.conditions_kpa[0]",
+            "exhaust valve",
+        );
+        check(
+            &|s| s.plant.supply.pressure_kpa = 80.0,
+            "valve_bench.conditions_kpa[4]",
+            "ripple_kpa = 79 kPa",
+        );
+    }
+
+    #[test]
+    fn the_repositorys_values_and_the_edges_that_work_pass() {
+        let mut set = repo();
+        set.study.validate().unwrap();
+        set.check_across().unwrap();
+        // One period of Data 1's multi-sine is enough (f0 = 0.05 Hz: 20 s).
+        set.study.estimation_s = 20.0;
+        set.study.data1.signal.min = 0.0;
+        set.study.validate().unwrap();
+        set.check_across().unwrap();
     }
 }

@@ -246,6 +246,12 @@ pub struct Identification {
 }
 
 impl Identification {
+    /// What the identification changed to keep Ωγ physical, with the settings that led there
+    /// (recorded in the model file's `meta.warnings`; callers print them).
+    pub fn warnings(&self) -> &[String] {
+        &self.model_file.meta.warnings
+    }
+
     /// One line: the nominal parameters and the two fits (what ident and `frsba identify
     /// --input REC` print).
     pub fn summary(&self) -> String {
@@ -286,6 +292,27 @@ pub const MIN_WINDOW_FIT_PCT: f64 = 50.0;
 fn plausible(id: &Identified) -> bool {
     let m = &id.model;
     m.is_stable() && m.b0 > 0.0 && id.fit_pct >= MIN_WINDOW_FIT_PCT
+}
+
+/// The settings that set the width of the estimate's intervals, as a model-file warning names
+/// them when an interval end is left out of Ωγ: the multiplier k of ±kσ, and what σ grows with
+/// (a shorter estimation record, a longer lag window, a weaker or slower excitation).
+fn interval_settings(configs: &ConfigSet) -> String {
+    let (srivc, study) = (&configs.ident.srivc, &configs.study);
+    let signal = &study.data1.signal;
+    format!(
+        "the interval is ±k·σ with ident.toml srivc.interval_sigmas = k = {}; σ grows as the \
+         estimation record shortens or excites less: study.toml estimation_s = {} s less \
+         ident.toml srivc.discard_s = {} s, srivc.nw_lag_s = {} s, study.toml data1.signal \
+         min = {} kPa, max = {} kPa, f0_hz = {}",
+        srivc.interval_sigmas,
+        study.estimation_s,
+        srivc.discard_s,
+        srivc.nw_lag_s,
+        signal.min,
+        signal.max,
+        signal.f0_hz
+    )
 }
 
 /// Identify the plant: Data 1/Data 2 with the pressure loop, SRIVC, the model file.
@@ -350,10 +377,10 @@ pub fn identify_plant_with(
             _ => failed_windows += 1,
         }
     }
-    // SPEC §5: Ωγ is the union of the estimate's ±3σ interval and the point estimates of the
-    // segments (their own intervals are wide on short windows and would admit γ ≤ 0).
+    // SPEC §5: Ωγ is the union of the estimate's ±3σ interval (added by the model file, which
+    // leaves out an end at or below zero) and the point estimates of the segments (their own
+    // intervals are wide on short windows and would admit γ ≤ 0).
     let mut bounds = ParamBounds::point(&model);
-    bounds.include_identified(&estimate);
     for w in &windows {
         bounds.include_model(&w.model);
     }
@@ -390,6 +417,7 @@ pub fn identify_plant_with(
         &ranges,
         &bench.compensation,
         &gas,
+        &interval_settings(configs),
     )
     .map_err(ident_error("model file"))?;
     let model = controller_model(&model_file, &study.prior);

@@ -310,6 +310,20 @@ pub fn table_i(r: &StudyResult) -> String {
             g.gamma_max[j]
         );
     }
+    for w in id.warnings() {
+        let _ = writeln!(s, "  warning: {w}");
+    }
+    let warned = r
+        .seeds
+        .iter()
+        .filter(|seed| !seed.identification.warnings().is_empty())
+        .count();
+    if warned > 0 {
+        let _ = writeln!(
+            s,
+            "  warning: Ωγ was narrowed to physical bounds in {warned} of {n} seeds"
+        );
+    }
     s
 }
 

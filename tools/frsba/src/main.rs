@@ -469,8 +469,12 @@ fn run(args: &RunArgs) -> Result<()> {
     let model_file = match &args.model {
         Some(path) => frsba_ident::ModelFile::load(path)?,
         None => {
-            identification::identify_plant(&configs, &plant, &bench, &outputs::timestamp())?
-                .model_file
+            let id =
+                identification::identify_plant(&configs, &plant, &bench, &outputs::timestamp())?;
+            for w in id.warnings() {
+                eprintln!("frsba run: warning: {w}");
+            }
+            id.model_file
         }
     };
     let model = identification::controller_model(&model_file, &study.prior);

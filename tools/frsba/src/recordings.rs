@@ -229,6 +229,9 @@ pub fn identify(
     let mut runner = RecordedRunner::new(&rec);
     let id = identify_plant_with(&mut runner, &configs, &plant, &bench, &outputs::timestamp())?;
     println!("{}: {}", input.display(), id.summary());
+    for w in id.warnings() {
+        eprintln!("frsba identify: warning: {w}");
+    }
     let j = IdentifyJson::new(&id.estimate, study.timing.sample_time_s());
     crate::print_parameters(&j);
     if let Some(path) = json {

@@ -498,3 +498,64 @@ fn the_study_shows_progress_on_a_terminal_and_stays_quiet_in_a_pipe() {
         "no progress on a terminal: {text}"
     );
 }
+
+/// A wide interval (here 30 σ) reached below zero and the run stopped on the model file's own
+/// check (`gamma.gamma1.min = -2214: must be > 0`), naming neither the file nor the setting.
+/// Now that end is left out of Ωγ: the run completes, and the warning (printed, and kept in
+/// model.toml) names the model field, the value and the setting.
+#[test]
+fn an_interval_reaching_below_zero_warns_naming_the_setting_and_the_run_completes() {
+    let c = TempConfig::new("sigmas");
+    c.edit(
+        "ident.toml",
+        "interval_sigmas = 3.0",
+        "interval_sigmas = 30.0",
+    );
+    let out_dir = c.path("run");
+    let out = frsba(&[
+        "run",
+        "--config",
+        c.dir.to_str().unwrap(),
+        "--controller",
+        "arc",
+        "--trajectory",
+        "T1",
+        "--duration-s",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    for part in [
+        "frsba run: warning: gamma.gamma1.min",
+        "reaches -",
+        "ident.toml srivc.interval_sigmas = k = 30",
+    ] {
+        assert!(stderr.contains(part), "stderr lacks `{part}`: {stderr}");
+    }
+    let model = std::fs::read_to_string(out_dir.join("model.toml")).unwrap();
+    assert!(
+        model.contains("warnings = [") && model.contains("interval_sigmas = k = 30"),
+        "{model}"
+    );
+}
+
+/// Settings valid one by one that cannot work together are refused before anything runs,
+/// naming the file, the field, the value and the other file's setting (they stopped the
+/// identification with `record too short: 500 samples, at least 802 needed`).
+#[test]
+fn an_estimation_record_too_short_for_the_ident_settings_names_both_files() {
+    let c = TempConfig::new("lag");
+    c.edit("ident.toml", "nw_lag_s = 1.0", "nw_lag_s = 40.0");
+    let out = run_with(&c);
+    assert_fails_naming(
+        &out,
+        &[
+            c.path("study.toml").to_str().unwrap(),
+            "field `estimation_s` = 60",
+            "ident.toml srivc.discard_s = 2 s",
+            "srivc.nw_lag_s = 40 s",
+        ],
+    );
+}
