@@ -20,6 +20,8 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    // Owner-only files and directories, whatever the caller's umask (docs/security.md).
+    frsba_config::private::restrict_umask();
     let args = Args::parse();
     let result = (|| -> Result<(), String> {
         let kind = match &args.kind {

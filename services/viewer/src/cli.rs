@@ -58,7 +58,7 @@ impl Args {
         let save = match (&self.save, &self.out) {
             (Some(file), _) => Some(file.clone()),
             (None, Some(dir)) => {
-                std::fs::create_dir_all(dir).map_err(|error| CliError::OutDir {
+                frsba_config::private::create_dir_all(dir).map_err(|error| CliError::OutDir {
                     dir: dir.clone(),
                     error,
                 })?;

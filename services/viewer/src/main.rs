@@ -6,6 +6,8 @@ use clap::Parser;
 use service_viewer::cli::Args;
 
 fn main() -> ExitCode {
+    // Owner-only files and directories, whatever the caller's umask (docs/security.md).
+    frsba_config::private::restrict_umask();
     let args = Args::parse();
     let result = (|| -> anyhow::Result<()> {
         let config = args.config()?;

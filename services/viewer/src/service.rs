@@ -230,7 +230,7 @@ pub fn run<S: Service + 'static>(
             path: path.clone(),
             message: e.to_string(),
         })?;
-        std::fs::write(path, json + "\n").map_err(|e| ViewerError::Stats {
+        frsba_config::private::write(path, json + "\n").map_err(|e| ViewerError::Stats {
             path: path.clone(),
             message: e.to_string(),
         })?;

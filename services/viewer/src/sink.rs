@@ -103,6 +103,9 @@ impl RerunSink {
             .with_blueprint(blueprint(&[]));
         let mut sinks: Vec<Box<dyn LogSink>> = Vec::new();
         if let Some(path) = &outputs.save {
+            // Owner-only: made here, Rerun's FileSink truncates it and keeps the mode.
+            frsba_config::private::create_file(path)
+                .map_err(|e| open_error(path.display().to_string(), e))?;
             let sink = FileSink::new(path.clone())
                 .map_err(|e| open_error(path.display().to_string(), e))?;
             sinks.push(Box::new(sink));

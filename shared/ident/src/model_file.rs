@@ -301,7 +301,7 @@ impl ModelFile {
             "# frsba model file, written by frsba-ident: the identified plant model and the\n\
              # bounds the controller assumes. Units: deg, kPa gauge, s, kg, m³, K.\n\n{body}"
         );
-        std::fs::write(path, text).map_err(|source| IdentError::Write {
+        frsba_config::private::write(path, text).map_err(|source| IdentError::Write {
             path: path.to_path_buf(),
             source,
         })

@@ -97,6 +97,8 @@ pub type ServiceLoop = fn(
 /// The whole `main` of a service binary: parse, load, join, run, map the error to an exit code.
 pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
     use clap::Parser as _;
+    // Owner-only files and directories, whatever the caller's umask (docs/security.md).
+    frsba_config::private::restrict_umask();
     let args = ServiceArgs::parse();
     let result = (|| -> Result<(), String> {
         if let Some(cpu) = args.cpu {

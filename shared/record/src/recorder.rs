@@ -163,7 +163,7 @@ pub fn record<S: Service>(
     on_ready: impl FnOnce(&Path),
 ) -> Result<RecorderReport, RecordError> {
     let dir = &options.out_dir;
-    std::fs::create_dir_all(dir).map_err(|error| RecordError::Io {
+    frsba_config::private::create_dir_all(dir).map_err(|error| RecordError::Io {
         path: dir.clone(),
         error,
     })?;

@@ -268,9 +268,10 @@ pub fn configs_of(recording: &Recording, override_dir: Option<&Path>) -> Result<
         .map_or(0, |d| d.subsec_nanos());
     let dir = std::env::temp_dir().join(format!("frsba-config-{}-{nanos}", std::process::id()));
     let result = (|| {
-        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        frsba_config::private::create_dir_all(&dir)
+            .map_err(|e| format!("{}: {e}", dir.display()))?;
         for name in CONFIG_FILES {
-            std::fs::write(dir.join(name), &recording.attachments[name])
+            frsba_config::private::write(&dir.join(name), &recording.attachments[name])
                 .map_err(|e| format!("{}: {e}", dir.join(name).display()))?;
         }
         let mut configs = ConfigSet::load(&dir, None).map_err(|e| {

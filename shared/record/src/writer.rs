@@ -85,7 +85,7 @@ impl std::fmt::Debug for SegmentWriter {
 impl SegmentWriter {
     /// Create `path` with a channel for every topic of [`frsba_wire::topic::ALL`].
     pub fn create(path: &Path, info: &SegmentInfo) -> Result<Self, RecordError> {
-        let file = File::create(path).map_err(|e| RecordError::Io {
+        let file = frsba_config::private::create_file(path).map_err(|e| RecordError::Io {
             path: path.to_path_buf(),
             error: e,
         })?;

@@ -124,6 +124,8 @@ pub fn draw(
         message: e.to_string(),
     };
     let size = (560 * cols as u32, 380 * rows as u32 + 40);
+    // Made owner-only first: plotters' encoder truncates it and keeps the mode.
+    frsba_config::private::create_file(path).map_err(|e| err(&e))?;
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let root = root

@@ -461,7 +461,11 @@ pub fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), StudyError
         path: path.to_path_buf(),
         source: std::io::Error::other(e),
     };
-    let mut w = csv::Writer::from_path(path).map_err(io)?;
+    let file = frsba_config::private::create_file(path).map_err(|source| StudyError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut w = csv::Writer::from_writer(file);
     for row in rows {
         w.serialize(row).map_err(io)?;
     }
@@ -474,14 +478,15 @@ pub fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), StudyError
 /// Write a JSON value, pretty.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), StudyError> {
     let text = serde_json::to_string_pretty(value).map_err(|e| StudyError::Other(e.to_string()))?;
-    std::fs::write(path, text + "\n").map_err(|source| StudyError::Io {
+    frsba_config::private::write(path, text + "\n").map_err(|source| StudyError::Io {
         path: path.to_path_buf(),
         source,
     })
 }
 
+/// `dir` and its missing parents, owner-only (`frsba_config::private`).
 pub fn create_dir(dir: &Path) -> Result<(), StudyError> {
-    std::fs::create_dir_all(dir).map_err(|source| StudyError::Io {
+    frsba_config::private::create_dir_all(dir).map_err(|source| StudyError::Io {
         path: dir.to_path_buf(),
         source,
     })

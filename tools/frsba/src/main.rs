@@ -605,7 +605,8 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
         job.push_str(&format!(" --seed {s}"));
     }
     let out = args.out.clone().unwrap_or_else(default_run_dir);
-    std::fs::create_dir_all(&out).with_context(|| format!("--out {}", out.display()))?;
+    frsba_config::private::create_dir_all(&out)
+        .with_context(|| format!("--out {}", out.display()))?;
     let json_path = args.json.clone().unwrap_or_else(|| out.join("run.json"));
     // Progress lines only when someone watches: pipes and CI stay quiet.
     if std::io::stdout().is_terminal() {
@@ -656,7 +657,7 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
     let stop = StopSignal::new();
     let _guard = install_signal_handlers(&stop).context("install signal handlers")?;
     let log_path = out.join("launcher.log");
-    let log = std::fs::File::create(&log_path)
+    let log = frsba_config::private::create_file(&log_path)
         .with_context(|| format!("cannot create {}", log_path.display()))?;
     let mut supervisor = Supervisor::new(plan)
         .with_stop_signal(stop)
@@ -1262,6 +1263,8 @@ fn error_text(e: &anyhow::Error) -> String {
 }
 
 fn main() -> ExitCode {
+    // Owner-only files and directories, whatever the caller's umask (docs/security.md).
+    frsba_config::private::restrict_umask();
     let cli = Cli::parse();
     if let Command::Up(a) = &cli.command {
         return match up(a) {

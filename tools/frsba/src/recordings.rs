@@ -154,8 +154,10 @@ fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, String)>)
 
 fn write_topic<T: WireSample + Default>(dir: &Path, name: &str, samples: &[T]) -> Result<PathBuf> {
     let path = dir.join(format!("{}.csv", name.replace('/', "_")));
-    let mut w = csv::Writer::from_path(&path)
-        .with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = csv::Writer::from_writer(
+        frsba_config::private::create_file(&path)
+            .with_context(|| format!("cannot create {}", path.display()))?,
+    );
     let mut header_written = false;
     for s in samples {
         let mut cells = Vec::new();
