@@ -144,6 +144,8 @@ impl<S: Service> Bus<S> {
         // A process that restarts after a crash (a killed recorder or controller) removes what
         // its predecessor left: its ports stop counting as subscribers a publisher waits for.
         node.try_cleanup_dead_nodes();
+        // iceoryx2 makes the domain's node counter world-writable; a run's domain is one user's.
+        crate::domain::restrict_management_file(domain);
         Ok(Self {
             node,
             domain: domain.to_string(),

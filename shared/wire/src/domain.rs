@@ -57,6 +57,26 @@ pub fn remove_domain_leftovers(domain: &str) -> usize {
     remove_files(domain, Files::ButManagement)
 }
 
+/// Narrow iceoryx2's management file of `domain` in /dev/shm (its node counter) to `0o600`.
+/// iceoryx2 0.10 gives that one file `0o666` with `fchmod`, past any umask, so that other users
+/// may join a domain; every other file of a domain is already `0o600`/`0o400`, and a run's
+/// domain is one user's (docs/security.md). Only a file that has group or other bits is
+/// touched: while iceoryx2 initializes the file it is `0o200`, and its owner-read bit is what
+/// tells iceoryx2 that it is ready. Best effort (a file of another owner stays as it is);
+/// returns how many were narrowed.
+pub fn restrict_management_file(domain: &str) -> usize {
+    use std::os::unix::fs::PermissionsExt;
+    files(domain, Files::All)
+        .into_iter()
+        .filter(|name| name.ends_with("global_mgmt"))
+        .map(|name| std::path::Path::new("/dev/shm").join(name))
+        .filter(|path| {
+            std::fs::metadata(path).is_ok_and(|m| m.permissions().mode() & 0o077 != 0)
+                && std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).is_ok()
+        })
+        .count()
+}
+
 /// Every file of `domain` in /dev/shm, iceoryx2's management file included.
 pub fn domain_files(domain: &str) -> Vec<String> {
     files(domain, Files::All)
@@ -124,6 +144,25 @@ mod tests {
         // …and the owner removes it too.
         drop(domain);
         assert_eq!(files(&name, Files::All), Vec::<String>::new());
+    }
+
+    #[test]
+    fn every_file_of_a_domain_is_the_owners_alone() {
+        use std::os::unix::fs::PermissionsExt;
+        let domain = OwnedDomain::new("private");
+        let bus = Bus::<ipc::Service>::new(domain.name(), "owner").unwrap();
+        let _out = bus
+            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[])
+            .unwrap();
+        let all = files(domain.name(), Files::All);
+        assert!(all.iter().any(|n| n.ends_with("global_mgmt")), "{all:?}");
+        for name in all {
+            let mode = std::fs::metadata(std::path::Path::new("/dev/shm").join(&name))
+                .unwrap()
+                .permissions()
+                .mode();
+            assert_eq!(mode & 0o077, 0, "{name}: mode {mode:o}");
+        }
     }
 
     #[test]
