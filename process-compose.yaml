@@ -27,25 +27,31 @@ version: "0.5"
 
 processes:
   # Every topic into <out>/recording.mcap (MCAP, ros2msg + CDR). A sink: it polls, nobody waits
-  # for its wake-up. Restarted after a failure, 1 s apart, without limit: a new recorder starts
-  # the next segment (recording.1.mcap, …) and `frsba up` reports the gap between them.
+  # for its wake-up. Restarted at once after a failure (no backoff: what it misses while down is
+  # the gap), at most 5 times in a run: a new recorder starts the next segment
+  # (recording.1.mcap, …) and `frsba up` reports the gap between them.
   recorder:
     command: "${FRSBA_BIN_DIR:-target/release}/frsba-recorder --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} --out ${FRSBA_OUT:-runs/process-compose} ${FRSBA_SINK_ARGS:-}"
     ready_log_line: "ready"
     availability:
       restart: on_failure
+      backoff_seconds: 0
+      max_restarts: 5
     shutdown:
       signal: 15
       timeout_seconds: 10
 
   # The Rerun sink: every topic to <out>/viewer.rrd (and to a live viewer with
-  # FRSBA_VIEWER_ARGS=--spawn or --connect [URL]). A sink like the recorder; restarted after a
-  # failure. In real time it drops and counts rather than slow the loop.
+  # FRSBA_VIEWER_ARGS=--spawn or --connect [URL]). A sink like the recorder; restarted at once
+  # after a failure, at most 5 times, into the next file (viewer.1.rrd, …). In real time it
+  # drops and counts rather than slow the loop.
   viewer:
     command: "${FRSBA_BIN_DIR:-target/release}/frsba-viewer --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} --out ${FRSBA_OUT:-runs/process-compose} ${FRSBA_VIEWER_ARGS:-} ${FRSBA_SINK_ARGS:-}"
     ready_log_line: "ready"
     availability:
       restart: on_failure
+      backoff_seconds: 0
+      max_restarts: 5
     shutdown:
       signal: 15
       timeout_seconds: 20
@@ -61,8 +67,10 @@ processes:
       signal: 15
       timeout_seconds: 5
 
-  # Acquisition: raw counts -> calibrated angle, pressures and rate estimate. Stateless apart
-  # from its filters, but the controller has no measurement without it: a failure ends the run.
+  # Acquisition: raw counts -> calibrated angle, pressures and rate estimate. It holds nothing
+  # but its filters, which a restart rebuilds from the current sample: restarted after a
+  # failing exit, 1 s apart, at most 5 times in a run (meanwhile the valve driver has no fresh
+  # pressure and the controller no measurement: both valves closed).
   sensor:
     command: "${FRSBA_BIN_DIR:-target/release}/frsba-sensor --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
     ready_log_line: "ready"
@@ -70,7 +78,9 @@ processes:
       plant-sim:
         condition: process_log_ready
     availability:
-      restart: exit_on_failure
+      restart: on_failure
+      backoff_seconds: 1
+      max_restarts: 5
     shutdown:
       signal: 15
       timeout_seconds: 5

@@ -37,12 +37,14 @@ fn main() -> ExitCode {
         }
         let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
             .map_err(|e| e.to_string())?;
+        let mut faults = s.injector("controller");
         let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_service(
             &s.domain,
             "controller",
         )
         .map_err(|e| e.to_string())?;
-        frsba_pipeline::services::controller_as(&bus, &configs, kind).map_err(|e| e.to_string())
+        frsba_pipeline::services::controller_as(&bus, &configs, &mut faults, kind)
+            .map_err(|e| e.to_string())
     })();
     match result {
         Ok(()) => {

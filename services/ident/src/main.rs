@@ -65,6 +65,7 @@ fn main() -> ExitCode {
             other => return Err(format!("--clock {other}: must be lockstep or realtime")),
         };
         let s = &args.service;
+        let fault = s.injector("ident");
         let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
             .map_err(|e| e.to_string())?;
         if let Some(cpu) = s.cpu {
@@ -85,6 +86,7 @@ fn main() -> ExitCode {
             json: args.json.clone(),
             realtime,
             progress: args.progress,
+            fault,
         };
         frsba_pipeline::job::run(&bus, &configs, &job).map_err(|e| e.to_string())?;
         Ok(())

@@ -27,6 +27,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let result = (|| -> Result<(), String> {
         let s = &args.service;
+        let fault = s.injector("recorder");
         // Load the configuration as every service does: a bad file fails here, by name.
         let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
             .map_err(|e| e.to_string())?;
@@ -52,6 +53,7 @@ fn main() -> ExitCode {
         let options = RecorderOptions {
             out_dir: args.out.clone(),
             attach,
+            fault,
         };
         let report = record(&bus, &options, |path| {
             frsba_wire::say_stdout!("ready");

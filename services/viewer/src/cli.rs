@@ -62,7 +62,7 @@ impl Args {
                     dir: dir.clone(),
                     error,
                 })?;
-                Some(dir.join(RRD_IN_OUT_DIR))
+                Some(free_rrd_path(dir))
             }
             (None, None) => None,
         };
@@ -81,8 +81,24 @@ impl Args {
                 .clone()
                 .unwrap_or_else(|| self.service.domain.clone()),
             stats: self.stats.clone(),
+            fault: self.service.injector("viewer"),
         })
     }
+}
+
+/// `<dir>/viewer.rrd`, or after a restart the first of `viewer.1.rrd`, `viewer.2.rrd`, … that
+/// does not exist yet: a restarted viewer never overwrites what its predecessor saved (as the
+/// recorder's segments).
+pub fn free_rrd_path(dir: &std::path::Path) -> PathBuf {
+    let first = dir.join(RRD_IN_OUT_DIR);
+    if !first.exists() {
+        return first;
+    }
+    let stem = RRD_IN_OUT_DIR.trim_end_matches(".rrd");
+    (1u32..)
+        .map(|i| dir.join(format!("{stem}.{i}.rrd")))
+        .find(|p| !p.exists())
+        .unwrap_or(first)
 }
 
 #[cfg(test)]

@@ -11,6 +11,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use frsba_pipeline::fault::Injector;
 use frsba_wire::{
     Bus, BusError, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample,
     RawSample, TruthSample,
@@ -48,6 +49,8 @@ pub struct ViewerConfig {
     pub recording_name: String,
     /// Where to write the stats JSON at exit.
     pub stats: Option<PathBuf>,
+    /// Fault injection (`--fault`, docs/faults.md).
+    pub fault: Injector,
 }
 
 /// What the viewer did (printed at exit, written to `--stats`).
@@ -77,7 +80,7 @@ pub struct ViewerStats {
 /// One topic's subscriber, whatever its sample type.
 trait Poll {
     /// Move every waiting sample into `mapper`; returns how many.
-    fn poll(&self, mapper: &mut Mapper) -> Result<usize, BusError>;
+    fn poll(&self, mapper: &mut Mapper, faults: &mut Injector) -> Result<usize, BusError>;
 }
 
 struct Typed<S: Service, T: core::fmt::Debug + Copy + ZeroCopySend + 'static> {
@@ -86,10 +89,18 @@ struct Typed<S: Service, T: core::fmt::Debug + Copy + ZeroCopySend + 'static> {
 }
 
 impl<S: Service, T: core::fmt::Debug + Copy + ZeroCopySend + 'static> Poll for Typed<S, T> {
-    fn poll(&self, mapper: &mut Mapper) -> Result<usize, BusError> {
+    fn poll(&self, mapper: &mut Mapper, faults: &mut Injector) -> Result<usize, BusError> {
         let mut n = 0;
         while let Some((publisher, sample)) = self.inbox.receive_with_origin()? {
-            mapper.push(publisher, (self.wrap)(sample));
+            let msg = (self.wrap)(sample);
+            match &msg {
+                Incoming::Episode(e) => faults.note_episode(e),
+                Incoming::Measurement(m) => {
+                    faults.at_measurement("viewer", m.header.episode, m.header.seq);
+                }
+                _ => {}
+            }
+            mapper.push(publisher, msg);
             n += 1;
         }
         Ok(n)
@@ -132,11 +143,15 @@ fn subscribe_all<S: Service + 'static>(bus: &Bus<S>) -> Result<Vec<Box<dyn Poll>
 }
 
 /// Poll every inbox once; returns (samples, whether one inbox was busy).
-fn poll_all(inboxes: &[Box<dyn Poll>], mapper: &mut Mapper) -> Result<(usize, bool), BusError> {
+fn poll_all(
+    inboxes: &[Box<dyn Poll>],
+    mapper: &mut Mapper,
+    faults: &mut Injector,
+) -> Result<(usize, bool), BusError> {
     let mut total = 0;
     let mut busy = false;
     for inbox in inboxes {
-        let n = inbox.poll(mapper)?;
+        let n = inbox.poll(mapper, faults)?;
         busy |= n >= BUSY;
         total += n;
     }
@@ -162,10 +177,11 @@ pub fn run<S: Service + 'static>(
     let mut mapper = Mapper::new();
     let mut samples = 0u64;
     let mut last_flush = Instant::now();
+    let mut faults = config.fault.clone();
     loop {
         let stop = bus.termination_requested();
         let t0 = Instant::now();
-        let (n, busy) = poll_all(&inboxes, &mut mapper)?;
+        let (n, busy) = poll_all(&inboxes, &mut mapper, &mut faults)?;
         samples += n as u64;
         let flush = mapper.buffered_rows() >= FLUSH_ROWS
             || (last_flush.elapsed() >= FLUSH_EVERY && mapper.buffered_rows() > 0);
@@ -186,7 +202,7 @@ pub fn run<S: Service + 'static>(
     // Drain what is left (publishers may still be finishing a burst), then end the recording.
     let t0 = Instant::now();
     loop {
-        let (n, _) = poll_all(&inboxes, &mut mapper)?;
+        let (n, _) = poll_all(&inboxes, &mut mapper, &mut faults)?;
         samples += n as u64;
         if n == 0 {
             break;

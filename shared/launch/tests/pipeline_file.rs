@@ -163,11 +163,20 @@ fn pipeline_file_loads_into_the_pipeline_plan() {
     assert_eq!(deps("ident"), ["controller", "recorder", "viewer"]);
     assert!(deps("recorder").is_empty() && deps("viewer").is_empty());
 
-    let controller = by_name("controller").policy;
-    assert_eq!(controller.restart, Restart::OnFailure);
-    assert_eq!((controller.backoff_s, controller.max_restarts), (1, 5));
+    // The control chain's stateless stages come back after 1 s, at most 5 times; the sinks at
+    // once; the valve driver always.
+    for name in ["controller", "sensor"] {
+        let p = by_name(name).policy;
+        assert_eq!(p.restart, Restart::OnFailure, "{name}");
+        assert_eq!((p.backoff_s, p.max_restarts), (1, 5), "{name}");
+    }
+    for name in ["recorder", "viewer"] {
+        let p = by_name(name).policy;
+        assert_eq!(p.restart, Restart::OnFailure, "{name}");
+        assert_eq!((p.backoff_s, p.max_restarts), (0, 5), "{name}");
+    }
     assert_eq!(by_name("valve-driver").policy.restart, Restart::OnFailure);
-    for name in ["plant-sim", "sensor", "ident"] {
+    for name in ["plant-sim", "ident"] {
         assert_eq!(
             by_name(name).policy.restart,
             Restart::ExitOnFailure,

@@ -36,6 +36,8 @@ pub struct Job {
     pub realtime: bool,
     /// Print a progress line (simulated time, %, ETA) twice a second while an episode runs.
     pub progress: bool,
+    /// Fault injection of the job's own process (docs/faults.md).
+    pub fault: crate::fault::Injector,
 }
 
 /// The run JSON of the job: the shape of `frsba run --json`.
@@ -46,6 +48,9 @@ pub struct JobJson {
     pub deadline_misses: u64,
     pub latency_us: Option<crate::orchestrator::Latency>,
     pub wall_s: f64,
+    /// Processes of the chain replaced during the job (restarted or swapped), where the run
+    /// resumed (tracking) or started again (identification episodes).
+    pub restarts: Vec<crate::orchestrator::Restart>,
 }
 
 /// Everything the job produced.
@@ -110,6 +115,7 @@ pub fn run(
     })?;
     let plant = plant_with_seed(&configs.plant, job.seed);
     let mut runner = IpcRunner::attach(bus, study.timing.sample_hz)?;
+    runner.orchestrator().set_fault(job.fault.clone());
     if job.progress {
         runner
             .orchestrator()
@@ -189,6 +195,16 @@ pub fn run(
         (run, 0, None, started.elapsed().as_secs_f64())
     };
     frsba_wire::say_stdout!("{}", frsba_study::report::run_text(job.controller, &run));
+    let restarts = runner.orchestrator().take_restarts();
+    for r in &restarts {
+        frsba_wire::say_stdout!(
+            "ident: restart: {} replaced in {} at sample {} ({:.0} ms without samples)",
+            r.process,
+            r.what,
+            r.at_sample,
+            r.resumed_after_ms
+        );
+    }
     let json = RunJson::new(job.controller, &run);
     if let Some(dir) = &job.out {
         outputs::write_run(dir, &run, &json, &identification.model_file)?;
@@ -203,6 +219,7 @@ pub fn run(
             deadline_misses,
             latency_us,
             wall_s,
+            restarts: restarts.clone(),
         };
         frsba_study::report::write_json(path, &full)?;
     }

@@ -16,6 +16,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod convert;
+pub mod fault;
 pub mod hop;
 pub mod job;
 pub mod local;
@@ -65,6 +66,20 @@ pub struct ServiceArgs {
     /// same-core wake-up (≈ 4 µs here) instead of an inter-processor one (≈ 30–40 µs).
     #[arg(long, value_name = "CPU")]
     pub cpu: Option<usize>,
+    /// Break this process on purpose, for the fault tests (docs/faults.md): exit-at-start, or
+    /// exit@K, kill@K, stop@K at sample K of the tracking episode.
+    #[arg(long, value_name = "FAULT")]
+    pub fault: Option<fault::Fault>,
+}
+
+impl ServiceArgs {
+    /// The fault injector of this process (inert without `--fault`); an `exit-at-start` fault
+    /// ends the process here, before any port exists.
+    pub fn injector(&self, service: &str) -> fault::Injector {
+        let injector = fault::Injector::new(self.fault);
+        injector.at_start(service);
+        injector
+    }
 }
 
 /// Pin the calling process (all its threads created afterwards) to `cpu`.
@@ -92,6 +107,7 @@ pub fn yield_to_the_chain() -> Result<(), String> {
 pub type ServiceLoop = fn(
     &frsba_wire::Bus<iceoryx2::service::ipc::Service>,
     &frsba_study::ConfigSet,
+    &mut fault::Injector,
 ) -> Result<(), PipelineError>;
 
 /// The whole `main` of a service binary: parse, load, join, run, map the error to an exit code.
@@ -106,8 +122,17 @@ pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
         }
         let configs = frsba_study::ConfigSet::load(&args.config, args.plant.as_deref())
             .map_err(|e| e.to_string())?;
+        let mut faults = args.injector(name);
         let bus = frsba_wire::Bus::for_service(&args.domain, name).map_err(|e| e.to_string())?;
-        run(&bus, &configs).map_err(|e| e.to_string())
+        match run(&bus, &configs, &mut faults) {
+            // A stop request that came while a send waited at a full queue ends that wait
+            // with an error (EINTR): the service was stopping anyway.
+            Err(e) if bus.termination_requested() => {
+                frsba_wire::say!("{name}: stop request while sending ({e})");
+                Ok(())
+            }
+            other => other.map_err(|e| e.to_string()),
+        }
     })();
     match result {
         Ok(()) => {

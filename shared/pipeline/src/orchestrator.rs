@@ -17,13 +17,50 @@ use iceoryx2::service::Service;
 
 use crate::PipelineError;
 use crate::convert::{coils_from_wire, header, measurement_from_wire, model_to_wire};
-use crate::names::{ALL_SERVICES, ORCHESTRATOR};
+use crate::names::{ALL_SERVICES, CONTROLLER, ORCHESTRATOR, PLANT_SIM, SENSOR, VALVE_DRIVER};
 
-/// An episode that has not produced its first sample after this long is published again.
-pub const RESEND_AFTER: Duration = Duration::from_secs(2);
-
-/// No sample for this long means a service is gone.
+/// No sample for this long means a service is gone (and was not restarted in time).
 pub const STALL_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// A stall this long makes the orchestrator look for dead processes in the domain and remove
+/// what they left. Longer than a restart takes: a restarted process cleans up after its
+/// predecessor itself, and until then a lossless publisher waiting at the dead one's full
+/// queue is what holds a lockstep chain for a restarting sink (so its recording loses only
+/// what was in that queue).
+pub const DEAD_NODE_CHECK_AFTER: Duration = Duration::from_secs(5);
+
+/// How often an identification episode (excitation, relay) is started again from its first
+/// sample after a process of the chain was replaced in its middle: its record must be one
+/// continuous experiment, so it is not resumed.
+pub const MAX_EPISODE_RETRIES: u32 = 3;
+
+/// A process of the chain replaced during an episode (restarted, or swapped): a new publisher
+/// appeared on the topic it writes. Tracking goes on from that sample.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Restart {
+    /// The process whose topic got a new publisher.
+    pub process: &'static str,
+    pub episode: u64,
+    /// What the episode ran (`tracking T3`, `Data 1`, `relay`).
+    pub what: String,
+    /// The first sample the new process wrote.
+    pub at_sample: u64,
+    /// Wall time from the last sample before it to that first sample, ms.
+    pub resumed_after_ms: f64,
+}
+
+/// The publisher of each chain topic in the running episode.
+#[derive(Debug, Default)]
+struct Origins {
+    ids: BTreeMap<&'static str, u128>,
+}
+
+impl Origins {
+    /// A sample of `process`'s topic from publisher `id`: true when the publisher changed.
+    fn changed(&mut self, process: &'static str, id: u128) -> bool {
+        self.ids.insert(process, id).is_some_and(|old| old != id)
+    }
+}
 
 /// What a real-time run measured.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -128,9 +165,19 @@ pub struct Orchestrator<S: Service> {
     commands: Inbox<S, CommandSample>,
     coils: Inbox<S, CoilSample>,
     doorbell: Doorbell<S>,
+    /// The domain's iceoryx2 configuration (for dead-node detection).
+    config: iceoryx2::config::Config,
     next_episode: u64,
     sample_hz: f64,
+    /// Processes replaced during episodes, in order (taken by [`Orchestrator::take_restarts`]).
+    restarts: Vec<Restart>,
+    /// Fault injection of the orchestrator's process (`ident --fault`).
+    fault: crate::fault::Injector,
 }
+
+/// An identification episode was broken by a restart: run it again from its start.
+#[derive(Debug)]
+struct Interrupted(Restart);
 
 fn code(kind: ControllerKind) -> ControllerCode {
     match kind {
@@ -151,10 +198,23 @@ impl<S: Service> Orchestrator<S> {
             commands: bus.inbox(topic::COMMAND)?,
             coils: bus.inbox(topic::COILS)?,
             doorbell: bus.doorbell(ORCHESTRATOR)?,
+            config: bus.node().config().clone(),
             // Episode ids unique across orchestrators of one domain.
             next_episode: u64::from(std::process::id()) << 32,
             sample_hz,
+            restarts: Vec::new(),
+            fault: crate::fault::Injector::default(),
         })
+    }
+
+    /// Break this process on purpose at a sample of the tracking run (docs/faults.md).
+    pub fn set_fault(&mut self, fault: crate::fault::Injector) {
+        self.fault = fault;
+    }
+
+    /// The processes replaced since the last call.
+    pub fn take_restarts(&mut self) -> Vec<Restart> {
+        std::mem::take(&mut self.restarts)
     }
 
     /// Report progress through `f` from now on (None: quiet).
@@ -183,26 +243,41 @@ impl<S: Service> Orchestrator<S> {
         }
     }
 
+    /// Take what arrived on the truth, measurement and coil topics of `episode` (samples from
+    /// `from` on; earlier ones are repeats of samples already used). A new publisher on one of
+    /// them is a replaced process: noted in `changes`.
     fn drain(
         &mut self,
         episode: u64,
+        from: u64,
         truth: &mut BTreeMap<u64, TruthSample>,
         meas: &mut BTreeMap<u64, MeasurementSample>,
+        origins: &mut Origins,
+        changes: &mut Vec<(&'static str, u64)>,
     ) -> Result<(), PipelineError> {
-        while let Some(t) = self.truth.receive()? {
-            if t.header.episode == episode {
+        while let Some((id, t)) = self.truth.receive_with_origin()? {
+            if t.header.episode == episode && t.header.seq >= from {
+                if origins.changed(PLANT_SIM, id) {
+                    changes.push((PLANT_SIM, t.header.seq));
+                }
                 truth.insert(t.header.seq, t);
             }
         }
-        while let Some(m) = self.measurements.receive()? {
-            if m.header.episode == episode {
+        while let Some((id, m)) = self.measurements.receive_with_origin()? {
+            if m.header.episode == episode && m.header.seq >= from {
+                if origins.changed(SENSOR, id) {
+                    changes.push((SENSOR, m.header.seq));
+                }
                 meas.insert(m.header.seq, m);
             }
         }
         // Lockstep does not use the coil schedules here, but a lossless publisher waits for a
         // full queue, so it is drained; how far they got is kept (see `run_episode`).
-        while let Some(c) = self.coils.receive()? {
+        while let Some((id, c)) = self.coils.receive_with_origin()? {
             if c.header.episode == episode {
+                if origins.changed(VALVE_DRIVER, id) {
+                    changes.push((VALVE_DRIVER, c.header.seq));
+                }
                 self.coils_done = self.coils_done.max(c.header.seq + 1);
             }
         }
@@ -221,15 +296,18 @@ impl<S: Service> Orchestrator<S> {
     }
 
     /// Publish `e` and hand every completed sample (k, truth, measurement, command) to `on_row`
-    /// in order, until `n` samples or `on_row` returns false; then stop the episode.
+    /// in order, until `n` samples or `on_row` returns false; then stop the episode. A process
+    /// of the chain replaced in the middle (a new publisher on its topic) is noted in
+    /// [`Orchestrator::take_restarts`]; a tracking episode goes on from that sample, an
+    /// identification episode is [`Interrupted`] (its record must be continuous).
     fn run_episode(
         &mut self,
         e: EpisodeSample,
         n: usize,
         mut on_row: impl FnMut(u64, &TruthSample, &MeasurementSample, &CommandSample) -> bool,
-    ) -> Result<(), PipelineError> {
-        let mut e = e;
-        let mut episode = e.header.episode;
+    ) -> Result<Result<(), Interrupted>, PipelineError> {
+        let episode = e.header.episode;
+        let tracking = e.kind == EpisodeKind::Tracking as u8;
         self.coils_done = 0;
         // Drop anything left from earlier episodes.
         while self.truth.receive()?.is_some() {}
@@ -240,79 +318,192 @@ impl<S: Service> Orchestrator<S> {
         self.episodes.send(e)?;
         let mut truth = BTreeMap::new();
         let mut meas = BTreeMap::new();
+        let mut cmds = BTreeMap::new();
+        let mut origins = Origins::default();
+        let mut changes = Vec::new();
         let mut done = 0u64;
         let mut last_progress = Instant::now();
-        let mut resends = 1u32;
+        let mut last_dead_check = Instant::now();
         let label = episode_label(&e);
         let started = Instant::now();
         let mut throttle = frsba_study::progress::Throttle::new(PROGRESS_EVERY_S);
-        'episode: while done < n as u64 {
-            self.doorbell.wait(Duration::from_millis(100))?;
-            self.drain(episode, &mut truth, &mut meas)?;
-            while let Some(c) = self.commands.receive()? {
-                if c.header.episode != episode {
-                    continue;
+        let outcome = 'episode: loop {
+            if done >= n as u64 {
+                break Ok(());
+            }
+            // Rung by commands only: while one waits for its measurement or truth (still on
+            // its way), look again soon.
+            let wait = if cmds.is_empty() { 100 } else { 1 };
+            self.doorbell.wait(Duration::from_millis(wait))?;
+            // A service that (re)started since the last turn gets the episode from the topic's
+            // history now, and joins it at the current sample.
+            self.episodes.update_connections()?;
+            self.drain(
+                episode,
+                done,
+                &mut truth,
+                &mut meas,
+                &mut origins,
+                &mut changes,
+            )?;
+            while let Some((id, c)) = self.commands.receive_with_origin()? {
+                // Samples before `done` are repeats: the chain repeats its answers while it
+                // resumes after a stall.
+                if c.header.episode == episode && c.header.seq >= done {
+                    if origins.changed(CONTROLLER, id) {
+                        changes.push((CONTROLLER, c.header.seq));
+                    }
+                    cmds.insert(c.header.seq, c);
                 }
-                let k = c.header.seq;
-                if k != done {
-                    return Err(PipelineError::Episode {
-                        episode,
-                        message: format!("command {k} arrived, expected {done}: samples were lost"),
-                    });
-                }
-                // Truth(k) and Measurement(k) were published before Command(k); a sample that
-                // arrived after the drain above is picked up now.
+            }
+            // Rows in sample order, each once its truth, measurement and command are all here.
+            // They arrive in any order: one publish reaches its subscribers one after another
+            // (and waits at a full queue on the way), so Command(k) can be here before the
+            // Measurement(k) it answers.
+            while let Some(c) = cmds.remove(&done) {
+                let k = done;
                 if !(truth.contains_key(&k) && meas.contains_key(&k)) {
-                    self.drain(episode, &mut truth, &mut meas)?;
-                }
-                let (Some(t), Some(m)) = (truth.remove(&k), meas.remove(&k)) else {
-                    return Err(PipelineError::Episode {
+                    self.drain(
                         episode,
-                        message: format!("command {k} arrived before its truth/measurement"),
-                    });
+                        done,
+                        &mut truth,
+                        &mut meas,
+                        &mut origins,
+                        &mut changes,
+                    )?;
+                }
+                let (Some(&t), Some(&m)) = (truth.get(&k), meas.get(&k)) else {
+                    cmds.insert(k, c);
+                    break;
                 };
+                truth.remove(&k);
+                meas.remove(&k);
+                let stalled_ms = last_progress.elapsed().as_secs_f64() * 1e3;
+                for (process, at_sample) in changes.drain(..) {
+                    let restart = Restart {
+                        process,
+                        episode,
+                        what: label.clone(),
+                        at_sample,
+                        resumed_after_ms: stalled_ms,
+                    };
+                    frsba_wire::say!(
+                        "ident: {label}: a new {process} took over at sample {at_sample}, {stalled_ms:.0} ms after the last sample"
+                    );
+                    if !tracking {
+                        break 'episode Err(Interrupted(restart));
+                    }
+                    self.restarts.push(restart);
+                }
+                if tracking {
+                    self.fault.at_sample("ident", episode, true, k);
+                }
                 done += 1;
                 last_progress = Instant::now();
                 let go_on = on_row(k, &t, &m, &c);
                 self.report(&mut throttle, started, &label, done, n as u64);
                 if !go_on || done >= n as u64 {
-                    break 'episode;
+                    break 'episode Ok(());
                 }
             }
-            // Nothing yet after a while: a service may have missed the episode's notification
-            // (it was not yet connected); publishing it again is harmless before sample 0.
-            if done == 0 && last_progress.elapsed() > RESEND_AFTER * resends {
-                resends += 1;
-                // Under a new id, so nothing of the first attempt can mix in.
-                self.next_episode += 1;
-                e.header.episode = self.next_episode;
-                episode = e.header.episode;
-                truth.clear();
-                meas.clear();
-                self.coils_done = 0;
-                self.episodes.send(e)?;
+            // A stall: a process of the domain may have died. iceoryx2's dead-node detection
+            // names it, and removing what it left stops lossless publishers from waiting for
+            // its queues (a dead sink); a restart then takes its place.
+            if last_progress.elapsed() > DEAD_NODE_CHECK_AFTER
+                && last_dead_check.elapsed() > DEAD_NODE_CHECK_AFTER
+            {
+                last_dead_check = Instant::now();
+                for name in frsba_wire::bus::remove_dead_nodes::<S>(&self.config) {
+                    frsba_wire::say!(
+                        "ident: {label}: process `{name}` died at sample {done}; its iceoryx2 resources were removed"
+                    );
+                }
             }
             if last_progress.elapsed() > STALL_TIMEOUT {
+                let stage = if !truth.contains_key(&done) {
+                    if self.coils_done < done {
+                        format!(
+                            "valve-driver published no coil schedule for window {}",
+                            done - 1
+                        )
+                    } else {
+                        format!("plant-sim published no sample {done}")
+                    }
+                } else if !meas.contains_key(&done) {
+                    format!("sensor published no measurement for sample {done}")
+                } else if cmds.keys().next().is_some_and(|&k| k > done) {
+                    format!(
+                        "command {} arrived, but none for sample {done}: samples were lost",
+                        cmds.keys().next().copied().unwrap_or_default()
+                    )
+                } else {
+                    format!("controller published no command for sample {done}")
+                };
                 return Err(PipelineError::Episode {
                     episode,
                     message: format!(
-                        "no command for sample {done} within {STALL_TIMEOUT:?}: is every service running?"
+                        "{label}: {stage} within {STALL_TIMEOUT:?}: is every service running?"
                     ),
                 });
             }
-        }
+        };
         // The valve driver's schedule for the last sample comes after its command. Wait for
         // it before stopping the chain, or the driver may apply Idle first and drop that
         // command: the episode's every topic then holds the same samples 0..done.
         let waited = Instant::now();
-        while self.coils_done < done && waited.elapsed() < Duration::from_secs(2) {
-            self.drain(episode, &mut truth, &mut meas)?;
+        while outcome.is_ok() && self.coils_done < done && waited.elapsed() < Duration::from_secs(2)
+        {
+            self.drain(
+                episode,
+                done,
+                &mut truth,
+                &mut meas,
+                &mut origins,
+                &mut changes,
+            )?;
             std::thread::yield_now();
         }
         // Stop the chain where this episode ended (a relay ends before its sample budget).
         let idle = self.next_episode(EpisodeKind::Idle, 0, 0);
         self.episodes.send(idle)?;
-        Ok(())
+        Ok(outcome)
+    }
+
+    /// Run an identification episode, again from its start (under a new id) when a restart
+    /// broke it, at most [`MAX_EPISODE_RETRIES`] times.
+    fn retried<T>(
+        &mut self,
+        mut attempt: impl FnMut(&mut Self) -> Result<Result<T, Interrupted>, PipelineError>,
+    ) -> Result<T, PipelineError> {
+        let mut tries = 0;
+        loop {
+            match attempt(self)? {
+                Ok(v) => return Ok(v),
+                Err(Interrupted(r)) if tries < MAX_EPISODE_RETRIES => {
+                    tries += 1;
+                    frsba_wire::say!(
+                        "ident: {} is run again from its start (try {} of {MAX_EPISODE_RETRIES}): {} was replaced at sample {}",
+                        r.what,
+                        tries,
+                        r.process,
+                        r.at_sample
+                    );
+                    self.restarts.push(r);
+                }
+                Err(Interrupted(r)) => {
+                    return Err(PipelineError::Episode {
+                        episode: r.episode,
+                        message: format!(
+                            "{}: {} was replaced at sample {} in each of {} tries",
+                            r.what,
+                            r.process,
+                            r.at_sample,
+                            MAX_EPISODE_RETRIES + 1
+                        ),
+                    });
+                }
+            }
+        }
     }
 
     /// One tracking run, in lockstep: the same numbers as `frsba_study::study::tracking_run`.
@@ -339,6 +530,10 @@ impl<S: Service> Orchestrator<S> {
             indexes.push(&sample);
             log.push(row);
             true
+        })?
+        .map_err(|Interrupted(r)| PipelineError::Episode {
+            episode: r.episode,
+            message: "tracking was interrupted".into(),
         })?;
         Ok(TrackingRun {
             controller: kind.label().to_string(),
@@ -361,17 +556,20 @@ impl<S: Service> Orchestrator<S> {
     ) -> Result<Vec<LogRow>, PipelineError> {
         let n_pre = sample_count(precharge_s, self.sample_hz);
         let n = sample_count(duration_s, self.sample_hz);
-        let mut e = self.next_episode(EpisodeKind::Excitation, seed, n_pre + n);
-        e.model = model_to_wire(model);
-        e.signal = signal;
-        e.precharge_samples = n_pre as u64;
         let sample_hz = self.sample_hz;
-        let mut log = Vec::with_capacity(n);
-        self.run_episode(e, n_pre + n, |k, t, m, c| {
-            log.extend(excitation_row(k, n_pre as u64, sample_hz, t, m, c));
-            true
-        })?;
-        Ok(log)
+        self.retried(|me| {
+            let mut e = me.next_episode(EpisodeKind::Excitation, seed, n_pre + n);
+            e.model = model_to_wire(model);
+            e.signal = signal;
+            e.precharge_samples = n_pre as u64;
+            let mut log = Vec::with_capacity(n);
+            Ok(me
+                .run_episode(e, n_pre + n, |k, t, m, c| {
+                    log.extend(excitation_row(k, n_pre as u64, sample_hz, t, m, c));
+                    true
+                })?
+                .map(|()| log))
+        })
     }
 
     /// The relay experiment: runs until a replica of the tuner, fed the same measurements,
@@ -382,32 +580,37 @@ impl<S: Service> Orchestrator<S> {
         seed: u64,
     ) -> Result<(RelayResult, Vec<LogRow>), PipelineError> {
         let n = sample_count(relay.timeout_s, self.sample_hz) + 1;
-        let e = self.next_episode(EpisodeKind::Relay, seed, n);
-        let episode = e.header.episode;
-        let mut replica = RelayTuner::new(relay.clone());
-        let reference = Reference {
-            angle_deg: relay.setpoint_deg,
-            ..Reference::default()
-        };
-        let mut log = Vec::new();
-        let mut outcome = None;
-        self.run_episode(e, n, |_, t, m, c| {
-            replica.step(&control_input(&measurement_from_wire(m), reference));
-            log.push(row(m.time_s, relay.setpoint_deg, t, m, c));
-            if let Some(r) = replica.result() {
-                outcome = Some(r);
-                return false;
+        self.retried(|me| {
+            let e = me.next_episode(EpisodeKind::Relay, seed, n);
+            let episode = e.header.episode;
+            let mut replica = RelayTuner::new(relay.clone());
+            let reference = Reference {
+                angle_deg: relay.setpoint_deg,
+                ..Reference::default()
+            };
+            let mut log = Vec::new();
+            let mut outcome = None;
+            let run = me.run_episode(e, n, |_, t, m, c| {
+                replica.step(&control_input(&measurement_from_wire(m), reference));
+                log.push(row(m.time_s, relay.setpoint_deg, t, m, c));
+                if let Some(r) = replica.result() {
+                    outcome = Some(r);
+                    return false;
+                }
+                !replica.timed_out()
+            })?;
+            if let Err(interrupted) = run {
+                return Ok(Err(interrupted));
             }
-            !replica.timed_out()
-        })?;
-        let result = outcome.ok_or_else(|| PipelineError::Episode {
-            episode,
-            message: format!(
-                "relay: no sustained oscillation within relay.timeout_s = {} s",
-                relay.timeout_s
-            ),
-        })?;
-        Ok((result, log))
+            let result = outcome.ok_or_else(|| PipelineError::Episode {
+                episode,
+                message: format!(
+                    "relay: no sustained oscillation within relay.timeout_s = {} s",
+                    relay.timeout_s
+                ),
+            })?;
+            Ok(Ok((result, log)))
+        })
     }
 }
 
@@ -446,6 +649,24 @@ impl<S: Service> Orchestrator<S> {
         let mut cmds = BTreeMap::new();
         let mut coil_log: BTreeMap<u64, CoilSummary> = BTreeMap::new();
         let mut misses = 0u64;
+        let mut origins = Origins::default();
+        let mut last_sample = Instant::now();
+        let what = episode_label(&e);
+        let mut note = |me: &mut Self, process: &'static str, id: u128, k: u64, last: Instant| {
+            if origins.changed(process, id) {
+                let resumed_after_ms = last.elapsed().as_secs_f64() * 1e3;
+                frsba_wire::say!(
+                    "ident: {what}: a new {process} took over at sample {k}, {resumed_after_ms:.0} ms after the last sample"
+                );
+                me.restarts.push(Restart {
+                    process,
+                    episode,
+                    what: what.clone(),
+                    at_sample: k,
+                    resumed_after_ms,
+                });
+            }
+        };
         let limit = Duration::from_secs_f64(duration_s + 2.0);
         let label = episode_label(&e);
         let mut throttle = frsba_study::progress::Throttle::new(PROGRESS_EVERY_S);
@@ -455,24 +676,30 @@ impl<S: Service> Orchestrator<S> {
             self.doorbell.wait(Duration::from_millis(20))?;
             // A service that restarted mid-run learns the episode from the topic's history.
             self.episodes.update_connections()?;
-            while let Some(t) = self.truth.receive()? {
+            while let Some((id, t)) = self.truth.receive_with_origin()? {
                 if t.header.episode == episode {
+                    note(self, PLANT_SIM, id, t.header.seq, last_sample);
                     misses = misses.max(u64::from(t.header.flags));
                     truth.insert(t.header.seq, t);
+                    self.fault.at_sample("ident", episode, true, t.header.seq);
+                    last_sample = Instant::now();
                 }
             }
-            while let Some(m) = self.measurements.receive()? {
+            while let Some((id, m)) = self.measurements.receive_with_origin()? {
                 if m.header.episode == episode {
+                    note(self, SENSOR, id, m.header.seq, last_sample);
                     meas.insert(m.header.seq, m);
                 }
             }
-            while let Some(c) = self.commands.receive()? {
+            while let Some((id, c)) = self.commands.receive_with_origin()? {
                 if c.header.episode == episode {
+                    note(self, CONTROLLER, id, c.header.seq, last_sample);
                     cmds.insert(c.header.seq, c);
                 }
             }
-            while let Some(c) = self.coils.receive()? {
+            while let Some((id, c)) = self.coils.receive_with_origin()? {
                 if c.header.episode == episode {
+                    note(self, VALVE_DRIVER, id, c.header.seq, last_sample);
                     coil_log
                         .entry(c.header.seq)
                         .or_insert_with(|| CoilSummary::of(&c));
@@ -600,6 +827,92 @@ mod tests {
     use super::*;
     use crate::convert::coils_to_wire;
     use frsba_valve::PwmGenerator;
+
+    /// One publish reaches its subscribers one after another, and waits at a full queue on the
+    /// way: the orchestrator can get Command(k) before the Truth(k) and Measurement(k) it
+    /// answers. A chain that publishes every command first (and its samples 2 ms later) still
+    /// yields every row, in order. (The orchestrator took topics in arrival order and failed
+    /// with "command k arrived before its truth/measurement", 12 runs of 60 of `frsba up` on a
+    /// loaded machine.)
+    #[test]
+    fn rows_are_joined_whatever_order_their_topics_arrive_in() {
+        type S = iceoryx2::service::ipc_threadsafe::Service;
+        let domain = frsba_wire::OwnedDomain::new("orchjoin");
+        let name = domain.name().to_string();
+        let configs = frsba_study::ConfigSet::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config"),
+            None,
+        )
+        .unwrap();
+        let trajectory = configs.trajectories.get("T1").unwrap().clone();
+        let bus = Bus::<S>::new(&name, "orchestrator").unwrap();
+        let mut orchestrator = Orchestrator::new(&bus, 200.0).unwrap();
+        let chain_domain = name.clone();
+        let chain = std::thread::spawn(move || {
+            let bus = Bus::<S>::new(&chain_domain, "chain").unwrap();
+            let episodes = bus.inbox::<EpisodeSample>(topic::EPISODE).unwrap();
+            let truth = bus.outbox::<TruthSample>(topic::TRUTH, &[]).unwrap();
+            let meas = bus
+                .outbox::<MeasurementSample>(topic::MEASUREMENT, &[])
+                .unwrap();
+            let cmds = bus
+                .outbox::<CommandSample>(topic::COMMAND, &[ORCHESTRATOR])
+                .unwrap();
+            let coils = bus.outbox::<CoilSample>(topic::COILS, &[]).unwrap();
+            let deadline = Instant::now() + Duration::from_secs(20);
+            let e = loop {
+                assert!(Instant::now() < deadline, "no episode");
+                match episodes.receive().unwrap() {
+                    Some(e) if e.kind == EpisodeKind::Tracking as u8 => break e,
+                    _ => std::thread::sleep(Duration::from_millis(1)),
+                }
+            };
+            for k in 0..e.n_samples {
+                let h = |source| header(k, e.header.episode, 200.0, source);
+                cmds.send(CommandSample {
+                    header: h(SourceId::Controller),
+                    measurement_seq: k,
+                    ..CommandSample::default()
+                })
+                .unwrap();
+                std::thread::sleep(Duration::from_millis(2));
+                truth
+                    .send(TruthSample {
+                        header: h(SourceId::PlantSim),
+                        time_s: k as f64 / 200.0,
+                        ..TruthSample::default()
+                    })
+                    .unwrap();
+                meas.send(MeasurementSample {
+                    header: h(SourceId::Sensor),
+                    time_s: k as f64 / 200.0,
+                    ..MeasurementSample::default()
+                })
+                .unwrap();
+                coils
+                    .send(CoilSample {
+                        header: h(SourceId::ValveDriver),
+                        ..CoilSample::default()
+                    })
+                    .unwrap();
+            }
+        });
+        let model = crate::convert::model_from_wire(&frsba_wire::ModelWire::default());
+        let gains = PidGains {
+            kp: 1.0,
+            ki: 0.0,
+            kd: 0.0,
+        };
+        let run = orchestrator
+            .track(ControllerKind::Pid, &model, gains, &trajectory, 1.0, 1, 0.0)
+            .unwrap();
+        chain.join().unwrap();
+        assert_eq!(run.log.len(), 200);
+        for (k, row) in run.log.iter().enumerate() {
+            assert_eq!(row.time_s, k as f64 / 200.0);
+        }
+        assert!(orchestrator.take_restarts().is_empty());
+    }
 
     /// A coil latched on when the watchdog cuts it at the window's start is off in that window
     /// (it was counted as on, which put the real-time kill test's closure one window late

@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use frsba_pipeline::fault::Injector;
 use frsba_wire::loss::LossCounter;
 use frsba_wire::{
     Bus, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample, RawSample,
@@ -82,6 +83,8 @@ pub struct RecorderOptions {
     pub out_dir: PathBuf,
     /// Configuration files to attach: (name, path).
     pub attach: Vec<(String, PathBuf)>,
+    /// Fault injection (`--fault`, docs/faults.md).
+    pub fault: frsba_pipeline::fault::Injector,
 }
 
 struct Inboxes<S: Service> {
@@ -99,9 +102,11 @@ fn drain<S: Service, T: WireSample>(
     name: &str,
     writer: &mut SegmentWriter,
     gaps: &mut Gaps,
+    mut each: impl FnMut(&T),
 ) -> Result<usize, RecordError> {
     let mut n = 0;
     while let Some((origin, sample)) = inbox.receive_with_origin()? {
+        each(&sample);
         gaps.observe(name, origin, sample.header().pub_seq);
         writer.write(name, &sample, frsba_wire::monotonic_ns())?;
         n += 1;
@@ -123,14 +128,22 @@ impl<S: Service> Inboxes<S> {
     }
 
     /// Drain every inbox in chain order; returns the samples written.
-    fn drain(&self, w: &mut SegmentWriter, gaps: &mut Gaps) -> Result<usize, RecordError> {
-        Ok(drain(&self.episodes, topic::EPISODE, w, gaps)?
-            + drain(&self.raw, topic::RAW, w, gaps)?
-            + drain(&self.truth, topic::TRUTH, w, gaps)?
-            + drain(&self.measurements, topic::MEASUREMENT, w, gaps)?
-            + drain(&self.commands, topic::COMMAND, w, gaps)?
-            + drain(&self.coils, topic::COILS, w, gaps)?
-            + drain(&self.fits, topic::FIT, w, gaps)?)
+    fn drain(
+        &self,
+        w: &mut SegmentWriter,
+        gaps: &mut Gaps,
+        faults: &mut Injector,
+    ) -> Result<usize, RecordError> {
+        Ok(drain(&self.episodes, topic::EPISODE, w, gaps, |e| {
+            faults.note_episode(e)
+        })? + drain(&self.raw, topic::RAW, w, gaps, |_| {})?
+            + drain(&self.truth, topic::TRUTH, w, gaps, |_| {})?
+            + drain(&self.measurements, topic::MEASUREMENT, w, gaps, |m| {
+                faults.at_measurement("recorder", m.header.episode, m.header.seq)
+            })?
+            + drain(&self.commands, topic::COMMAND, w, gaps, |_| {})?
+            + drain(&self.coils, topic::COILS, w, gaps, |_| {})?
+            + drain(&self.fits, topic::FIT, w, gaps, |_| {})?)
     }
 }
 
@@ -178,11 +191,12 @@ pub fn record<S: Service>(
     let mut writer = SegmentWriter::create(&path, &info)?;
     writer.flush()?;
     let mut gaps = Gaps::default();
+    let mut faults = options.fault.clone();
     on_ready(&path);
     let mut last_flush = Instant::now();
     let mut unflushed = 0usize;
     loop {
-        let n = inboxes.drain(&mut writer, &mut gaps)?;
+        let n = inboxes.drain(&mut writer, &mut gaps, &mut faults)?;
         unflushed += n;
         let due = last_flush.elapsed() >= FLUSH_EVERY;
         if due {
@@ -201,7 +215,7 @@ pub fn record<S: Service>(
         }
     }
     // What arrived before the stop request is written too.
-    inboxes.drain(&mut writer, &mut gaps)?;
+    inboxes.drain(&mut writer, &mut gaps, &mut faults)?;
     let messages = writer.messages();
     let path = writer.finish(gaps.to_metadata())?;
     Ok(RecorderReport {

@@ -332,8 +332,12 @@ pub fn coverage(dir: &Path) -> Result<Coverage, RecordError> {
     let mut warnings = Vec::new();
     let mut gaps = Vec::new();
     let mut previous: Option<MeasurementSample> = None;
+    let mut known: BTreeMap<u64, EpisodeSample> = BTreeMap::new();
     for path in crate::reader::segments_in(dir) {
         let rec = crate::reader::read_file(&path)?;
+        for e in episodes(&rec.topics) {
+            known.insert(e.header.episode, e);
+        }
         if let Some(w) = rec.warning() {
             warnings.push(w);
         }
@@ -367,6 +371,31 @@ pub fn coverage(dir: &Path) -> Result<Coverage, RecordError> {
                 .and_then(|m| m.get("lost.total"))
                 .and_then(|v| v.parse().ok()),
         });
+    }
+    // The end: a lockstep episode runs all its samples (a relay may stop early), so the last
+    // recorded episode, and every episode after it, lost what its recorded measurements do not
+    // reach — a recorder that died near the end, whose successor came too late to record it.
+    // (Earlier episodes' losses show as jumps of `pub_seq` above.) Episode ids grow within a
+    // run (one orchestrator).
+    if let Some(p) = previous {
+        for e in known.range(p.header.episode..).map(|(_, e)| e) {
+            if e.clock == frsba_wire::CLOCK_REALTIME || e.kind == EpisodeKind::Relay as u8 {
+                continue;
+            }
+            let from = if e.header.episode == p.header.episode {
+                p.header.seq + 1
+            } else {
+                0
+            };
+            if from < e.n_samples {
+                gaps.push(Gap {
+                    episode: e.header.episode,
+                    from_seq: from,
+                    to_seq: e.n_samples - 1,
+                    samples: e.n_samples - from,
+                });
+            }
+        }
     }
     Ok(Coverage {
         segments,

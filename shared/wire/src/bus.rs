@@ -177,6 +177,11 @@ impl<S: Service> Bus<S> {
         &self.domain
     }
 
+    /// iceoryx2's dead-node detection for this bus's domain: see [`remove_dead_nodes`].
+    pub fn remove_dead_nodes(&self) -> Vec<String> {
+        remove_dead_nodes::<S>(self.node.config())
+    }
+
     pub fn node(&self) -> &Node<S> {
         &self.node
     }
@@ -383,6 +388,29 @@ impl<S: Service> Doorbell<S> {
             Err(e) => Err(port_error(&self.name, e)),
         }
     }
+}
+
+/// iceoryx2's dead-node detection: the nodes of the domain of `config` whose process died
+/// without cleaning up (killed), by name, after their resources were removed — so their ports
+/// stop counting as subscribers a lossless publisher waits for. The orchestrator asks when the
+/// chain stalls; a (re)starting service cleans up the same way when it joins.
+pub fn remove_dead_nodes<S: Service>(config: &Config) -> Vec<String> {
+    use iceoryx2::node::NodeView;
+    let mut dead = Vec::new();
+    let _ = Node::<S>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            let name = view
+                .details()
+                .as_ref()
+                .map_or_else(|| "?".to_string(), |d| d.name().to_string());
+            if view.try_remove_stale_resources().is_ok() {
+                dead.push(name);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    dead.sort();
+    dead
 }
 
 /// SIGTERM to this process when its parent dies; sent at once if the parent is already gone

@@ -88,6 +88,76 @@ pub fn domain_leftovers(domain: &str) -> Vec<String> {
     files(domain, Files::ButManagement)
 }
 
+/// The domain a /dev/shm file belongs to, when it is one of [`unique_domain`]'s:
+/// `frsba_<tag>_<owner pid>_<9 digits>`, and that owner's pid.
+fn unique_domain_of(file: &str) -> Option<(&str, u32)> {
+    let rest = file.strip_prefix("frsba_")?;
+    let base = file.len() - rest.len();
+    // The tag may hold underscores and digits: the domain ends at the first `_<pid>_<9 digits>`.
+    for (i, _) in rest.match_indices('_') {
+        let tail = &rest[i + 1..];
+        let pid_len = tail.bytes().take_while(u8::is_ascii_digit).count();
+        if pid_len == 0 || tail.as_bytes().get(pid_len) != Some(&b'_') {
+            continue;
+        }
+        let nanos = &tail[pid_len + 1..];
+        if nanos.len() >= 9 && nanos.bytes().take(9).all(|b| b.is_ascii_digit()) {
+            let end = base + i + 1 + pid_len + 1 + 9;
+            let pid = tail[..pid_len].parse().ok()?;
+            return Some((&file[..end], pid));
+        }
+    }
+    None
+}
+
+/// True while some iceoryx2 node of `domain` is alive.
+fn has_live_node(domain: &str) -> bool {
+    use iceoryx2::prelude::*;
+    let mut config = Config::global_config().clone();
+    let Ok(prefix) = FileName::new(domain.as_bytes()) else {
+        return true;
+    };
+    config.global.prefix = prefix;
+    let mut alive = false;
+    let listed = Node::<iceoryx2::service::ipc::Service>::list(&config, |state| {
+        if matches!(state, NodeState::Alive(_)) {
+            alive = true;
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    // A domain that cannot be listed is left alone.
+    alive || listed.is_err()
+}
+
+/// The domains of runs whose owner died without cleaning up (a `frsba up` or a test killed
+/// with SIGKILL): every domain named by [`unique_domain`] whose owner process is gone and
+/// that has no live iceoryx2 node left. Removes their files from /dev/shm and returns each
+/// such domain with the number of files removed. `frsba up` calls it when it starts.
+pub fn sweep_stale_domains() -> Vec<(String, usize)> {
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Vec::new();
+    };
+    let mut domains = std::collections::BTreeMap::new();
+    for entry in entries.filter_map(Result::ok) {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if let Some((domain, pid)) = unique_domain_of(&name) {
+            domains.insert(domain.to_string(), pid);
+        }
+    }
+    domains
+        .into_iter()
+        .filter(|(_, pid)| !std::path::Path::new(&format!("/proc/{pid}")).exists())
+        .filter(|(domain, _)| !has_live_node(domain))
+        .map(|(domain, _)| {
+            let n = remove_domain(&domain);
+            (domain, n)
+        })
+        .filter(|(_, n)| *n > 0)
+        .collect()
+}
+
 #[derive(Clone, Copy, PartialEq)]
 enum Files {
     All,
@@ -163,6 +233,38 @@ mod tests {
                 .mode();
             assert_eq!(mode & 0o077, 0, "{name}: mode {mode:o}");
         }
+    }
+
+    #[test]
+    fn files_of_unique_domains_name_their_domain_and_owner() {
+        let d = unique_domain("up");
+        let file = format!("{d}iox2_4f3a.service");
+        let (domain, pid) = unique_domain_of(&file).unwrap();
+        assert_eq!((domain, pid), (d.as_str(), std::process::id()));
+        let (domain, pid) = unique_domain_of("frsba_wiretest_lossless_12_000000042x").unwrap();
+        assert_eq!((domain, pid), ("frsba_wiretest_lossless_12_000000042", 12));
+        assert_eq!(unique_domain_of("frsba_up_12_42"), None);
+        assert_eq!(unique_domain_of("iox2_frsba_up_1_000000001"), None);
+    }
+
+    /// A domain whose owner died (simulated: a pid that cannot exist) and whose nodes are gone
+    /// is swept; one whose owner lives is not.
+    #[test]
+    fn stale_domains_are_swept_and_live_ones_kept() {
+        let live = OwnedDomain::new("sweeplive");
+        let bus = Bus::<ipc::Service>::new(live.name(), "owner").unwrap();
+        let _out = bus
+            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[])
+            .unwrap();
+        // pid_max is at most 2^22: this owner cannot be running.
+        let dead = "frsba_sweepdead_9999999_000000001".to_string();
+        let path = std::path::Path::new("/dev/shm").join(format!("{dead}iox2_left_behind"));
+        std::fs::write(&path, b"x").unwrap();
+        let swept = sweep_stale_domains();
+        assert!(swept.contains(&(dead.clone(), 1)), "{swept:?}");
+        assert!(!path.exists());
+        assert!(swept.iter().all(|(d, _)| d != live.name()), "{swept:?}");
+        assert!(!files(live.name(), Files::All).is_empty());
     }
 
     #[test]

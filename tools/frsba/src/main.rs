@@ -237,6 +237,11 @@ struct UpArgs {
     /// Also stream the run to a running Rerun viewer (default URL: Rerun's local proxy).
     #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
     connect_viewer: Option<String>,
+    /// Break one process on purpose (the fault tests, docs/faults.md): PROCESS=FAULT with FAULT
+    /// exit-at-start, or exit@K, kill@K, stop@K at sample K of the tracking run. Only that
+    /// process's first start gets it in effect: a restart joins the run after sample K.
+    #[arg(long, value_name = "PROCESS=FAULT")]
+    fault: Vec<String>,
 }
 
 #[derive(Debug, Args)]
@@ -589,6 +594,10 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
             key.field
         );
     }
+    // Runs killed before they could clean up (SIGKILL) left their domains in /dev/shm.
+    for (stale, files) in frsba_wire::domain::sweep_stale_domains() {
+        eprintln!("frsba up: removed {files} files of stale domain {stale} (its owner is gone)");
+    }
     // Dropped when `up` returns, after the supervisor has reaped every process of the domain.
     let owned_domain = local::OwnedDomain::new("up");
     let domain = owned_domain.name().to_string();
@@ -653,7 +662,15 @@ fn up(args: &UpArgs) -> Result<ExitCode> {
         viewer_args.push(format!("--connect {}", quote(Path::new(url))));
     }
     vars.insert("FRSBA_VIEWER_ARGS".into(), viewer_args.join(" "));
-    let plan = loaded.plan(&vars)?;
+    let mut plan = loaded.plan(&vars)?;
+    for spec in &args.fault {
+        let (process, fault) = spec
+            .split_once('=')
+            .with_context(|| format!("--fault {spec}: expected PROCESS=FAULT"))?;
+        let fault: frsba_pipeline::fault::Fault = fault.parse()?;
+        plan.append_args(process, &["--fault".into(), fault.to_string()])
+            .map_err(|e| anyhow::anyhow!("--fault {spec}: {e}"))?;
+    }
     let stop = StopSignal::new();
     let _guard = install_signal_handlers(&stop).context("install signal handlers")?;
     let log_path = out.join("launcher.log");
@@ -1318,5 +1335,26 @@ mod tests {
             assert_eq!(read.to_bits(), n.to_bits(), "{n} came back as {read}");
         }
         assert_eq!(back["recording"]["gaps"], serde_json::json!([]));
+    }
+
+    /// No Rerun connection unless asked; `--connect-viewer` alone goes to loopback.
+    #[test]
+    fn up_connects_to_a_viewer_only_when_asked_and_then_on_loopback() {
+        let up = |args: &[&str]| match Cli::try_parse_from(["frsba", "up"].iter().chain(args))
+            .unwrap()
+            .command
+        {
+            Command::Up(a) => a,
+            other => panic!("{other:?}"),
+        };
+        let plain = up(&[]);
+        assert!(plain.connect_viewer.is_none() && !plain.spawn_viewer);
+        let url = up(&["--connect-viewer"]).connect_viewer.unwrap();
+        assert_eq!(url, "rerun+http://127.0.0.1:9876/proxy");
+        let there = up(&["--connect-viewer", "rerun+http://10.0.0.5:9876/proxy"]);
+        assert_eq!(
+            there.connect_viewer.as_deref(),
+            Some("rerun+http://10.0.0.5:9876/proxy")
+        );
     }
 }

@@ -559,3 +559,94 @@ fn an_estimation_record_too_short_for_the_ident_settings_names_both_files() {
         ],
     );
 }
+
+#[test]
+fn up_rejects_a_fault_for_an_unknown_process_or_of_an_unknown_kind() {
+    let out = frsba(&["up", "--fault", "nosuch=kill@10", "--out", "/nonexistent-dir/x"]);
+    assert_fails_naming(&out, &["--fault nosuch=kill@10", "no process `nosuch`", "sensor"]);
+    let out = frsba(&["up", "--fault", "sensor=boom@3"]);
+    assert_fails_naming(&out, &["--fault boom@3", "exit-at-start, exit@K, kill@K or stop@K"]);
+    let out = frsba(&["up", "--fault", "sensor"]);
+    assert_fails_naming(&out, &["--fault sensor: expected PROCESS=FAULT"]);
+}
+/// A recording damaged the two ways reported (bit flips that make a chunk claim a huge
+/// record; 4 KiB of zeros): `frsba report` and `frsba export` neither panic nor abort; they
+/// read what is readable and warn naming the file and the byte, or fail naming the file.
+#[test]
+fn report_and_export_of_a_damaged_recording_warn_naming_the_file_and_never_crash() {
+    let dir = TempConfig::new("damaged");
+    let run_dir = dir.path("run");
+    let out = frsba(&[
+        "up",
+        "--out",
+        run_dir.to_str().unwrap(),
+        "--config",
+        dir.dir.to_str().unwrap(),
+        "--trajectory",
+        "T1",
+        "--duration-s",
+        "4",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(run_dir.join("recording.mcap")).unwrap();
+    // A zstd chunk (one raw block) whose one record claims 2^40 bytes, after the first record.
+    let mut content = vec![0x05u8];
+    content.extend((1u64 << 40).to_le_bytes());
+    content.extend([7u8; 30]);
+    let mut zstd = vec![0x28, 0xB5, 0x2F, 0xFD, 0xA0];
+    zstd.extend((content.len() as u32).to_le_bytes());
+    zstd.extend(&(((content.len() as u32) << 3) | 1).to_le_bytes()[..3]);
+    zstd.extend(&content);
+    let mut body = vec![0u8; 16];
+    body.extend((content.len() as u64).to_le_bytes());
+    body.extend(0u32.to_le_bytes());
+    body.extend(4u32.to_le_bytes());
+    body.extend(b"zstd");
+    body.extend((zstd.len() as u64).to_le_bytes());
+    body.extend(&zstd);
+    let first_end = 8 + 9 + u64::from_le_bytes(bytes[9..17].try_into().unwrap()) as usize;
+    let mut huge = bytes[..first_end].to_vec();
+    huge.push(0x06);
+    huge.extend((body.len() as u64).to_le_bytes());
+    huge.extend(&body);
+    huge.extend(&bytes[first_end..]);
+    let mut zeros = bytes.clone();
+    zeros[bytes.len() / 3..bytes.len() / 3 + 4096].fill(0);
+    for (name, damaged) in [("huge-record.mcap", huge), ("zeros.mcap", zeros)] {
+        let path = dir.path(name);
+        std::fs::write(&path, damaged).unwrap();
+        let csv = dir.path(&format!("{name}.csv"));
+        let report_dir = dir.path(&format!("{name}.report"));
+        for args in [
+            vec![
+                "report",
+                path.to_str().unwrap(),
+                "--out",
+                report_dir.to_str().unwrap(),
+            ],
+            vec![
+                "export",
+                path.to_str().unwrap(),
+                "--csv",
+                csv.to_str().unwrap(),
+            ],
+        ] {
+            let out = frsba(&args);
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(
+                out.status.code().is_some(),
+                "{args:?} died by a signal: {stderr}"
+            );
+            assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+            assert!(
+                stderr.contains(&format!("{} is damaged", path.display()))
+                    && stderr.contains("at byte"),
+                "{args:?}: no warning naming the file and the byte: {stderr}"
+            );
+        }
+    }
+}
