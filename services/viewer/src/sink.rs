@@ -95,6 +95,19 @@ fn grpc_sink(url: &str) -> Result<GrpcSink, SinkError> {
     Ok(GrpcSink::new(uri))
 }
 
+/// The address a spawned viewer listens on: loopback. The `rerun` CLI's own default is
+/// `0.0.0.0`, every interface: `--spawn` would open the run to the network.
+pub const SPAWN_BIND: &str = "127.0.0.1";
+
+/// How `--spawn` starts the viewer: Rerun's defaults (port 9876, `rerun` on PATH), bound to
+/// [`SPAWN_BIND`]; the sink then connects to it on 127.0.0.1.
+pub fn spawn_options() -> rerun::SpawnOptions {
+    rerun::SpawnOptions {
+        extra_args: vec!["--bind".into(), SPAWN_BIND.into()],
+        ..rerun::SpawnOptions::default()
+    }
+}
+
 impl RerunSink {
     /// Open every output of `outputs` as one recording named `recording_name`.
     pub fn open(outputs: &Outputs, recording_name: &str) -> Result<Self, SinkError> {
@@ -111,7 +124,7 @@ impl RerunSink {
             sinks.push(Box::new(sink));
         }
         if outputs.spawn {
-            let info = rerun::spawn(&rerun::SpawnOptions::default())
+            let info = rerun::spawn(&spawn_options())
                 .map_err(|e| open_error("a Rerun viewer (`rerun` on PATH)", e))?;
             sinks.push(Box::new(grpc_sink(&format!(
                 "rerun+http://127.0.0.1:{}/proxy",
@@ -281,4 +294,22 @@ pub fn blueprint(subtrees: &[Subtree]) -> Blueprint {
     Blueprint::new(Tabs::new(tabs))
         .with_auto_layout(false)
         .with_auto_views(false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `rerun` listens on 0.0.0.0 unless told otherwise; a spawned viewer must not.
+    #[test]
+    fn a_spawned_viewer_listens_on_loopback_and_the_default_url_is_loopback() {
+        let args = spawn_options().extra_args;
+        let bind = args
+            .iter()
+            .position(|a| a == "--bind")
+            .map(|i| &args[i + 1]);
+        assert_eq!(bind.map(String::as_str), Some("127.0.0.1"), "{args:?}");
+        let url = crate::cli::DEFAULT_CONNECT_URL;
+        assert!(url.starts_with("rerun+http://127.0.0.1:"), "{url}");
+    }
 }
