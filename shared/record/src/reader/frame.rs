@@ -13,9 +13,9 @@ use mcap::records::op;
 
 /// The largest uncompressed chunk we decompress. Our writer closes chunks at 1 MiB
 /// ([`crate::writer::CHUNK_BYTES`]; a chunk exceeds it by at most one message, ≤ 1 KiB); other
-/// writers default to about as much. 256 MiB leaves room for any sane writer and keeps a forged
-/// size from taking the machine's memory.
-pub const MAX_CHUNK_UNCOMPRESSED_BYTES: u64 = 256 << 20;
+/// writers default to about as much. 64 MiB leaves room for a writer with far larger chunks
+/// and keeps what a forged size can make us allocate to that.
+pub const MAX_CHUNK_UNCOMPRESSED_BYTES: u64 = 64 << 20;
 
 /// The most bytes one byte of zstd data can expand to. A zstd block yields at most 128 KiB, and
 /// the shortest block that yields anything is 4 bytes (a 3-byte block header and the repeated
