@@ -401,6 +401,8 @@ pub fn repeat_up(spec: &RepeatSpec) -> Result<serde_json::Value> {
     }
     std::fs::create_dir_all(&spec.dir).with_context(|| format!("create {}", spec.dir.display()))?;
     let created = outputs::timestamp();
+    // The tree the runs' binaries were built from is today's, not the one at the end.
+    let commit_before = commit();
     let load_before = loadavg();
     let started = Instant::now();
     let mut records = Vec::with_capacity(spec.runs);
@@ -478,7 +480,7 @@ pub fn repeat_up(spec: &RepeatSpec) -> Result<serde_json::Value> {
     Ok(serde_json::json!({
         "created": created,
         "what": "frsba up, back to back; busy runs beside a thread of the benchmark spinning on one core",
-        "commit": commit(),
+        "commit": commit_before,
         "up_args": spec.up_args,
         "clock": clock,
         "busy_core": {
