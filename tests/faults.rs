@@ -103,10 +103,8 @@ impl Outcome {
                     .map(|s| (s.header.seq, s.valve_open != [0, 0])),
             );
         }
-        for v in [&mut t.commands] {
-            v.sort_unstable();
-            v.dedup();
-        }
+        t.commands.sort_unstable();
+        t.commands.dedup();
         t.coils.sort_unstable();
         t.coils.dedup_by_key(|c| c.0);
         t.valves.sort_unstable();
@@ -346,9 +344,16 @@ fn closed_while_the_watchdog_holds(o: &Outcome, what: &str) -> f64 {
         i = j + 1;
     }
     let run = &t.coils[longest.0..longest.1];
-    assert!(run.len() > 10, "{what}: no watchdog outage ({} windows)", run.len());
+    assert!(
+        run.len() > 10,
+        "{what}: no watchdog outage ({} windows)",
+        run.len()
+    );
     let open: Vec<u64> = run.iter().filter(|c| c.1).map(|c| c.0).collect();
-    assert!(open.is_empty(), "{what}: coils energized under the watchdog at {open:?}");
+    assert!(
+        open.is_empty(),
+        "{what}: coils energized under the watchdog at {open:?}"
+    );
     assert!(
         t.coils[longest.1..].iter().any(|c| c.2 == NORMAL && c.1),
         "{what}: the valves were never driven again"
@@ -372,7 +377,10 @@ fn plant_closed_while_schedules_are_missing(o: &Outcome, what: &str) -> (f64, f6
     // After a stall the plant publishes only its newest sample, so a sample may be missing:
     // the rule is on the ones there are (none open from two periods on, below).
     assert!(
-        closed_from <= last + 2 || t.valves.iter().all(|(k, _)| *k <= last || *k >= closed_from),
+        closed_from <= last + 2
+            || t.valves
+                .iter()
+                .all(|(k, _)| *k <= last || *k >= closed_from),
         "{what}: valves closed at sample {closed_from}, more than two periods after window {last}"
     );
     let open: Vec<u64> = t
@@ -505,7 +513,11 @@ fn row(process: &str, fault: &str, clock: Clock) {
                 println!("ROW {what}: restarted into viewer.1.rrd");
             }
             if lockstep {
-                assert_eq!(o.l2e(), reference_l2e(lockstep_s), "{what}: tracking affected");
+                assert_eq!(
+                    o.l2e(),
+                    reference_l2e(lockstep_s),
+                    "{what}: tracking affected"
+                );
             }
         }
         "stop" => {
@@ -517,7 +529,11 @@ fn row(process: &str, fault: &str, clock: Clock) {
             );
             if lockstep {
                 // The chain waits for the stopped process and goes on: nothing changes.
-                assert_eq!(o.l2e(), reference_l2e(lockstep_s), "{what}: numbers changed");
+                assert_eq!(
+                    o.l2e(),
+                    reference_l2e(lockstep_s),
+                    "{what}: numbers changed"
+                );
                 println!("ROW {what}: paused 2 s, numbers unchanged");
             } else if chain_stage && process != "valve-driver" {
                 let outage = closed_while_the_watchdog_holds(&o, &what);
@@ -531,7 +547,9 @@ fn row(process: &str, fault: &str, clock: Clock) {
                 // The time master stood still; the driver, still ticking, had no command and
                 // no fresh pressure: its windows were all safe.
                 let outage = closed_while_the_watchdog_holds(&o, &what);
-                println!("ROW {what}: the driver's windows safe for {outage} ms while the plant stood still");
+                println!(
+                    "ROW {what}: the driver's windows safe for {outage} ms while the plant stood still"
+                );
             } else {
                 println!("ROW {what}: run completed");
             }

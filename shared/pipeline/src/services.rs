@@ -361,13 +361,7 @@ pub fn plant_sim<S: Service>(
 /// a restarted driver joined at), and at the window's very start once two windows passed
 /// without one — so the
 /// watchdog closes both valves exactly two control periods after the last command's window.
-fn fallback_due(
-    start_ns: u64,
-    k: u64,
-    first_k: u64,
-    last_k: Option<u64>,
-    period_ns: u64,
-) -> u64 {
+fn fallback_due(start_ns: u64, k: u64, first_k: u64, last_k: Option<u64>, period_ns: u64) -> u64 {
     let window_start = start_ns + k * period_ns;
     // Before any command, the driver's first two windows (of the episode, or since it joined a
     // running one) wait for it as for a late one.
@@ -820,8 +814,17 @@ pub fn valve_driver<S: Service>(
                 commands.hold(c);
                 continue;
             };
-            // A repeated command (the chain repeats its answers while it resumes) or one for a
-            // window already produced.
+            // Real time, after a stall of the driver itself (stopped, starved): the windows
+            // already over are not produced — their schedules, and the commands for them,
+            // would reach the plant too late. It goes on from the window the clock is in.
+            if r.realtime {
+                let current = frsba_wire::monotonic_ns().saturating_sub(r.start_ns) / period_ns;
+                if current > r.next_k + 1 {
+                    r.next_k = current;
+                }
+            }
+            // A repeated command (the chain repeats its answers while it resumes), one for a
+            // window already produced, or one for a window already over.
             if c.header.seq < r.next_k {
                 continue;
             }

@@ -562,10 +562,22 @@ fn an_estimation_record_too_short_for_the_ident_settings_names_both_files() {
 
 #[test]
 fn up_rejects_a_fault_for_an_unknown_process_or_of_an_unknown_kind() {
-    let out = frsba(&["up", "--fault", "nosuch=kill@10", "--out", "/nonexistent-dir/x"]);
-    assert_fails_naming(&out, &["--fault nosuch=kill@10", "no process `nosuch`", "sensor"]);
+    let out = frsba(&[
+        "up",
+        "--fault",
+        "nosuch=kill@10",
+        "--out",
+        "/nonexistent-dir/x",
+    ]);
+    assert_fails_naming(
+        &out,
+        &["--fault nosuch=kill@10", "no process `nosuch`", "sensor"],
+    );
     let out = frsba(&["up", "--fault", "sensor=boom@3"]);
-    assert_fails_naming(&out, &["--fault boom@3", "exit-at-start, exit@K, kill@K or stop@K"]);
+    assert_fails_naming(
+        &out,
+        &["--fault boom@3", "exit-at-start, exit@K, kill@K or stop@K"],
+    );
     let out = frsba(&["up", "--fault", "sensor"]);
     assert_fails_naming(&out, &["--fault sensor: expected PROCESS=FAULT"]);
 }
