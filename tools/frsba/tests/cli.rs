@@ -626,8 +626,22 @@ fn report_and_export_of_a_damaged_recording_warn_naming_the_file_and_never_crash
     huge.extend((body.len() as u64).to_le_bytes());
     huge.extend(&body);
     huge.extend(&bytes[first_end..]);
+    // 4 KB of zeros inside the largest chunk's compressed data (at a fixed share of the file
+    // they may land in a message index instead, which holds no data and whose damage no
+    // framing check can see; chunk boundaries follow the recorder's wall-clock flushes).
+    let mut at = 8;
+    let mut largest = (0, 0);
+    while at + 9 <= bytes.len() {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == 0x06 && len > largest.1 {
+            largest = (at + 9, len);
+        }
+        at += 9 + len;
+    }
+    assert!(largest.1 > 16_384, "no chunk large enough: {largest:?}");
+    let middle = largest.0 + largest.1 / 2;
     let mut zeros = bytes.clone();
-    zeros[bytes.len() / 3..bytes.len() / 3 + 4096].fill(0);
+    zeros[middle - 2048..middle + 2048].fill(0);
     for (name, damaged) in [("huge-record.mcap", huge), ("zeros.mcap", zeros)] {
         let path = dir.path(name);
         std::fs::write(&path, damaged).unwrap();
