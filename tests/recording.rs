@@ -83,12 +83,28 @@ fn run_domain(log: &str) -> &str {
         .unwrap_or_else(|| panic!("no domain in launcher.log:\n{log}"))
 }
 
-fn seqs<T: WireSample>(samples: &[T], episode: u64) -> Vec<u64> {
-    samples
-        .iter()
-        .filter(|s| s.header().episode == episode)
-        .map(|s| s.header().seq)
-        .collect()
+/// The samples of `episode` by sequence number. A lockstep stage that has not answered for
+/// 500 ms gets its input again (plant-sim re-publishes, the stages repeat their answers: how
+/// the chain resumes after a restart), which on a loaded machine can happen at an episode's
+/// first sample, while the stages set up: such a repeat (same sample, same content) is
+/// recorded too and counted once here.
+fn seqs<T: WireSample + PartialEq>(samples: &[T], episode: u64) -> Vec<u64> {
+    let mut out: Vec<u64> = Vec::new();
+    let mut last: Option<T> = None;
+    for s in samples.iter().filter(|s| s.header().episode == episode) {
+        let repeat = last.is_some_and(|l| {
+            let (mut a, mut b) = (l, *s);
+            for h in [a.header_mut(), b.header_mut()] {
+                h.pub_seq = 0;
+            }
+            a == b
+        });
+        if !repeat {
+            out.push(s.header().seq);
+        }
+        last = Some(*s);
+    }
+    out
 }
 
 fn assert_contiguous_pub_seq<T: WireSample>(name: &str, samples: &[T]) {
