@@ -109,19 +109,18 @@ pub fn tracking_run(
     })?;
     let s = samples_of(topics, e.header.episode);
     let mut indexes = IndexAccumulator::new(configs.study.comparison.skip_s);
-    let mut log = Vec::with_capacity(e.n_samples as usize);
-    let mut missing = 0;
-    for k in 0..e.n_samples {
-        let (Some(t), Some(m), Some(c)) =
-            (s.truth.get(&k), s.measurements.get(&k), s.commands.get(&k))
-        else {
-            missing += 1;
+    // The samples the file holds, not the count its episode claims: a damaged episode record
+    // may claim 2^63 of them.
+    let mut log = Vec::with_capacity(s.truth.len());
+    for (&k, t) in s.truth.range(..e.n_samples) {
+        let (Some(m), Some(c)) = (s.measurements.get(&k), s.commands.get(&k)) else {
             continue;
         };
         let (sample, row) = frsba_pipeline::orchestrator::tracking_sample(trajectory, t, m, c);
         indexes.push(&sample);
         log.push(row);
     }
+    let missing = e.n_samples.saturating_sub(log.len() as u64);
     if log.is_empty() {
         return Err(StudyError::Other(format!(
             "episode {}: no complete sample in the recording",
@@ -147,7 +146,11 @@ pub fn tracking_run(
 /// None when a sample of it is missing: an identification needs the whole record.
 pub fn excitation_log(topics: &Topics, e: &EpisodeSample, sample_hz: f64) -> Option<Vec<LogRow>> {
     let s = samples_of(topics, e.header.episode);
-    let mut log = Vec::with_capacity(e.n_samples as usize);
+    // Every sample must be there; a damaged episode record may claim more than the file holds.
+    if (s.truth.len() as u64) < e.n_samples {
+        return None;
+    }
+    let mut log = Vec::with_capacity(s.truth.len());
     for k in 0..e.n_samples {
         let (t, m, c) = (
             s.truth.get(&k)?,
