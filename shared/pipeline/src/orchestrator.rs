@@ -49,6 +49,16 @@ pub struct Restart {
     pub resumed_after_ms: f64,
 }
 
+/// What arrived of the running episode, but its commands: truth and measurement by sample,
+/// the publisher of each topic, and the new publishers not reported yet.
+#[derive(Debug, Default)]
+struct Arrived {
+    truth: BTreeMap<u64, TruthSample>,
+    meas: BTreeMap<u64, MeasurementSample>,
+    origins: Origins,
+    changes: Vec<(&'static str, u64)>,
+}
+
 /// The publisher of each chain topic in the running episode.
 #[derive(Debug, Default)]
 struct Origins {
@@ -246,37 +256,29 @@ impl<S: Service> Orchestrator<S> {
     /// Take what arrived on the truth, measurement and coil topics of `episode` (samples from
     /// `from` on; earlier ones are repeats of samples already used). A new publisher on one of
     /// them is a replaced process: noted in `changes`.
-    fn drain(
-        &mut self,
-        episode: u64,
-        from: u64,
-        truth: &mut BTreeMap<u64, TruthSample>,
-        meas: &mut BTreeMap<u64, MeasurementSample>,
-        origins: &mut Origins,
-        changes: &mut Vec<(&'static str, u64)>,
-    ) -> Result<(), PipelineError> {
+    fn drain(&mut self, episode: u64, from: u64, a: &mut Arrived) -> Result<(), PipelineError> {
         while let Some((id, t)) = self.truth.receive_with_origin()? {
             if t.header.episode == episode && t.header.seq >= from {
-                if origins.changed(PLANT_SIM, id) {
-                    changes.push((PLANT_SIM, t.header.seq));
+                if a.origins.changed(PLANT_SIM, id) {
+                    a.changes.push((PLANT_SIM, t.header.seq));
                 }
-                truth.insert(t.header.seq, t);
+                a.truth.insert(t.header.seq, t);
             }
         }
         while let Some((id, m)) = self.measurements.receive_with_origin()? {
             if m.header.episode == episode && m.header.seq >= from {
-                if origins.changed(SENSOR, id) {
-                    changes.push((SENSOR, m.header.seq));
+                if a.origins.changed(SENSOR, id) {
+                    a.changes.push((SENSOR, m.header.seq));
                 }
-                meas.insert(m.header.seq, m);
+                a.meas.insert(m.header.seq, m);
             }
         }
         // Lockstep does not use the coil schedules here, but a lossless publisher waits for a
         // full queue, so it is drained; how far they got is kept (see `run_episode`).
         while let Some((id, c)) = self.coils.receive_with_origin()? {
             if c.header.episode == episode {
-                if origins.changed(VALVE_DRIVER, id) {
-                    changes.push((VALVE_DRIVER, c.header.seq));
+                if a.origins.changed(VALVE_DRIVER, id) {
+                    a.changes.push((VALVE_DRIVER, c.header.seq));
                 }
                 self.coils_done = self.coils_done.max(c.header.seq + 1);
             }
@@ -316,11 +318,8 @@ impl<S: Service> Orchestrator<S> {
         while self.coils.receive()?.is_some() {}
         frsba_wire::set_delivery(frsba_wire::Delivery::Lossless);
         self.episodes.send(e)?;
-        let mut truth = BTreeMap::new();
-        let mut meas = BTreeMap::new();
+        let mut a = Arrived::default();
         let mut cmds = BTreeMap::new();
-        let mut origins = Origins::default();
-        let mut changes = Vec::new();
         let mut done = 0u64;
         let mut last_progress = Instant::now();
         let mut last_dead_check = Instant::now();
@@ -338,20 +337,13 @@ impl<S: Service> Orchestrator<S> {
             // A service that (re)started since the last turn gets the episode from the topic's
             // history now, and joins it at the current sample.
             self.episodes.update_connections()?;
-            self.drain(
-                episode,
-                done,
-                &mut truth,
-                &mut meas,
-                &mut origins,
-                &mut changes,
-            )?;
+            self.drain(episode, done, &mut a)?;
             while let Some((id, c)) = self.commands.receive_with_origin()? {
                 // Samples before `done` are repeats: the chain repeats its answers while it
                 // resumes after a stall.
                 if c.header.episode == episode && c.header.seq >= done {
-                    if origins.changed(CONTROLLER, id) {
-                        changes.push((CONTROLLER, c.header.seq));
+                    if a.origins.changed(CONTROLLER, id) {
+                        a.changes.push((CONTROLLER, c.header.seq));
                     }
                     cmds.insert(c.header.seq, c);
                 }
@@ -362,24 +354,17 @@ impl<S: Service> Orchestrator<S> {
             // Measurement(k) it answers.
             while let Some(c) = cmds.remove(&done) {
                 let k = done;
-                if !(truth.contains_key(&k) && meas.contains_key(&k)) {
-                    self.drain(
-                        episode,
-                        done,
-                        &mut truth,
-                        &mut meas,
-                        &mut origins,
-                        &mut changes,
-                    )?;
+                if !(a.truth.contains_key(&k) && a.meas.contains_key(&k)) {
+                    self.drain(episode, done, &mut a)?;
                 }
-                let (Some(&t), Some(&m)) = (truth.get(&k), meas.get(&k)) else {
+                let (Some(&t), Some(&m)) = (a.truth.get(&k), a.meas.get(&k)) else {
                     cmds.insert(k, c);
                     break;
                 };
-                truth.remove(&k);
-                meas.remove(&k);
+                a.truth.remove(&k);
+                a.meas.remove(&k);
                 let stalled_ms = last_progress.elapsed().as_secs_f64() * 1e3;
-                for (process, at_sample) in changes.drain(..) {
+                for (process, at_sample) in a.changes.drain(..) {
                     let restart = Restart {
                         process,
                         episode,
@@ -420,7 +405,7 @@ impl<S: Service> Orchestrator<S> {
                 }
             }
             if last_progress.elapsed() > STALL_TIMEOUT {
-                let stage = if !truth.contains_key(&done) {
+                let stage = if !a.truth.contains_key(&done) {
                     if self.coils_done < done {
                         format!(
                             "valve-driver published no coil schedule for window {}",
@@ -429,7 +414,7 @@ impl<S: Service> Orchestrator<S> {
                     } else {
                         format!("plant-sim published no sample {done}")
                     }
-                } else if !meas.contains_key(&done) {
+                } else if !a.meas.contains_key(&done) {
                     format!("sensor published no measurement for sample {done}")
                 } else if cmds.keys().next().is_some_and(|&k| k > done) {
                     format!(
@@ -453,14 +438,7 @@ impl<S: Service> Orchestrator<S> {
         let waited = Instant::now();
         while outcome.is_ok() && self.coils_done < done && waited.elapsed() < Duration::from_secs(2)
         {
-            self.drain(
-                episode,
-                done,
-                &mut truth,
-                &mut meas,
-                &mut origins,
-                &mut changes,
-            )?;
+            self.drain(episode, done, &mut a)?;
             std::thread::yield_now();
         }
         // Stop the chain where this episode ended (a relay ends before its sample budget).
