@@ -15,7 +15,7 @@ use rerun::blueprint::{
     Blueprint, BlueprintActivation, ContainerLike, Grid, Tabs, TextDocumentView, TimeSeriesView,
     Vertical,
 };
-use rerun::sink::{FileSink, GrpcSink, LogSink};
+use rerun::sink::{FileSink, FileSinkOptions, GrpcSink, LogSink};
 use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
 
 use crate::mapping::{Batch, Subtree, SubtreeKind, gamma_panels, panels};
@@ -119,8 +119,17 @@ impl RerunSink {
             // Owner-only: made here, Rerun's FileSink truncates it and keeps the mode.
             frsba_config::private::create_file(path)
                 .map_err(|e| open_error(path.display().to_string(), e))?;
-            let sink = FileSink::new(path.clone())
-                .map_err(|e| open_error(path.display().to_string(), e))?;
+            // No footer: Rerun's encoder keeps an index entry per chunk in memory until it
+            // writes the footer at the end, so with it the viewer's memory grows for as long
+            // as the run lasts (rerun-io/rerun#12623; measured 4.6 MB per minute of a real-time
+            // run). The file is a complete .rrd without it; `rerun rrd optimize` adds one.
+            let sink = FileSink::with_options(
+                path.clone(),
+                FileSinkOptions {
+                    write_footer: false,
+                },
+            )
+            .map_err(|e| open_error(path.display().to_string(), e))?;
             sinks.push(Box::new(sink));
         }
         if outputs.spawn {
