@@ -25,6 +25,10 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crate::compose::Condition;
+
+/// The environment variable every started process gets: how many times it was restarted before
+/// this start (`0` the first time).
+pub const RESTARTS_ENV: &str = "FRSBA_RESTARTS";
 use crate::group::{
     become_subreaper, group_exists, reap_group, signal_group, signal_name, spawn_in_group,
 };
@@ -841,6 +845,9 @@ impl Run {
             command.current_dir(dir);
         }
         command.envs(&spec.environment);
+        // How many times this process was restarted before this start: a service can tell a
+        // restart from its first start (an injected fault is armed only in the first).
+        command.env(RESTARTS_ENV, self.procs[i].restarts.to_string());
         command.stdout(Stdio::piped()).stderr(Stdio::piped());
         let mut child = spawn_in_group(&mut command).map_err(|e| format!("spawn failed: {e}"))?;
         let pid = child.id();

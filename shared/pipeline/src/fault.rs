@@ -28,6 +28,10 @@ pub enum Fault {
     StopAt(u64),
 }
 
+/// What `frsba up`'s supervisor tells each process it starts: how many times it was
+/// restarted before (`frsba_launch::supervisor::RESTARTS_ENV`, the same name).
+pub const RESTARTS_ENV: &str = "FRSBA_RESTARTS";
+
 /// Exit code of an injected exit (distinct from a service's own error exit, 1).
 pub const FAULT_EXIT_CODE: u8 = 3;
 
@@ -88,6 +92,14 @@ impl Injector {
             fault,
             ..Self::default()
         }
+    }
+
+    /// The fault of a process's first start; none in a restart, which the launcher tells by
+    /// [`RESTARTS_ENV`] (a restarted sink gets the history of the run, samples before the
+    /// fault's, and would otherwise fire it again).
+    pub fn for_this_start(fault: Option<Fault>) -> Self {
+        let restarted = std::env::var(RESTARTS_ENV).is_ok_and(|n| n.trim() != "0");
+        Self::new(fault.filter(|_| !restarted))
     }
 
     /// Before the ports exist: an `exit-at-start` fault ends the process here.

@@ -76,7 +76,7 @@ impl ServiceArgs {
     /// The fault injector of this process (inert without `--fault`); an `exit-at-start` fault
     /// ends the process here, before any port exists.
     pub fn injector(&self, service: &str) -> fault::Injector {
-        let injector = fault::Injector::new(self.fault);
+        let injector = fault::Injector::for_this_start(self.fault);
         injector.at_start(service);
         injector
     }
