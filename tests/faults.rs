@@ -501,9 +501,23 @@ fn row(process: &str, fault: &str, clock: Clock) {
                     o.out.join("recording.1.mcap").is_file(),
                     "{what}: no new segment"
                 );
+                // One flush: what the killed recorder held unwritten. In lockstep at most
+                // FLUSH_MESSAGES messages, in real time at most FLUSH_EVERY of samples; the
+                // successor gets the rest from the publishers' history. The one more is the
+                // sample a lockstep publisher was waiting to give the dead recorder's full
+                // queue, which is not yet in the history the successor is given.
+                let flush = match clock {
+                    Clock::Lockstep => frsba_record::writer::FLUSH_MESSAGES as u64,
+                    Clock::Realtime => {
+                        (frsba_record::writer::FLUSH_EVERY.as_secs_f64() * 1e3 / PERIOD_MS) as u64
+                    }
+                };
                 let gap = gap_samples(&o);
-                assert!(gap > 0, "{what}: the gap is not reported");
-                println!("ROW {what}: restarted, gap {gap} samples reported");
+                assert!(
+                    gap <= flush + 1,
+                    "{what}: a gap of {gap} samples is more than one flush ({flush})"
+                );
+                println!("ROW {what}: restarted, gap {gap} samples reported (one flush: {flush})");
             } else {
                 assert!(o.out.join("viewer.1.rrd").is_file(), "{what}: no new .rrd");
                 assert!(
@@ -657,4 +671,14 @@ fn the_matrix_covers_every_process_of_the_pipeline_file() {
             }
         }
     }
+}
+
+/// A restarted process must not fire its fault again (a restarted sink replays the history,
+/// samples before the fault's): the injector reads the launcher's restart count by this name.
+#[test]
+fn the_injector_reads_the_restart_count_the_launcher_sets() {
+    assert_eq!(
+        frsba_launch::supervisor::RESTARTS_ENV,
+        frsba_pipeline::fault::RESTARTS_ENV
+    );
 }

@@ -48,7 +48,7 @@ fn main() -> ExitCode {
             frsba_pipeline::pin_to_cpu(cpu)?;
         }
         let bus =
-            frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_service(&s.domain, "recorder")
+            frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_sink(&s.domain, "recorder")
                 .map_err(|e| e.to_string())?;
         let options = RecorderOptions {
             out_dir: args.out.clone(),
@@ -64,7 +64,12 @@ fn main() -> ExitCode {
         frsba_wire::say!(
             "recorder: {} messages in {}; {lost} lost{}",
             report.messages,
-            report.path.display(),
+            report
+                .paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
             frsba_wire::topic::ALL
                 .iter()
                 .filter(|t| report.gaps.lost(t) > 0)

@@ -16,7 +16,7 @@ fn main() -> ExitCode {
         if let Some(cpu) = args.service.cpu {
             frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
         }
-        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_service(
+        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_sink(
             &args.service.domain,
             frsba_pipeline::names::VIEWER,
         )?;

@@ -113,7 +113,7 @@ fn subscribe<S: Service + 'static, T: core::fmt::Debug + Copy + ZeroCopySend + '
     wrap: fn(T) -> Incoming,
 ) -> Result<Box<dyn Poll>, BusError> {
     Ok(Box::new(Typed {
-        inbox: bus.inbox::<T>(topic.name())?,
+        inbox: bus.sink_inbox::<T>(topic.name())?,
         wrap,
     }))
 }
@@ -164,6 +164,8 @@ pub fn run<S: Service + 'static>(
     config: &ViewerConfig,
 ) -> Result<ViewerStats, ViewerError> {
     let inboxes = subscribe_all(bus)?;
+    // Subscribed: now what a dead predecessor left may go (`Bus::for_sink`).
+    bus.remove_dead_nodes();
     let mut sink = RerunSink::open(&config.outputs, &config.recording_name)?;
     frsba_wire::say_stdout!("ready");
     frsba_wire::say!(

@@ -76,15 +76,39 @@ impl Topics {
         }
     }
 
+    /// Append the next segment's samples, without the ones this already holds: a restarted
+    /// recorder begins with the publishers' history ([`frsba_wire::bus::HISTORY`]), which
+    /// repeats what its predecessor had already written.
     fn append(&mut self, other: Topics) {
-        self.episodes.extend(other.episodes);
-        self.raw.extend(other.raw);
-        self.truth.extend(other.truth);
-        self.measurements.extend(other.measurements);
-        self.commands.extend(other.commands);
-        self.coils.extend(other.coils);
-        self.fits.extend(other.fits);
+        extend_new(&mut self.episodes, other.episodes);
+        extend_new(&mut self.raw, other.raw);
+        extend_new(&mut self.truth, other.truth);
+        extend_new(&mut self.measurements, other.measurements);
+        extend_new(&mut self.commands, other.commands);
+        extend_new(&mut self.coils, other.coils);
+        extend_new(&mut self.fits, other.fits);
     }
+}
+
+/// One publication: who sent it, when, and its place in its publisher's count and its episode.
+fn publication(h: &frsba_wire::Header) -> (u32, u64, u64, u64, u64) {
+    (h.source_id, h.stamp_ns, h.pub_seq, h.episode, h.seq)
+}
+
+/// `mine.extend(next)` without the publications `mine` already holds. A repeat can only be of
+/// the last [`frsba_wire::bus::HISTORY`] samples a publisher sent before the new segment's
+/// recorder connected, so only the tail of `mine` is compared (twice that, for a topic with a
+/// second publisher, such as a restarted controller).
+fn extend_new<T: frsba_wire::WireSample>(mine: &mut Vec<T>, next: Vec<T>) {
+    let tail = mine.len().saturating_sub(2 * frsba_wire::bus::HISTORY);
+    let held: std::collections::HashSet<_> = mine[tail..]
+        .iter()
+        .map(|s| publication(s.header()))
+        .collect();
+    mine.extend(
+        next.into_iter()
+            .filter(|s| !held.contains(&publication(s.header()))),
+    );
 }
 
 /// One recording file, decoded.
@@ -710,6 +734,45 @@ mod tests {
         // The directory form reads the same.
         let by_dir = Recording::open(&dir).unwrap();
         assert_eq!(by_dir.topics.measurements.len(), 3000);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// One segment of `samples` at `dir/recording.{index}.mcap`, left unfinished (as a killed
+    /// recorder leaves it) when `finish` is false.
+    fn write_segment(dir: &Path, index: usize, samples: &[MeasurementSample], finish: bool) {
+        let info = SegmentInfo {
+            segment: index,
+            domain: "test".into(),
+            attachments: vec![],
+        };
+        let path = dir.join(crate::writer::segment_name(index));
+        let mut w = SegmentWriter::create(&path, &info).unwrap();
+        for (i, m) in samples.iter().enumerate() {
+            w.write(topic::MEASUREMENT, m, i as u64).unwrap();
+        }
+        w.flush().unwrap();
+        if finish {
+            w.finish(BTreeMap::new()).unwrap();
+        }
+    }
+
+    #[test]
+    fn a_segment_that_begins_with_history_already_written_is_merged_without_repeats() {
+        let dir = scratch("history");
+        std::fs::create_dir_all(&dir).unwrap();
+        let all: Vec<_> = (0..5000).map(sample).collect();
+        // The dead recorder wrote 0..3000; its successor got the history 1904..5000 (4096).
+        write_segment(&dir, 0, &all[..3000], false);
+        write_segment(&dir, 1, &all[5000 - 4096..], true);
+        let rec = Recording::open(&dir).unwrap();
+        assert_eq!(rec.topics.measurements, all);
+        // A sample published again (the lockstep resume) is another publication: kept.
+        let mut again = all[4999];
+        again.header.pub_seq = 5000;
+        write_segment(&dir, 2, &[all[4999], again], true);
+        let rec = Recording::open(&dir).unwrap();
+        assert_eq!(rec.topics.measurements.len(), 5001);
+        assert_eq!(rec.topics.measurements[5000], again);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -8,8 +8,10 @@
 //! loses the sample, which [`Gaps`] counts from the jump in the publisher's `pub_seq`.
 //!
 //! A recorder that is killed leaves its segment truncated (every flushed chunk readable); a new
-//! one starts the next segment ([`crate::writer::next_segment`]), and learns the episode in
-//! progress from the episode topic's history.
+//! one starts the next segment ([`crate::writer::next_segment`]) with the publishers' history
+//! ([`frsba_wire::bus::HISTORY`]): what its predecessor received but had not flushed, and what
+//! was published while no recorder ran, unless that was more than the history holds. The
+//! repeats of samples the predecessor had written are dropped by the reader.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -24,7 +26,9 @@ use frsba_wire::{
 use iceoryx2::service::Service;
 
 use crate::RecordError;
-use crate::writer::{FLUSH_EVERY, SegmentInfo, SegmentWriter, next_segment, segment_name};
+use crate::writer::{
+    FLUSH_EVERY, FLUSH_MESSAGES, SegmentInfo, SegmentWriter, next_segment, segment_name,
+};
 
 /// How long the recorder sleeps when every inbox is empty.
 pub const POLL: Duration = Duration::from_millis(10);
@@ -62,19 +66,38 @@ impl Gaps {
         self.counters.values().map(|c| c.count().lost).sum()
     }
 
-    /// As metadata: `received.<topic>`, `lost.<topic>`, `publishers.<topic>`.
-    pub fn to_metadata(&self) -> BTreeMap<String, String> {
+    /// Received and lost per topic so far: where a segment starts counting.
+    pub fn mark(&self) -> GapMark {
+        GapMark(
+            self.counters
+                .iter()
+                .map(|(t, c)| (t.clone(), (c.count().received, c.count().lost)))
+                .collect(),
+        )
+    }
+
+    /// As metadata, counted since `since` (the segment's start): `received.<topic>`,
+    /// `lost.<topic>`, `lost.total`; `publishers.<topic>` counts every publisher this recorder
+    /// saw.
+    pub fn to_metadata(&self, since: &GapMark) -> BTreeMap<String, String> {
         let mut m = BTreeMap::new();
+        let mut total = 0;
         for (t, c) in &self.counters {
             let n = c.count();
-            m.insert(format!("received.{t}"), n.received.to_string());
-            m.insert(format!("lost.{t}"), n.lost.to_string());
+            let (r0, l0) = since.0.get(t).copied().unwrap_or((0, 0));
+            m.insert(format!("received.{t}"), (n.received - r0).to_string());
+            m.insert(format!("lost.{t}"), (n.lost - l0).to_string());
             m.insert(format!("publishers.{t}"), n.publishers.to_string());
+            total += n.lost - l0;
         }
-        m.insert("lost.total".into(), self.total_lost().to_string());
+        m.insert("lost.total".into(), total.to_string());
         m
     }
 }
+
+/// [`Gaps::mark`]: the counts at a segment's start.
+#[derive(Debug, Clone, Default)]
+pub struct GapMark(BTreeMap<String, (u64, u64)>);
 
 /// Where and what to record.
 #[derive(Debug, Clone)]
@@ -97,15 +120,20 @@ struct Inboxes<S: Service> {
     fits: Inbox<S, FitSample>,
 }
 
+/// Write at most `budget` samples of `inbox` (fewer if it empties).
 fn drain<S: Service, T: WireSample>(
     inbox: &Inbox<S, T>,
     name: &str,
     writer: &mut SegmentWriter,
     gaps: &mut Gaps,
+    budget: usize,
     mut each: impl FnMut(&T),
 ) -> Result<usize, RecordError> {
     let mut n = 0;
-    while let Some((origin, sample)) = inbox.receive_with_origin()? {
+    while n < budget {
+        let Some((origin, sample)) = inbox.receive_with_origin()? else {
+            break;
+        };
         each(&sample);
         gaps.observe(name, origin, sample.header().pub_seq);
         writer.write(name, &sample, frsba_wire::monotonic_ns())?;
@@ -115,42 +143,53 @@ fn drain<S: Service, T: WireSample>(
 }
 
 impl<S: Service> Inboxes<S> {
+    /// Sink subscriptions: a restarted recorder gets what was published before it connected
+    /// (the publishers' history, [`frsba_wire::bus::HISTORY`]).
     fn new(bus: &Bus<S>) -> Result<Self, RecordError> {
         Ok(Self {
-            episodes: bus.inbox(topic::EPISODE)?,
-            raw: bus.inbox(topic::RAW)?,
-            truth: bus.inbox(topic::TRUTH)?,
-            measurements: bus.inbox(topic::MEASUREMENT)?,
-            commands: bus.inbox(topic::COMMAND)?,
-            coils: bus.inbox(topic::COILS)?,
-            fits: bus.inbox(topic::FIT)?,
+            episodes: bus.sink_inbox(topic::EPISODE)?,
+            raw: bus.sink_inbox(topic::RAW)?,
+            truth: bus.sink_inbox(topic::TRUTH)?,
+            measurements: bus.sink_inbox(topic::MEASUREMENT)?,
+            commands: bus.sink_inbox(topic::COMMAND)?,
+            coils: bus.sink_inbox(topic::COILS)?,
+            fits: bus.sink_inbox(topic::FIT)?,
         })
     }
 
-    /// Drain every inbox in chain order; returns the samples written.
+    /// Write at most `budget` samples, inbox by inbox in chain order; returns how many.
     fn drain(
         &self,
         w: &mut SegmentWriter,
         gaps: &mut Gaps,
         faults: &mut Injector,
+        budget: usize,
     ) -> Result<usize, RecordError> {
-        Ok(drain(&self.episodes, topic::EPISODE, w, gaps, |e| {
+        let mut n = drain(&self.episodes, topic::EPISODE, w, gaps, budget, |e| {
             faults.note_episode(e)
-        })? + drain(&self.raw, topic::RAW, w, gaps, |_| {})?
-            + drain(&self.truth, topic::TRUTH, w, gaps, |_| {})?
-            + drain(&self.measurements, topic::MEASUREMENT, w, gaps, |m| {
-                faults.at_measurement("recorder", m.header.episode, m.header.seq)
-            })?
-            + drain(&self.commands, topic::COMMAND, w, gaps, |_| {})?
-            + drain(&self.coils, topic::COILS, w, gaps, |_| {})?
-            + drain(&self.fits, topic::FIT, w, gaps, |_| {})?)
+        })?;
+        n += drain(&self.raw, topic::RAW, w, gaps, budget - n, |_| {})?;
+        n += drain(&self.truth, topic::TRUTH, w, gaps, budget - n, |_| {})?;
+        n += drain(
+            &self.measurements,
+            topic::MEASUREMENT,
+            w,
+            gaps,
+            budget - n,
+            |m| faults.at_measurement("recorder", m.header.episode, m.header.seq),
+        )?;
+        n += drain(&self.commands, topic::COMMAND, w, gaps, budget - n, |_| {})?;
+        n += drain(&self.coils, topic::COILS, w, gaps, budget - n, |_| {})?;
+        n += drain(&self.fits, topic::FIT, w, gaps, budget - n, |_| {})?;
+        Ok(n)
     }
 }
 
 /// What a finished recorder wrote.
 #[derive(Debug, Clone)]
 pub struct RecorderReport {
-    pub path: PathBuf,
+    /// The segments it wrote, in order (more than one when a segment filled up).
+    pub paths: Vec<PathBuf>,
     pub messages: u64,
     pub gaps: Gaps,
 }
@@ -168,8 +207,29 @@ fn read_attachments(list: &[(String, PathBuf)]) -> Result<Vec<(String, Vec<u8>)>
         .collect()
 }
 
+/// The open segment and where its counts start.
+struct Open {
+    writer: SegmentWriter,
+    since: GapMark,
+}
+
+/// Start the next segment of `dir` (the first index not taken), flushed at once so that even
+/// an empty one reads.
+fn open_segment(dir: &Path, info: &mut SegmentInfo, gaps: &Gaps) -> Result<Open, RecordError> {
+    info.segment = next_segment(dir);
+    let mut writer = SegmentWriter::create(&dir.join(segment_name(info.segment)), info)?;
+    writer.flush()?;
+    Ok(Open {
+        writer,
+        since: gaps.mark(),
+    })
+}
+
 /// Record until SIGINT/SIGTERM; then drain, finish the segment and return what it holds.
 /// `on_ready` runs once every subscription exists (the service prints its `ready` line).
+///
+/// At most [`FLUSH_MESSAGES`] messages, or [`FLUSH_EVERY`] of them, wait in memory; a full
+/// segment ([`SegmentWriter::is_full`]) is finished and the next one started.
 pub fn record<S: Service>(
     bus: &Bus<S>,
     options: &RecorderOptions,
@@ -180,31 +240,43 @@ pub fn record<S: Service>(
         path: dir.clone(),
         error,
     })?;
-    let segment = next_segment(dir);
-    let path = dir.join(segment_name(segment));
-    let info = SegmentInfo {
-        segment,
+    let mut info = SegmentInfo {
+        segment: 0,
         domain: bus.domain().to_string(),
         attachments: read_attachments(&options.attach)?,
     };
     let inboxes = Inboxes::new(bus)?;
-    let mut writer = SegmentWriter::create(&path, &info)?;
-    writer.flush()?;
+    // Subscribed: now what a dead predecessor left may go ([`Bus::for_sink`]).
+    bus.remove_dead_nodes();
     let mut gaps = Gaps::default();
+    let mut open = open_segment(dir, &mut info, &gaps)?;
+    let mut paths = Vec::new();
+    let mut messages = 0;
     let mut faults = options.fault.clone();
-    on_ready(&path);
+    on_ready(open.writer.path());
     let mut last_flush = Instant::now();
     let mut unflushed = 0usize;
     loop {
-        let n = inboxes.drain(&mut writer, &mut gaps, &mut faults)?;
+        let n = inboxes.drain(
+            &mut open.writer,
+            &mut gaps,
+            &mut faults,
+            FLUSH_MESSAGES - unflushed,
+        )?;
         unflushed += n;
         let due = last_flush.elapsed() >= FLUSH_EVERY;
-        if due {
+        if due || unflushed >= FLUSH_MESSAGES {
             if unflushed > 0 {
-                writer.flush()?;
+                open.writer.flush()?;
                 unflushed = 0;
             }
             last_flush = Instant::now();
+            if open.writer.is_full() {
+                let next = open_segment(dir, &mut info, &gaps)?;
+                let full = std::mem::replace(&mut open, next);
+                messages += full.writer.messages();
+                paths.push(full.writer.finish(gaps.to_metadata(&full.since))?);
+            }
         }
         // Asking costs a syscall: when idle, or once per flush period when busy.
         if (n == 0 || due) && bus.termination_requested() {
@@ -215,11 +287,11 @@ pub fn record<S: Service>(
         }
     }
     // What arrived before the stop request is written too.
-    inboxes.drain(&mut writer, &mut gaps, &mut faults)?;
-    let messages = writer.messages();
-    let path = writer.finish(gaps.to_metadata())?;
+    while inboxes.drain(&mut open.writer, &mut gaps, &mut faults, FLUSH_MESSAGES)? > 0 {}
+    messages += open.writer.messages();
+    paths.push(open.writer.finish(gaps.to_metadata(&open.since))?);
     Ok(RecorderReport {
-        path,
+        paths,
         messages,
         gaps,
     })
@@ -245,10 +317,20 @@ mod tests {
         assert_eq!(g.lost("a"), 2 + 1);
         assert_eq!(g.lost("b"), 0);
         assert_eq!(g.total_lost(), 3);
-        let m = g.to_metadata();
+        let m = g.to_metadata(&GapMark::default());
         assert_eq!(m["lost.a"], "3");
         assert_eq!(m["received.a"], "8");
         assert_eq!(m["publishers.a"], "2");
         assert_eq!(m["lost.total"], "3");
+        // A new segment counts from its start; the publishers' counts go on.
+        let mark = g.mark();
+        for s in [17, 19] {
+            g.observe("a", 1, s);
+        }
+        let m = g.to_metadata(&mark);
+        assert_eq!(m["received.a"], "2");
+        assert_eq!(m["lost.a"], "1");
+        assert_eq!(m["lost.b"], "0");
+        assert_eq!(m["lost.total"], "1");
     }
 }

@@ -5,7 +5,13 @@
 //! Crash safety comes from chunking: [`SegmentWriter::flush`] closes the open chunk and hands it
 //! to the OS, so a recorder killed at any moment leaves a file whose complete chunks all decode
 //! (the reader stops at the first incomplete record and says where). The recorder flushes at
-//! least every [`FLUSH_EVERY`].
+//! least every [`FLUSH_EVERY`] and every [`FLUSH_MESSAGES`] messages, so a killed recorder loses
+//! at most one flush — and its successor gets even that back from the publishers' history.
+//!
+//! A segment holds at most [`SEGMENT_CHUNKS`] chunks: the MCAP writer keeps an index entry per
+//! chunk in memory until the file's summary is written, so an unbounded segment would grow the
+//! recorder's memory for as long as the run lasts. The recorder then finishes the segment and
+//! starts the next one (`recording.1.mcap`, …), as a restarted recorder does; readers merge them.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -21,6 +27,14 @@ use crate::schema;
 
 /// The longest a message waits in memory before it is in the file.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(200);
+
+/// The most messages that wait in memory before they are in the file (in lockstep the chain
+/// can publish tens of thousands a second; this bounds what a killed recorder held).
+pub const FLUSH_MESSAGES: usize = 1024;
+
+/// Chunks per segment: at one flush per [`FLUSH_EVERY`], about 7 min of a real-time run; the
+/// writer's in-memory chunk index stays below about 1 MB.
+pub const SEGMENT_CHUNKS: u64 = 2048;
 
 /// Chunks close at this uncompressed size even between flushes.
 pub const CHUNK_BYTES: u64 = 1 << 20;
@@ -64,6 +78,8 @@ pub struct SegmentWriter {
     channels: BTreeMap<&'static str, u16>,
     buf: Vec<u8>,
     messages: u64,
+    /// Flushes so far: the chunks of the file.
+    flushes: u64,
 }
 
 fn mcap_error(path: &Path) -> impl Fn(mcap::McapError) -> RecordError + '_ {
@@ -140,6 +156,7 @@ impl SegmentWriter {
             channels,
             buf: Vec::with_capacity(512),
             messages: 0,
+            flushes: 0,
         })
     }
 
@@ -189,7 +206,14 @@ impl SegmentWriter {
 
     /// Close the open chunk and hand everything to the OS.
     pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.flushes += 1;
         self.writer.flush().map_err(mcap_error(&self.path))
+    }
+
+    /// Whether the segment holds its [`SEGMENT_CHUNKS`] (every flush closes a chunk; the
+    /// recorder's flushes come long before [`CHUNK_BYTES`] would close one).
+    pub fn is_full(&self) -> bool {
+        self.flushes >= SEGMENT_CHUNKS
     }
 
     /// Write the recorder's counts and the summary section, and close the file.

@@ -104,9 +104,19 @@ fn port_error(topic: &str, e: impl Debug) -> BusError {
     }
 }
 
-/// The episode topic keeps its last sample, so a service that (re)starts mid-run learns the
-/// episode in progress and picks up from the current sample.
-fn history_of(topic: &str) -> usize {
+/// Samples every publisher keeps for subscribers that connect later: one subscriber queue.
+///
+/// A sink (recorder, viewer) that is restarted asks for all of it ([`Bus::sink_inbox`]), so
+/// what its predecessor had received but not yet written, and what was published while no sink
+/// ran, reaches the successor — in lockstep the publishers wait at the dead sink's full queue,
+/// so at most one queue was published since its last read; in real time the history covers
+/// 20 s at 200 Hz. A chain stage that restarts asks for none of it, except the episode in
+/// progress ([`Bus::inbox`]): it resumes from the current sample, never from old ones.
+pub const HISTORY: usize = SUBSCRIBER_BUFFER;
+
+/// What a chain stage's subscriber asks of the history: on the episode topic the last sample,
+/// so a service that (re)starts mid-run learns the episode in progress; nothing elsewhere.
+fn stage_history_request(topic: &str) -> usize {
     usize::from(topic == crate::topic::EPISODE)
 }
 
@@ -127,6 +137,13 @@ pub struct Bus<S: Service> {
 impl<S: Service> Bus<S> {
     /// Join domain `domain` as node `name`.
     pub fn new(domain: &str, name: &str) -> Result<Self, BusError> {
+        // A process that restarts after a crash (a killed controller) removes what its
+        // predecessor left, as iceoryx2 does by default when a node is created: its ports stop
+        // counting as subscribers a publisher waits for.
+        Self::join(domain, name, true)
+    }
+
+    fn join(domain: &str, name: &str, clean_dead_nodes: bool) -> Result<Self, BusError> {
         let setup = |e: &dyn Debug| BusError::Setup {
             domain: domain.to_string(),
             message: format!("{e:?}"),
@@ -135,15 +152,15 @@ impl<S: Service> Bus<S> {
         set_log_level(LogLevel::Error);
         let mut config = Config::global_config().clone();
         config.global.prefix = FileName::new(domain.as_bytes()).map_err(|e| setup(&e))?;
+        // iceoryx2 also removes dead nodes when a node is created or a service opened.
+        config.global.node.cleanup_dead_nodes_on_creation = clean_dead_nodes;
+        config.global.service.cleanup_dead_nodes_on_open = clean_dead_nodes;
         let node_name = NodeName::new(name).map_err(|e| setup(&e))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
             .create::<S>()
             .map_err(|e| setup(&e))?;
-        // A process that restarts after a crash (a killed recorder or controller) removes what
-        // its predecessor left: its ports stop counting as subscribers a publisher waits for.
-        node.try_cleanup_dead_nodes();
         // iceoryx2 makes the domain's node counter world-writable; a run's domain is one user's.
         crate::domain::restrict_management_file(domain);
         Ok(Self {
@@ -165,12 +182,29 @@ impl<S: Service> Bus<S> {
     /// finished — instead of running on unsupervised.
     pub fn for_service(domain: &str, name: &str) -> Result<Self, BusError> {
         let bus = Self::new(domain, name)?;
-        bus.termination_requested();
+        bus.watch_signals_and_parent()?;
+        Ok(bus)
+    }
+
+    /// The bus of a sink (recorder, viewer): as [`Bus::for_service`], but it leaves the dead
+    /// nodes of the domain for the sink to remove once it has subscribed
+    /// ([`Bus::remove_dead_nodes`]). In lockstep the publishers wait at a dead predecessor's
+    /// full queue; removed before the successor's subscriptions exist, they would run on with
+    /// no sink and publish more than their history keeps; removed after, the successor gets
+    /// everything since the dead sink's last read.
+    pub fn for_sink(domain: &str, name: &str) -> Result<Self, BusError> {
+        let bus = Self::join(domain, name, false)?;
+        bus.watch_signals_and_parent()?;
+        Ok(bus)
+    }
+
+    fn watch_signals_and_parent(&self) -> Result<(), BusError> {
+        let domain = &self.domain;
+        self.termination_requested();
         stop_with_parent().map_err(|e| BusError::Setup {
             domain: domain.to_string(),
             message: format!("cannot ask for SIGTERM when the parent dies: {e}"),
-        })?;
-        Ok(bus)
+        })
     }
 
     pub fn domain(&self) -> &str {
@@ -230,7 +264,7 @@ impl<S: Service> Bus<S> {
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
             .enable_safe_overflow(false)
-            .history_size(history_of(topic))
+            .history_size(HISTORY)
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
@@ -262,14 +296,36 @@ impl<S: Service> Bus<S> {
         })
     }
 
-    /// A subscriber of `T` on `topic` (wake-ups come through the process's [`Doorbell`]).
+    /// A subscriber of `T` on `topic` for a chain stage or an orchestrator (wake-ups come
+    /// through the process's [`Doorbell`]): of what was published before it connected it gets
+    /// only the episode in progress ([`HISTORY`]).
     pub fn inbox<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         topic: &str,
     ) -> Result<Inbox<S, T>, BusError> {
+        self.subscribe(topic, stage_history_request(topic))
+    }
+
+    /// A subscriber of `T` on `topic` for a sink (recorder, viewer): it gets the last
+    /// [`HISTORY`] samples published before it connected, so a restarted sink recovers what its
+    /// predecessor received but never wrote. Samples it already holds come again; a sink that
+    /// starts a new file keeps them, readers drop the repeats.
+    pub fn sink_inbox<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        topic: &str,
+    ) -> Result<Inbox<S, T>, BusError> {
+        self.subscribe(topic, HISTORY)
+    }
+
+    fn subscribe<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        topic: &str,
+        history: usize,
+    ) -> Result<Inbox<S, T>, BusError> {
         let service = self.pubsub_service::<T>(topic)?;
         let subscriber = service
             .subscriber_builder()
+            .history_request(history)
             .create()
             .map_err(|e| port_error(topic, e))?;
         Ok(Inbox {
@@ -309,7 +365,7 @@ pub struct Outbox<S: Service, T: WireSample> {
 }
 
 impl<S: Service, T: WireSample> Outbox<S, T> {
-    /// Deliver the history (the last sample) to subscribers that connected since the last send.
+    /// Deliver the history to subscribers that connected since the last send.
     pub fn update_connections(&self) -> Result<(), BusError> {
         use iceoryx2::port::update_connections::UpdateConnections;
         self.publisher
