@@ -503,11 +503,14 @@ fn row(process: &str, fault: &str, clock: Clock) {
                 );
                 // One flush: what the killed recorder held unwritten. In lockstep at most
                 // FLUSH_MESSAGES messages, in real time at most FLUSH_EVERY of samples; the
-                // successor gets the rest from the publishers' history. The one more is the
-                // sample a lockstep publisher was waiting to give the dead recorder's full
-                // queue, which is not yet in the history the successor is given.
+                // successor gets the rest from the publishers' history. In lockstep the history
+                // lacks SINK_HEADROOM of the dead recorder's full queue, and the sample a
+                // publisher was waiting to give it.
                 let flush = match clock {
-                    Clock::Lockstep => frsba_record::writer::FLUSH_MESSAGES as u64,
+                    Clock::Lockstep => {
+                        (frsba_record::writer::FLUSH_MESSAGES + frsba_wire::bus::SINK_HEADROOM)
+                            as u64
+                    }
                     Clock::Realtime => {
                         (frsba_record::writer::FLUSH_EVERY.as_secs_f64() * 1e3 / PERIOD_MS) as u64
                     }

@@ -245,11 +245,13 @@ pub fn record<S: Service>(
         domain: bus.domain().to_string(),
         attachments: read_attachments(&options.attach)?,
     };
+    let mut gaps = Gaps::default();
+    // The file first, so the first read follows the subscriptions at once (a successor's
+    // queues start with the history).
+    let mut open = open_segment(dir, &mut info, &gaps)?;
     let inboxes = Inboxes::new(bus)?;
     // Subscribed: now what a dead predecessor left may go ([`Bus::for_sink`]).
     bus.remove_dead_nodes();
-    let mut gaps = Gaps::default();
-    let mut open = open_segment(dir, &mut info, &gaps)?;
     let mut paths = Vec::new();
     let mut messages = 0;
     let mut faults = options.fault.clone();

@@ -104,15 +104,22 @@ fn port_error(topic: &str, e: impl Debug) -> BusError {
     }
 }
 
-/// Samples every publisher keeps for subscribers that connect later: one subscriber queue.
+/// Samples every publisher keeps for subscribers that connect later: one subscriber queue but
+/// [`SINK_HEADROOM`].
 ///
 /// A sink (recorder, viewer) that is restarted asks for all of it ([`Bus::sink_inbox`]), so
 /// what its predecessor had received but not yet written, and what was published while no sink
 /// ran, reaches the successor — in lockstep the publishers wait at the dead sink's full queue,
 /// so at most one queue was published since its last read; in real time the history covers
-/// 20 s at 200 Hz. A chain stage that restarts asks for none of it, except the episode in
+/// about 20 s at 200 Hz. A chain stage that restarts asks for none of it, except the episode in
 /// progress ([`Bus::inbox`]): it resumes from the current sample, never from old ones.
-pub const HISTORY: usize = SUBSCRIBER_BUFFER;
+pub const HISTORY: usize = SUBSCRIBER_BUFFER - SINK_HEADROOM;
+
+/// The room a restarted sink's queue keeps beside the history it is given (0.64 s at 200 Hz):
+/// in real time the publishers do not wait, and a queue filled to the brim by the history would
+/// lose what they publish before the sink's first read. In lockstep it is what the history
+/// lacks of a dead sink's full queue.
+pub const SINK_HEADROOM: usize = 128;
 
 /// What a chain stage's subscriber asks of the history: on the episode topic the last sample,
 /// so a service that (re)starts mid-run learns the episode in progress; nothing elsewhere.
