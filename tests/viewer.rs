@@ -1,5 +1,6 @@
 //! The viewer (Rerun sink) beside a lockstep pipeline: its .rrd passes `rerun rrd verify` of the
-//! PyPI `rerun-sdk` of the same version as the Rust SDK, and `rerun rrd print` finds every
+//! PyPI `rerun-sdk` of the same version as the Rust SDK (without a footer: the viewer writes
+//! none, whose manifest would grow its memory with the run), and `rerun rrd print` finds every
 //! documented entity path with one row per sample of the run — nothing lost, nothing doubled.
 #![allow(clippy::unwrap_used)] // Tests panic on failure by design.
 
@@ -18,6 +19,13 @@ use frsba_system_tests::{
 };
 use frsba_wire::{Bus, FitSample, Outbox, SourceId, topic};
 use iceoryx2::service::ipc;
+
+/// Whether the viewer finished the file: the summary it logs at the close is in it (a file it
+/// did not finish verifies too, as a stream cut at a message boundary).
+fn finished(print: &str) -> bool {
+    // `service_viewer::sink::SUMMARY`, by value: this crate does not link Rerun.
+    print.contains(" - /viewer/summary - ")
+}
 
 /// Rows of scalar data per entity path, summed over the chunks `rerun rrd print` lists
 /// (`Chunk(…) with N rows (…) - /path - data columns: […Scalars:scalars…]`).
@@ -195,14 +203,13 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
     );
 
     // The Rerun CLI of the same version loads the file.
-    let verify = rerun(&["rrd", "verify"], &rrd);
+    let verify = rerun(&["rrd", "verify", "--check-footers", "false"], &rrd);
     eprintln!("{}", verify.trim());
-    let stats = rerun(&["rrd", "stats"], &rrd);
-    assert!(
-        stats.contains("Footer manifest"),
-        "the .rrd was not finished (no footer):\n{stats}"
-    );
     let print = rerun(&["rrd", "print"], &rrd);
+    assert!(
+        finished(&print),
+        "the .rrd was not finished (no summary):\n{print}"
+    );
     assert!(
         print.contains("Blueprint"),
         "no blueprint store in the .rrd:\n{print}"
@@ -211,19 +218,28 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
     let viewer: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&stats_path).unwrap()).unwrap();
 
-    // The orchestrator stops the chain only once the last coil schedule is out, so COILS
-    // has n samples like every other topic.
+    // The viewer joined after the first run: a sink subscribes with the publishers' history
+    // (`bus::HISTORY`, more than the first run's n samples), so it shows both runs, the
+    // first as `T1_ARC_seed3`, the one it watched as `T1_ARC_seed3_run2`. The orchestrator
+    // stops the chain only once the last coil schedule is out, so COILS has n samples per run
+    // like every other topic.
+    assert!(
+        n as usize <= frsba_wire::bus::HISTORY,
+        "the first run is longer than the history"
+    );
+    let runs = 2;
     let coils = viewer["topics"]["coils"]["received"].as_u64().unwrap();
-    assert_eq!(coils, n, "coils");
-    let base = "tracking/T1_ARC_seed3";
+    assert_eq!(coils, runs * n, "coils");
     let mut expected: BTreeMap<String, u64> = BTreeMap::new();
-    for rel in PER_SAMPLE {
-        expected.insert(format!("{base}/{rel}"), n);
-    }
-    for i in 1..=5 {
-        // The bounds: at the first and at the last command.
-        expected.insert(format!("{base}/gamma/g{i}/min"), 2);
-        expected.insert(format!("{base}/gamma/g{i}/max"), 2);
+    for base in ["tracking/T1_ARC_seed3", "tracking/T1_ARC_seed3_run2"] {
+        for rel in PER_SAMPLE {
+            expected.insert(format!("{base}/{rel}"), n);
+        }
+        for i in 1..=5 {
+            // The bounds: at the first and at the last command.
+            expected.insert(format!("{base}/gamma/g{i}/min"), 2);
+            expected.insert(format!("{base}/gamma/g{i}/max"), 2);
+        }
     }
     for (record, count) in [(1, fit_counts[0]), (2, fit_counts[1])] {
         for rel in PER_FIT_SAMPLE {
@@ -235,7 +251,7 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
 
     // The viewer's own account agrees, and it lost nothing.
     for topic in ["raw", "truth", "measurement", "command"] {
-        assert_eq!(viewer["topics"][topic]["received"], n, "{topic}");
+        assert_eq!(viewer["topics"][topic]["received"], runs * n, "{topic}");
     }
     assert_eq!(
         viewer["topics"]["fit"]["received"],
@@ -252,8 +268,8 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
     ] {
         assert_eq!(viewer["topics"][topic]["lost"], 0, "{topic}");
     }
-    // The tracking episode and the idle one after it (the first run's were before it started).
-    assert!(viewer["topics"]["episode"]["received"].as_u64().unwrap() >= 2);
+    // Each run's tracking episode and the idle one after it.
+    assert!(viewer["topics"]["episode"]["received"].as_u64().unwrap() >= 2 * runs);
     for (path, count) in &expected {
         assert_eq!(viewer["entities"][path], *count, "{path}");
     }
@@ -281,9 +297,11 @@ fn an_idle_viewer_finishes_a_valid_file_and_needs_an_output() {
         pipeline.stop_one("viewer");
     }
     let rrd = dir.join("viewer.rrd");
-    rerun(&["rrd", "verify"], &rrd);
-    assert!(rerun(&["rrd", "stats"], &rrd).contains("Footer manifest"));
-    assert!(scalar_rows(&rerun(&["rrd", "print"], &rrd)).is_empty());
+    rerun(&["rrd", "verify", "--check-footers", "false"], &rrd);
+    let print = rerun(&["rrd", "print"], &rrd);
+    assert!(finished(&print), "not finished:\n{print}");
+    assert!(print.contains("Blueprint"), "no blueprint:\n{print}");
+    assert!(scalar_rows(&print).is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 
     let out = Command::new(bin_dir().join("frsba-viewer"))

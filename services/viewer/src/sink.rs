@@ -79,6 +79,10 @@ impl Outputs {
 pub struct RerunSink {
     rec: RecordingStream,
     rows_sent: u64,
+    /// A live viewer is among the outputs: it gets every new layout at once.
+    live: bool,
+    /// The newest layout not yet sent (file only: it goes at the close).
+    layout: Option<Vec<Subtree>>,
 }
 
 fn open_error(what: impl Into<String>, e: impl std::fmt::Display) -> SinkError {
@@ -149,7 +153,12 @@ impl RerunSink {
         let rec = builder
             .set_sinks(sinks)
             .map_err(|e| open_error(outputs.describe(), e))?;
-        Ok(Self { rec, rows_sent: 0 })
+        Ok(Self {
+            rec,
+            rows_sent: 0,
+            live: outputs.spawn || outputs.connect.is_some(),
+            layout: None,
+        })
     }
 
     /// Rows sent so far.
@@ -198,23 +207,23 @@ impl RerunSink {
             self.rows_sent += n;
         }
         if let Some(layout) = batch.layout {
-            blueprint(&layout)
-                .send(
-                    &self.rec,
-                    BlueprintActivation {
-                        make_active: true,
-                        make_default: true,
-                    },
-                )
-                .map_err(|e| SinkError::Blueprint(e.to_string()))?;
+            // Rerun 0.36's `Blueprint::send` leaks what it builds the blueprint with (a
+            // recording stream and its two threads, held in a reference cycle through its
+            // memory sink): measured 1.5–3 MB of the viewer's memory per send. A file gets its
+            // layout once, at the close; a live viewer gets each new one (one per episode).
+            self.layout = Some(layout);
+            if self.live {
+                self.send_layout()?;
+            }
         }
         Ok(())
     }
 
-    /// Log the summary and finish the recording: the file first (it gets its footer whatever
-    /// happens to a live viewer), then what a live viewer still has to receive, for at most
+    /// Send the last layout, log the summary and finish the recording: the file first (it is
+    /// complete whatever happens to a live viewer), then what a live viewer still has to receive, for at most
     /// [`STREAM_FLUSH_TIMEOUT`] (launchers SIGKILL a sink that takes longer to stop).
-    pub fn close(self, summary_markdown: &str) -> Result<(), SinkError> {
+    pub fn close(mut self, summary_markdown: &str) -> Result<(), SinkError> {
+        self.send_layout()?;
         self.rec
             .log_static(
                 SUMMARY,
@@ -224,11 +233,29 @@ impl RerunSink {
                 entity: SUMMARY.to_string(),
                 message: e.to_string(),
             })?;
-        // Flushes the batcher into the sinks, then drops the file sinks: that writes the footer.
+        // Flushes the batcher into the sinks, then drops the file sinks: that ends the file.
         self.rec.finalize_deferred_sinks();
         self.rec
             .flush_with_timeout(STREAM_FLUSH_TIMEOUT)
             .map_err(|e| SinkError::Flush(e.to_string()))
+    }
+}
+
+impl RerunSink {
+    /// Send the layout not yet sent, if any, as the active and default blueprint.
+    fn send_layout(&mut self) -> Result<(), SinkError> {
+        let Some(layout) = self.layout.take() else {
+            return Ok(());
+        };
+        blueprint(&layout)
+            .send(
+                &self.rec,
+                BlueprintActivation {
+                    make_active: true,
+                    make_default: true,
+                },
+            )
+            .map_err(|e| SinkError::Blueprint(e.to_string()))
     }
 }
 
