@@ -1,12 +1,13 @@
 //! The key names and value types of process-compose's schema, and the pass that checks a parsed
 //! file against them.
 //!
-//! Why a table in code and not the JSON schema itself: `frsba up` must work from a checkout
-//! without `../shared/schemas/`, and the upstream schema does not forbid unknown keys
+//! Why a table in code and not the JSON schema itself: `frsba up` must not depend on a file
+//! that only the tests need, and the upstream schema does not forbid unknown keys
 //! (`additionalProperties` is open), so validating against it would let a misspelt
 //! `availabilty:` through. The table below lists every property of every `$defs` entry of
-//! `process-compose-schema.json` (test `schema_table_matches_upstream_schema` compares the two
-//! key by key and type by type). Keys in the table that `frsba up` acts on are marked `acted`;
+//! `process-compose-schema.json`, vendored in `tests/fixtures/` (test
+//! `schema_table_matches_upstream_schema` compares the two key by key and type by type). Keys
+//! in the table that `frsba up` acts on are marked `acted`;
 //! the others are accepted, type-checked, reported as warnings and dropped. Keys not in the
 //! table are errors with their line and, when one is close, the key that was probably meant.
 //!
@@ -549,11 +550,11 @@ mod tests {
     use super::*;
     use crate::yaml;
 
-    /// The upstream schema, beside the repository (CI has a read-only copy at that place).
+    /// The upstream schema, vendored (tests/fixtures/README.md).
     fn upstream_schema() -> serde_json::Value {
         let path = concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../../../shared/schemas/process-compose-schema.json"
+            "/tests/fixtures/process-compose-schema.json"
         );
         let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
         serde_json::from_str(&text).unwrap()

@@ -13,9 +13,9 @@ fn repo_file() -> PathBuf {
 }
 
 fn upstream_schema() -> Value {
-    // CI has a read-only copy of shared/ beside the repository, at exactly this place.
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/schemas/process-compose-schema.json");
+    // Vendored from process-compose's repository (tests/fixtures/README.md).
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/process-compose-schema.json");
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
 }
