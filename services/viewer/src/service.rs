@@ -68,7 +68,7 @@ pub struct ViewerStats {
     /// Time spent taking samples, mapping and handing them to Rerun (the rest is sleeping;
     /// Rerun encodes and writes in its own threads), s.
     pub busy_s: f64,
-    /// Finishing the recording at exit (file footer, live viewer flush), s.
+    /// Finishing the recording at exit (last layout, file end, live viewer flush), s.
     pub close_s: f64,
     /// samples / busy_s: what the viewer can keep up with.
     pub samples_per_busy_s: f64,
