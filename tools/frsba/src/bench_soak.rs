@@ -23,9 +23,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, Result, bail};
+use frsba_orchestrator::orchestrator::Latency;
 use frsba_pipeline::local;
 use frsba_pipeline::names::{ALL_SERVICES, SINKS};
-use frsba_pipeline::orchestrator::Latency;
 use frsba_study::claims::ControllerKind;
 use frsba_study::outputs;
 use frsba_wire::Bus;
@@ -531,13 +531,22 @@ pub fn run(args: &super::BenchArgs) -> Result<()> {
         services.stop_one("recorder");
     }
     let recording_bytes = dir_bytes(&sink_dir);
-    let recorder = match frsba_record::Recording::open(&sink_dir.join("recording.mcap")) {
-        Ok(rec) => serde_json::json!({
-            "lost": rec.recorder_stats().and_then(|m| m.get("lost.total").cloned()),
-            "messages": rec.message_count(),
-        }),
-        Err(e) => serde_json::json!({ "error": e.to_string() }),
-    };
+    // Every segment (the recorder starts a new one every SEGMENT_CHUNKS chunks).
+    let recorder = (|| -> Result<serde_json::Value, frsba_record::RecordError> {
+        let (mut messages, mut lost, mut segments) = (0usize, 0u64, 0usize);
+        for path in frsba_record::reader::segments_in(&sink_dir) {
+            let rec = frsba_record::reader::read_file(&path)?;
+            messages += rec.message_count();
+            lost += rec
+                .recorder_stats()
+                .and_then(|m| m.get("lost.total"))
+                .and_then(|v| v.parse::<u64>().ok())
+                .unwrap_or(0);
+            segments += 1;
+        }
+        Ok(serde_json::json!({ "segments": segments, "messages": messages, "lost": lost }))
+    })()
+    .unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() }));
     let viewer: serde_json::Value = std::fs::read_to_string(&viewer_stats)
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
