@@ -16,7 +16,7 @@ use std::process::{Command, Stdio};
 use std::sync::{OnceLock, RwLock};
 use std::time::Duration;
 
-use frsba_pipeline::orchestrator::CoilSummary;
+use frsba_orchestrator::orchestrator::CoilSummary;
 use frsba_record::{End, Recording};
 use frsba_system_tests::{Watchdog, bin_dir, config_dir};
 use frsba_wire::EpisodeKind;

@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use frsba_pipeline::orchestrator::Orchestrator;
+use frsba_orchestrator::orchestrator::Orchestrator;
 use frsba_study::ConfigSet;
 use frsba_study::claims::ControllerKind;
 use frsba_study::identification::{identify_plant, valve_bench_of};
@@ -96,7 +96,7 @@ fn a_missing_service_binary_is_named() {
 /// the in-process result to the last bit.
 #[test]
 fn study_over_ipc_equals_in_process() {
-    use frsba_pipeline::runner::IpcRunnerSpec;
+    use frsba_orchestrator::runner::IpcRunnerSpec;
     use frsba_study::report::StudyJson;
     use frsba_study::study::{Quiet, run_study, run_study_with};
 

@@ -5,8 +5,8 @@
 
 use std::time::Duration;
 
+use frsba_orchestrator::orchestrator::{Orchestrator, RealtimeStats};
 use frsba_pipeline::names::{ALL_SERVICES, SINKS};
-use frsba_pipeline::orchestrator::{Orchestrator, RealtimeStats};
 use frsba_study::claims::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_system_tests::{

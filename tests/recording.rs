@@ -141,7 +141,7 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
         "ident's episodes: Data 1, Data 2, relay, tracking"
     );
     let mut fit_expected = 0;
-    let configs = replay::configs_of(&rec, None).unwrap();
+    let configs = frsba_replay::configs_of(&rec, None).unwrap();
     let lag = frsba_study::identification::output_lag(&configs.plant) as u64;
     for e in &episodes {
         let id = e.header.episode;

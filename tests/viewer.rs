@@ -9,8 +9,8 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use frsba_orchestrator::orchestrator::Orchestrator;
 use frsba_pipeline::convert::header;
-use frsba_pipeline::orchestrator::Orchestrator;
 use frsba_study::claims::ControllerKind;
 use frsba_study::identification::Identification;
 use frsba_system_tests::{

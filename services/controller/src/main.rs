@@ -4,7 +4,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use frsba_study::claims::ControllerKind;
+use frsba_stages::ControllerKind;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -35,7 +35,7 @@ fn main() -> ExitCode {
         if let Some(cpu) = s.cpu {
             frsba_pipeline::pin_to_cpu(cpu)?;
         }
-        let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
+        let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())
             .map_err(|e| e.to_string())?;
         let mut faults = s.injector("controller");
         let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_service(

@@ -1,11 +1,11 @@
 //! `frsba-ident`: identification through the running pipeline, then one tracking run
-//! (`frsba_pipeline::job`). It ends when the job is done: process-compose's `exit_on_end`.
+//! (`service_ident::job`). It ends when the job is done: process-compose's `exit_on_end`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use frsba_study::claims::ControllerKind;
+use frsba_stages::ControllerKind;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -66,7 +66,7 @@ fn main() -> ExitCode {
         };
         let s = &args.service;
         let fault = s.injector("ident");
-        let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
+        let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())
             .map_err(|e| e.to_string())?;
         if let Some(cpu) = s.cpu {
             frsba_pipeline::pin_to_cpu(cpu)?;
@@ -77,7 +77,7 @@ fn main() -> ExitCode {
         frsba_wire::bus::stop_with_parent()
             .map_err(|e| format!("cannot ask for SIGTERM when the parent dies: {e}"))?;
         frsba_wire::say_stdout!("ready");
-        let job = frsba_pipeline::job::Job {
+        let job = service_ident::job::Job {
             controller,
             trajectory: args.trajectory.clone(),
             duration_s: args.duration_s,
@@ -88,7 +88,7 @@ fn main() -> ExitCode {
             progress: args.progress,
             fault,
         };
-        frsba_pipeline::job::run(&bus, &configs, &job).map_err(|e| e.to_string())?;
+        service_ident::job::run(&bus, &configs, &job).map_err(|e| e.to_string())?;
         Ok(())
     })();
     match result {

@@ -29,7 +29,7 @@ fn main() -> ExitCode {
         let s = &args.service;
         let fault = s.injector("recorder");
         // Load the configuration as every service does: a bad file fails here, by name.
-        let configs = frsba_study::ConfigSet::load(&s.config, s.plant.as_deref())
+        let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())
             .map_err(|e| e.to_string())?;
         let attach = CONFIG_FILES
             .iter()

@@ -1,5 +1,5 @@
 //! The services' logic: each service is a loop that blocks on its doorbell, drains its inboxes
-//! and runs the same pure cores as the in-process rig (`frsba_study::rig::SimulatedRig`) in the
+//! and runs the same pure cores as the in-process rig (`frsba_stages::rig::SimulatedRig`) in the
 //! same order, so a lockstep episode over IPC gives exactly the in-process numbers.
 //!
 //! Lockstep chain of one control period k (the plant simulator is the time master):
@@ -16,12 +16,9 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod convert;
-pub mod fault;
+pub use frsba_wire::fault;
 pub mod hop;
-pub mod job;
 pub mod local;
-pub mod orchestrator;
-pub mod runner;
 pub mod services;
 
 /// Process (and doorbell) names.
@@ -45,7 +42,7 @@ pub enum PipelineError {
     #[error(transparent)]
     Bus(#[from] frsba_wire::BusError),
     #[error(transparent)]
-    Study(#[from] frsba_study::StudyError),
+    Stage(#[from] frsba_stages::StageError),
     #[error("episode {episode}: {message}")]
     Episode { episode: u64, message: String },
 }
@@ -106,7 +103,7 @@ pub fn yield_to_the_chain() -> Result<(), String> {
 /// A service loop: joins the domain, loads the configuration, runs until SIGINT/SIGTERM.
 pub type ServiceLoop = fn(
     &frsba_wire::Bus<iceoryx2::service::ipc::Service>,
-    &frsba_study::ConfigSet,
+    &frsba_stages::ConfigSet,
     &mut fault::Injector,
 ) -> Result<(), PipelineError>;
 
@@ -120,7 +117,7 @@ pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
         if let Some(cpu) = args.cpu {
             pin_to_cpu(cpu)?;
         }
-        let configs = frsba_study::ConfigSet::load(&args.config, args.plant.as_deref())
+        let configs = frsba_stages::ConfigSet::load(&args.config, args.plant.as_deref())
             .map_err(|e| e.to_string())?;
         let mut faults = args.injector(name);
         let bus = frsba_wire::Bus::for_service(&args.domain, name).map_err(|e| e.to_string())?;

@@ -18,15 +18,12 @@
 use core::time::Duration;
 use std::time::Instant;
 
-use frsba_control::{ControlOutput, Controller, PidGains, PressureLoop, Reference, RelayTuner};
-use frsba_plant::{Plant, SensorModel};
-use frsba_sensor::{Acquisition, AcquisitionConfig, Measurement};
-use frsba_signal::{Multisine, Trajectory};
-use frsba_study::ConfigSet;
-use frsba_study::claims::ControllerKind;
-use frsba_study::closed_loop::{control_input, reference_from};
-use frsba_study::study::{build_controller, plant_with_seed};
-use frsba_valve::{Command, PwmGenerator, ValveSafety};
+use frsba_control::PidGains;
+use frsba_stages::{
+    ConfigSet, ControllerKind, ControllerStage, DriverStage, PlantStage, SensorStage,
+    plant_with_seed,
+};
+use frsba_valve::Command;
 use frsba_wire::{
     Bus, CLOCK_REALTIME, CoilSample, CommandSample, ControllerCode, Delivery, EpisodeKind,
     EpisodeSample, Inbox, MeasurementSample, RawSample, SourceId, TruthSample, WireSample, topic,
@@ -218,8 +215,7 @@ pub fn plant_sim<S: Service>(
         tracking: bool,
         n: u64,
         k: u64,
-        plant: Plant,
-        sensors: SensorModel,
+        plant: PlantStage,
         realtime: bool,
         start_ns: u64,
         /// Real time: schedules received for windows ≥ k (early ones after a stall).
@@ -230,9 +226,7 @@ pub fn plant_sim<S: Service>(
         published_at: Instant,
     }
     let start = |e: &EpisodeSample| -> Result<Run, PipelineError> {
-        let plant_cfg = plant_with_seed(&configs.plant, e.seed);
-        let plant = Plant::new(&plant_cfg).map_err(|x| episode_error(e, x.to_string()))?;
-        let sensors = SensorModel::new(&plant_cfg.sensors, &plant_cfg.noise)
+        let plant = PlantStage::new(&plant_with_seed(&configs.plant, e.seed))
             .map_err(|x| episode_error(e, x.to_string()))?;
         Ok(Run {
             episode: e.header.episode,
@@ -240,7 +234,6 @@ pub fn plant_sim<S: Service>(
             n: e.n_samples,
             k: 0,
             plant,
-            sensors,
             realtime: e.clock == CLOCK_REALTIME,
             start_ns: e.start_ns,
             pending: std::collections::BTreeMap::new(),
@@ -251,8 +244,8 @@ pub fn plant_sim<S: Service>(
     };
     let mut publish = |r: &mut Run| -> Result<(), PipelineError> {
         faults.at_sample(PLANT_SIM, r.episode, r.tracking, r.k);
-        let truth = *r.plant.state();
-        let raw = r.sensors.sample(&truth);
+        let truth = *r.plant.truth();
+        let raw = r.plant.sample();
         let mut h = header(r.k, r.episode, sample_hz, SourceId::PlantSim);
         h.flags = r.misses;
         let (t, w) = (truth_to_wire(h, &truth), raw_to_wire(h, &raw));
@@ -410,15 +403,11 @@ pub fn sensor<S: Service>(
     let mut raw_in = Ordered::<S, RawSample>::new(bus, topic::RAW)?;
     let out = bus.outbox::<MeasurementSample>(topic::MEASUREMENT, &[CONTROLLER])?;
     let doorbell = bus.doorbell(SENSOR)?;
-    let config = AcquisitionConfig {
-        calibration: configs.plant.sensors.calibration(),
-        rate: configs.study.acquisition,
-    };
     announce_ready(SENSOR);
     struct Run {
         episode: u64,
         tracking: bool,
-        acquisition: Acquisition,
+        acquisition: SensorStage,
         /// The last measurement sent: sent again for a repeated raw sample.
         last: Option<MeasurementSample>,
     }
@@ -426,8 +415,8 @@ pub fn sensor<S: Service>(
         if !runs_something(e) {
             return Ok(None);
         }
-        let acquisition =
-            Acquisition::new(&config, sample_hz).map_err(|x| episode_error(e, x.to_string()))?;
+        let acquisition = SensorStage::new(&configs.plant, &configs.study.acquisition, sample_hz)
+            .map_err(|x| episode_error(e, x.to_string()))?;
         Ok(Some(Run {
             episode: e.header.episode,
             tracking: is_tracking(e),
@@ -469,130 +458,37 @@ pub fn sensor<S: Service>(
     Ok(())
 }
 
-/// The controller of an episode.
-fn episode_controller(
+/// The controller stage of an episode (None: an idle one). `kind_override` tracks with another
+/// controller than the episode names (a controller swapped in mid-run).
+fn episode_stage(
     e: &EpisodeSample,
     configs: &ConfigSet,
     kind_override: Option<ControllerKind>,
-) -> Result<(Box<dyn Controller + Send>, Trajectory), PipelineError> {
-    let kind = match e.controller {
-        _ if let Some(k) = kind_override => k,
-        c if c == ControllerCode::Pid as u8 => ControllerKind::Pid,
-        c if c == ControllerCode::Smc as u8 => ControllerKind::Smc,
-        c if c == ControllerCode::Arc as u8 => ControllerKind::Arc,
-        other => return Err(episode_error(e, format!("unknown controller code {other}"))),
-    };
-    let trajectory = configs
-        .trajectories
-        .get(e.trajectory_name())
-        .cloned()
-        .ok_or_else(|| episode_error(e, format!("unknown trajectory `{}`", e.trajectory_name())))?;
-    let gains = PidGains {
-        kp: e.pid_gains[0],
-        ki: e.pid_gains[1],
-        kd: e.pid_gains[2],
-    };
-    let controller = build_controller(kind, configs, &model_from_wire(&e.model), gains)?;
-    Ok((controller, trajectory))
-}
-
-/// What the controller service runs in an episode.
-enum Active {
-    Track(Box<dyn Controller + Send>, Trajectory),
-    Excite {
-        pressure_loop: Box<PressureLoop>,
-        signal: Box<Multisine>,
-        precharge: u64,
-    },
-    Relay(Box<RelayTuner>),
-}
-
-fn episode_active(
-    e: &EpisodeSample,
-    configs: &ConfigSet,
-    kind_override: Option<ControllerKind>,
-) -> Result<Option<Active>, PipelineError> {
-    let ts = configs.study.timing.sample_time_s();
-    Ok(match e.kind {
+) -> Result<Option<ControllerStage>, PipelineError> {
+    let model = model_from_wire(&e.model);
+    let stage = match e.kind {
         k if k == EpisodeKind::Tracking as u8 => {
-            let (c, t) = episode_controller(e, configs, kind_override)?;
-            Some(Active::Track(c, t))
+            let kind = match e.controller {
+                _ if let Some(k) = kind_override => k,
+                c if c == ControllerCode::Pid as u8 => ControllerKind::Pid,
+                c if c == ControllerCode::Smc as u8 => ControllerKind::Smc,
+                c if c == ControllerCode::Arc as u8 => ControllerKind::Arc,
+                other => return Err(episode_error(e, format!("unknown controller code {other}"))),
+            };
+            let gains = PidGains {
+                kp: e.pid_gains[0],
+                ki: e.pid_gains[1],
+                kd: e.pid_gains[2],
+            };
+            ControllerStage::track(kind, configs, &model, gains, e.trajectory_name())
         }
         k if k == EpisodeKind::Excitation as u8 => {
-            let data = match e.signal {
-                1 => &configs.study.data1,
-                2 => &configs.study.data2,
-                other => {
-                    return Err(episode_error(
-                        e,
-                        format!("unknown excitation signal {other}"),
-                    ));
-                }
-            };
-            let signal =
-                Multisine::design(&data.signal).map_err(|x| episode_error(e, x.to_string()))?;
-            let pressure_loop = PressureLoop::new(
-                configs.control.pressure_loop.clone(),
-                model_from_wire(&e.model),
-                ts,
-            )
-            .map_err(|x| episode_error(e, x.to_string()))?;
-            Some(Active::Excite {
-                pressure_loop: Box::new(pressure_loop),
-                signal: Box::new(signal),
-                precharge: e.precharge_samples,
-            })
+            ControllerStage::excite(configs, &model, e.signal, e.precharge_samples)
         }
-        k if k == EpisodeKind::Relay as u8 => Some(Active::Relay(Box::new(RelayTuner::new(
-            configs.control.relay.clone(),
-        )))),
-        _ => None,
-    })
-}
-
-/// The controller's output and the reference it used for sample `k` (the same calls as the
-/// in-process `track`, `excite` and `relay_tuning` loops).
-fn control_step(
-    active: &mut Active,
-    configs: &ConfigSet,
-    k: u64,
-    m: &Measurement,
-) -> (ControlOutput, Reference) {
-    match active {
-        Active::Track(ctrl, trajectory) => {
-            let reference = reference_from(&trajectory.sample(m.time_s));
-            (ctrl.step(&control_input(m, reference)), reference)
-        }
-        Active::Excite {
-            pressure_loop,
-            signal,
-            precharge,
-        } => {
-            let (pvd, rate) = if k < *precharge {
-                (signal.value(0.0), 0.0)
-            } else {
-                let t = (k - *precharge) as f64 / configs.study.timing.sample_hz;
-                let [pvd, rate, _, _] = signal.derivatives(t);
-                (pvd, rate)
-            };
-            let reference = Reference {
-                angle_deg: pvd,
-                rate_dps: rate,
-                ..Reference::default()
-            };
-            (
-                pressure_loop.step(m.chamber_kpa, m.supply_kpa, pvd, rate),
-                reference,
-            )
-        }
-        Active::Relay(tuner) => {
-            let reference = Reference {
-                angle_deg: configs.control.relay.setpoint_deg,
-                ..Reference::default()
-            };
-            (tuner.step(&control_input(m, reference)), reference)
-        }
-    }
+        k if k == EpisodeKind::Relay as u8 => Ok(ControllerStage::relay(configs)),
+        _ => return Ok(None),
+    };
+    stage.map(Some).map_err(|x| episode_error(e, x.to_string()))
 }
 
 /// `controller`: ARC, SMC or PID tracking the episode's trajectory; the inner pressure loop in
@@ -622,19 +518,17 @@ pub fn controller_as<S: Service>(
     struct Run {
         episode: u64,
         tracking: bool,
-        active: Active,
+        stage: ControllerStage,
         /// The last command sent: sent again for a repeated measurement.
         last: Option<CommandSample>,
     }
     let start = |e: &EpisodeSample| -> Result<Option<Run>, PipelineError> {
-        Ok(
-            episode_active(e, configs, kind_override)?.map(|active| Run {
-                episode: e.header.episode,
-                tracking: is_tracking(e),
-                active,
-                last: None,
-            }),
-        )
+        Ok(episode_stage(e, configs, kind_override)?.map(|stage| Run {
+            episode: e.header.episode,
+            tracking: is_tracking(e),
+            stage,
+            last: None,
+        }))
     };
     let mut run: Option<Run> = None;
     let mut wakes = Wakes::default();
@@ -662,7 +556,7 @@ pub fn controller_as<S: Service>(
             }
             faults.at_sample(CONTROLLER, r.episode, r.tracking, k);
             let m = measurement_from_wire(&ms);
-            let (output, reference) = control_step(&mut r.active, configs, k, &m);
+            let (output, reference) = r.stage.step(k, &m);
             let mut h = header(k, r.episode, sample_hz, SourceId::Controller);
             // Which controller process wrote it: a restart is a new command source.
             h.flags = std::process::id();
@@ -675,7 +569,7 @@ pub fn controller_as<S: Service>(
 }
 
 /// `valve-driver`: duties → 60 Hz PWM coil schedules, through the driver's own safety core
-/// (the same calls, in the same order, as `SimulatedRig::apply`). In real time it also wakes
+/// (the [`DriverStage`] that `SimulatedRig::apply` runs). In real time it also wakes
 /// at every period boundary: a period without a command steps the safety core with none, so
 /// the watchdog closes both valves two periods after the last command even when the
 /// controller is dead; a chamber reading older than the watchdog counts as none (a lost
@@ -698,8 +592,7 @@ pub fn valve_driver<S: Service>(
     struct Run {
         episode: u64,
         tracking: bool,
-        pwm: PwmGenerator,
-        safety: ValveSafety,
+        driver: DriverStage,
         chamber_kpa: f64,
         /// Real time: when the chamber reading arrived (CLOCK_MONOTONIC, ns).
         chamber_at_ns: u64,
@@ -717,7 +610,7 @@ pub fn valve_driver<S: Service>(
         if !runs_something(e) {
             return Ok(None);
         }
-        let pwm = PwmGenerator::new(timing.carrier_hz, timing.sample_hz)
+        let driver = DriverStage::new(timing, &configs.study.valve_safety)
             .map_err(|x| episode_error(e, x.to_string()))?;
         let realtime = e.clock == CLOCK_REALTIME;
         // A driver that joins a running real-time episode (a restart) starts at the window the
@@ -730,8 +623,7 @@ pub fn valve_driver<S: Service>(
         Ok(Some(Run {
             episode: e.header.episode,
             tracking: is_tracking(e),
-            pwm,
-            safety: ValveSafety::new(configs.study.valve_safety.clone()),
+            driver,
             chamber_kpa: f64::NAN,
             chamber_at_ns: 0,
             realtime,
@@ -754,13 +646,12 @@ pub fn valve_driver<S: Service>(
         } else {
             r.chamber_kpa
         };
-        let safe = r.safety.step(now_s, command, chamber_kpa);
-        let schedule = r.pwm.window_cut(k, safe.duty, safe.cut);
+        let w = r.driver.window(k, now_s, command, chamber_kpa);
         out.send(coils_to_wire(
             header(k, r.episode, timing.sample_hz, SourceId::ValveDriver),
-            &schedule,
-            safe.duty,
-            safe.state.code(),
+            &w.schedule,
+            w.duty,
+            w.state.code(),
         ))?;
         r.next_k = k + 1;
         Ok(())
@@ -858,12 +749,12 @@ pub fn valve_driver<S: Service>(
     // told to stop never leaves a valve energized behind it).
     if let Some(r) = run.as_mut() {
         let k = r.next_k;
-        let schedule = r.pwm.window_cut(k, [0.0; 2], [true; 2]);
+        let w = r.driver.off(k);
         out.send(coils_to_wire(
             header(k, r.episode, timing.sample_hz, SourceId::ValveDriver),
-            &schedule,
-            [0.0; 2],
-            frsba_valve::SafetyState::Fault.code(),
+            &w.schedule,
+            w.duty,
+            w.state.code(),
         ))?;
     }
     Ok(())

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use frsba_pipeline::fault::Injector;
+use frsba_wire::fault::Injector;
 use frsba_wire::loss::LossCounter;
 use frsba_wire::{
     Bus, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample, RawSample,
@@ -107,7 +107,7 @@ pub struct RecorderOptions {
     /// Configuration files to attach: (name, path).
     pub attach: Vec<(String, PathBuf)>,
     /// Fault injection (`--fault`, docs/faults.md).
-    pub fault: frsba_pipeline::fault::Injector,
+    pub fault: frsba_wire::fault::Injector,
 }
 
 struct Inboxes<S: Service> {

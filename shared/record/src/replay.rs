@@ -1,26 +1,15 @@
-//! The runs of a recording, rebuilt from its samples with the same functions the live
-//! orchestrator uses (`frsba_pipeline::orchestrator::{tracking_sample, excitation_row}`), so a
-//! report from the recording equals the live run's numbers exactly.
+//! What a recording holds, in the run's terms: its episodes, an episode's samples by sequence
+//! number, the configuration files it carries, and what the segments of a run directory cover
+//! (the gaps a restarted recorder leaves). Rebuilding runs from a recording (reports,
+//! identification) lives with the study, in `frsba-replay`.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use frsba_control::ControllerModel;
-use frsba_plant::PlantConfig;
-use frsba_signal::{IndexAccumulator, Multisine, Trajectory};
-use frsba_study::claims::ControllerKind;
-use frsba_study::closed_loop::{LogRow, TrackingRun};
-use frsba_study::config::ExcitationConfig;
-use frsba_study::identification::Excitation;
-use frsba_study::runner::Runner;
-use frsba_study::tuning::RelayTuning;
-use frsba_study::{ConfigSet, StudyError};
-use frsba_wire::{
-    CommandSample, ControllerCode, EpisodeKind, EpisodeSample, MeasurementSample, TruthSample,
-};
+use frsba_wire::{CommandSample, EpisodeKind, EpisodeSample, MeasurementSample, TruthSample};
 
 use crate::RecordError;
-use crate::reader::{Recording, Topics};
+use crate::reader::Topics;
 
 /// The episodes of a recording that ran something (not Idle), once each, in order.
 pub fn episodes(topics: &Topics) -> Vec<EpisodeSample> {
@@ -65,180 +54,6 @@ pub fn samples_of(topics: &Topics, episode: u64) -> EpisodeSamples {
     s
 }
 
-/// The controller an episode names.
-pub fn controller_kind(e: &EpisodeSample) -> Option<ControllerKind> {
-    match e.controller {
-        c if c == ControllerCode::Pid as u8 => Some(ControllerKind::Pid),
-        c if c == ControllerCode::Smc as u8 => Some(ControllerKind::Smc),
-        c if c == ControllerCode::Arc as u8 => Some(ControllerKind::Arc),
-        _ => None,
-    }
-}
-
-/// A tracking episode rebuilt.
-#[derive(Debug, Clone)]
-pub struct ReplayedRun {
-    pub episode: EpisodeSample,
-    pub kind: ControllerKind,
-    pub run: TrackingRun,
-    /// Samples the episode was to run.
-    pub expected: u64,
-    /// Samples k < expected the recording has no complete (truth, measurement, command) for.
-    pub missing: u64,
-}
-
-/// Rebuild tracking episode `e`: every sample k < n with truth, measurement and command, in
-/// order — the rows and indexes the live run computed.
-pub fn tracking_run(
-    topics: &Topics,
-    e: &EpisodeSample,
-    configs: &ConfigSet,
-) -> Result<ReplayedRun, StudyError> {
-    let name = e.trajectory_name();
-    let trajectory: &Trajectory = configs.trajectories.get(name).ok_or_else(|| {
-        StudyError::Other(format!(
-            "episode {}: trajectory `{name}` is not in the configuration",
-            e.header.episode
-        ))
-    })?;
-    let kind = controller_kind(e).ok_or_else(|| {
-        StudyError::Other(format!(
-            "episode {}: unknown controller code {}",
-            e.header.episode, e.controller
-        ))
-    })?;
-    let s = samples_of(topics, e.header.episode);
-    let mut indexes = IndexAccumulator::new(configs.study.comparison.skip_s);
-    // The samples the file holds, not the count its episode claims: a damaged episode record
-    // may claim 2^63 of them.
-    let mut log = Vec::with_capacity(s.truth.len());
-    for (&k, t) in s.truth.range(..e.n_samples) {
-        let (Some(m), Some(c)) = (s.measurements.get(&k), s.commands.get(&k)) else {
-            continue;
-        };
-        let (sample, row) = frsba_pipeline::orchestrator::tracking_sample(trajectory, t, m, c);
-        indexes.push(&sample);
-        log.push(row);
-    }
-    let missing = e.n_samples.saturating_sub(log.len() as u64);
-    if log.is_empty() {
-        return Err(StudyError::Other(format!(
-            "episode {}: no complete sample in the recording",
-            e.header.episode
-        )));
-    }
-    Ok(ReplayedRun {
-        episode: *e,
-        kind,
-        run: TrackingRun {
-            controller: kind.label().to_string(),
-            trajectory: name.to_string(),
-            simulated_s: e.n_samples as f64 / configs.study.timing.sample_hz,
-            indexes: indexes.finish(),
-            log,
-        },
-        expected: e.n_samples,
-        missing,
-    })
-}
-
-/// The record of excitation episode `e` (precharge dropped, time from the record's start).
-/// None when a sample of it is missing: an identification needs the whole record.
-pub fn excitation_log(topics: &Topics, e: &EpisodeSample, sample_hz: f64) -> Option<Vec<LogRow>> {
-    let s = samples_of(topics, e.header.episode);
-    // Every sample must be there; a damaged episode record may claim more than the file holds.
-    if (s.truth.len() as u64) < e.n_samples {
-        return None;
-    }
-    let mut log = Vec::with_capacity(s.truth.len());
-    for k in 0..e.n_samples {
-        let (t, m, c) = (
-            s.truth.get(&k)?,
-            s.measurements.get(&k)?,
-            s.commands.get(&k)?,
-        );
-        log.extend(frsba_pipeline::orchestrator::excitation_row(
-            k,
-            e.precharge_samples,
-            sample_hz,
-            t,
-            m,
-            c,
-        ));
-    }
-    Some(log)
-}
-
-/// A [`Runner`] that answers the identification's excitations from a recording: with it,
-/// `identify_plant_with` repeats the live identification on the recorded records.
-#[derive(Debug)]
-pub struct RecordedRunner<'a> {
-    topics: &'a Topics,
-    source: PathBuf,
-}
-
-impl<'a> RecordedRunner<'a> {
-    pub fn new(recording: &'a Recording) -> Self {
-        Self {
-            topics: &recording.topics,
-            source: recording.path.clone(),
-        }
-    }
-}
-
-impl Runner for RecordedRunner<'_> {
-    fn excite(
-        &mut self,
-        configs: &ConfigSet,
-        _plant: &PlantConfig,
-        _model: &ControllerModel,
-        data: &ExcitationConfig,
-    ) -> Result<Excitation, StudyError> {
-        let selector =
-            frsba_pipeline::runner::excitation_selector(configs, data).ok_or_else(|| {
-                StudyError::Other("a recording holds study.toml's data1 or data2 only".into())
-            })?;
-        // The last complete record of that signal (an episode re-sent under a new id leaves an
-        // empty first attempt).
-        let log = episodes(self.topics)
-            .iter()
-            .rev()
-            .filter(|e| e.kind == EpisodeKind::Excitation as u8 && e.signal == selector)
-            .find_map(|e| excitation_log(self.topics, e, configs.study.timing.sample_hz))
-            .ok_or_else(|| {
-                StudyError::Other(format!(
-                    "{}: no complete Data {selector} excitation record",
-                    self.source.display()
-                ))
-            })?;
-        Ok(Excitation {
-            signal: Multisine::design(&data.signal)?,
-            log,
-        })
-    }
-
-    fn relay(&mut self, _: &ConfigSet, _: &PlantConfig) -> Result<RelayTuning, StudyError> {
-        Err(StudyError::Other(
-            "a recorded identification does not rerun the relay experiment".into(),
-        ))
-    }
-
-    fn track(
-        &mut self,
-        _: ControllerKind,
-        _: &ConfigSet,
-        _: &PlantConfig,
-        _: &ControllerModel,
-        _: &RelayTuning,
-        _: &Trajectory,
-        _: f64,
-    ) -> Result<TrackingRun, StudyError> {
-        Err(StudyError::Other(
-            "a recording cannot run a new tracking experiment".into(),
-        ))
-    }
-}
-
 /// The configuration files the recorder attached (by name).
 pub const CONFIG_FILES: [&str; 5] = [
     "plant.toml",
@@ -247,49 +62,6 @@ pub const CONFIG_FILES: [&str; 5] = [
     "trajectories.toml",
     "study.toml",
 ];
-
-/// The configuration a recording was made with (its attachments), or the files of
-/// `override_dir` when given.
-pub fn configs_of(recording: &Recording, override_dir: Option<&Path>) -> Result<ConfigSet, String> {
-    if let Some(dir) = override_dir {
-        return ConfigSet::load(dir, None).map_err(|e| e.to_string());
-    }
-    let missing: Vec<&str> = CONFIG_FILES
-        .iter()
-        .filter(|n| !recording.attachments.contains_key(**n))
-        .copied()
-        .collect();
-    if !missing.is_empty() {
-        return Err(format!(
-            "{}: the recording has no attached {} (pass --config DIR)",
-            recording.path.display(),
-            missing.join(", ")
-        ));
-    }
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.subsec_nanos());
-    let dir = std::env::temp_dir().join(format!("frsba-config-{}-{nanos}", std::process::id()));
-    let result = (|| {
-        frsba_config::private::create_dir_all(&dir)
-            .map_err(|e| format!("{}: {e}", dir.display()))?;
-        for name in CONFIG_FILES {
-            frsba_config::private::write(&dir.join(name), &recording.attachments[name])
-                .map_err(|e| format!("{}: {e}", dir.join(name).display()))?;
-        }
-        let mut configs = ConfigSet::load(&dir, None).map_err(|e| {
-            format!(
-                "the configuration attached to {}: {e}",
-                recording.path.display()
-            )
-        })?;
-        // Name the file by where it came from, not by the scratch directory.
-        configs.plant_path = PathBuf::from(format!("{}#plant.toml", recording.path.display()));
-        Ok(configs)
-    })();
-    let _ = std::fs::remove_dir_all(&dir);
-    result
-}
 
 /// What one segment holds, in the run's terms.
 #[derive(Debug, Clone, serde::Serialize)]

@@ -5,45 +5,7 @@
 use frsba_signal::Indexes;
 use serde::Serialize;
 
-/// The three controllers of the comparison, in the paper's order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ControllerKind {
-    Pid,
-    Smc,
-    Arc,
-}
-
-impl ControllerKind {
-    pub const ALL: [ControllerKind; 3] = [
-        ControllerKind::Pid,
-        ControllerKind::Smc,
-        ControllerKind::Arc,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            ControllerKind::Pid => "pid",
-            ControllerKind::Smc => "smc",
-            ControllerKind::Arc => "arc",
-        }
-    }
-
-    /// The paper's label: C1 PID, C2 SMC, C3 ARC.
-    pub fn label(self) -> &'static str {
-        match self {
-            ControllerKind::Pid => "C1 PID",
-            ControllerKind::Smc => "C2 SMC",
-            ControllerKind::Arc => "C3 ARC",
-        }
-    }
-
-    pub fn parse(name: &str) -> Option<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|k| k.name().eq_ignore_ascii_case(name))
-    }
-}
+pub use frsba_stages::ControllerKind;
 
 /// The indexes of the three controllers on one trajectory (one seed, or the means).
 #[derive(Debug, Clone, Copy)]

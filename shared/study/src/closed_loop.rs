@@ -2,11 +2,9 @@
 //! pressure loop tracking a multi-sine (the identification experiment). Both log every sample
 //! and feed the performance-index accumulator as they go.
 
-use frsba_control::{ControlInput, ControlOutput, Controller, PressureLoop, Reference};
+use frsba_control::{ControlOutput, Controller, PressureLoop};
 use frsba_sensor::Measurement;
-use frsba_signal::{
-    IndexAccumulator, IndexSample, Indexes, Multisine, Trajectory, TrajectorySample,
-};
+use frsba_signal::{IndexAccumulator, IndexSample, Indexes, Multisine, Trajectory};
 use serde::Serialize;
 
 use crate::rig::SimulatedRig;
@@ -63,32 +61,7 @@ impl LogRow {
     }
 }
 
-/// Number of control samples in `duration_s` at `sample_hz`.
-pub fn sample_count(duration_s: f64, sample_hz: f64) -> usize {
-    (duration_s * sample_hz).round() as usize
-}
-
-/// The reference a controller sees, from a trajectory sample.
-pub fn reference_from(sample: &TrajectorySample) -> Reference {
-    Reference {
-        angle_deg: sample.angle_deg,
-        rate_dps: sample.rate_dps,
-        accel_dps2: sample.accel_dps2,
-        jerk_dps3: sample.jerk_dps3,
-    }
-}
-
-/// The controller's input from a measurement and a reference.
-pub fn control_input(m: &Measurement, reference: Reference) -> ControlInput {
-    ControlInput {
-        time_s: m.time_s,
-        angle_deg: m.angle_deg,
-        rate_dps: m.rate_dps,
-        pressure_kpa: m.chamber_kpa,
-        supply_kpa: m.supply_kpa,
-        reference,
-    }
-}
+pub use frsba_stages::io::{control_input, reference_from, sample_count};
 
 /// A tracking run: its log and its indexes.
 #[derive(Debug, Clone)]

@@ -13,13 +13,19 @@
 pub mod bench_log;
 pub mod claims;
 pub mod closed_loop;
-pub mod config;
+/// The configuration set, from the stages crate (every service loads the same).
+pub mod config {
+    pub use frsba_stages::config::*;
+}
 pub mod figures;
 pub mod identification;
 pub mod outputs;
 pub mod progress;
 pub mod report;
-pub mod rig;
+/// The simulated rig, from the stages crate.
+pub mod rig {
+    pub use frsba_stages::rig::*;
+}
 pub mod runner;
 pub mod study;
 pub mod tuning;
@@ -31,6 +37,8 @@ pub use config::ConfigSet;
 pub enum StudyError {
     #[error(transparent)]
     Config(#[from] frsba_config::ConfigError),
+    #[error(transparent)]
+    Stage(#[from] frsba_stages::StageError),
     #[error("plant: {0}")]
     Plant(#[from] frsba_plant::PlantError),
     #[error("sensor: {0}")]

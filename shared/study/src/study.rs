@@ -3,7 +3,7 @@
 //! with that seed's model. Seeds run on all cores; each seed's work is independent and the
 //! results are put back in seed order, so the numbers do not depend on the thread count.
 
-use frsba_control::{Arc, Controller, ControllerModel, Pid, PidGains};
+use frsba_control::ControllerModel;
 use frsba_plant::PlantConfig;
 use frsba_signal::{Indexes, Trajectory};
 use serde::Serialize;
@@ -17,27 +17,7 @@ use crate::rig::SimulatedRig;
 use crate::runner::{InProcess, Runner, RunnerFactory};
 use crate::tuning::RelayTuning;
 
-/// The plant of one noise seed.
-pub fn plant_with_seed(plant: &PlantConfig, seed: u64) -> PlantConfig {
-    let mut p = plant.clone();
-    p.noise.seed = seed;
-    p
-}
-
-/// Build a controller of the comparison; `pid_gains` are used by the PID only.
-pub fn build_controller(
-    kind: ControllerKind,
-    configs: &ConfigSet,
-    model: &ControllerModel,
-    pid_gains: PidGains,
-) -> Result<Box<dyn Controller + Send>, StudyError> {
-    let ts = configs.study.timing.sample_time_s();
-    Ok(match kind {
-        ControllerKind::Pid => Box::new(Pid::new(configs.control.pid.with_gains(pid_gains), ts)?),
-        ControllerKind::Smc => Box::new(Arc::smc(configs.control.smc.clone(), model.clone(), ts)?),
-        ControllerKind::Arc => Box::new(Arc::new(configs.control.arc.clone(), model.clone(), ts)?),
-    })
-}
+pub use frsba_stages::{build_controller, plant_with_seed};
 
 fn triple(i: &[Indexes]) -> Triple<'_> {
     Triple {

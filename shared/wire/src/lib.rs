@@ -13,6 +13,7 @@
 
 pub mod bus;
 pub mod domain;
+pub mod fault;
 pub mod loss;
 pub mod types;
 

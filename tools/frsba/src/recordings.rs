@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, Result, bail};
 use frsba_record::Recording;
-use frsba_record::replay::{self, RecordedRunner};
+use frsba_record::replay;
+use frsba_replay::RecordedRunner;
 use frsba_study::identification::{identify_plant_with, valve_bench_of};
 use frsba_study::report::{self, IdentifyJson, RunJson};
 use frsba_study::study::plant_with_seed;
@@ -54,14 +55,14 @@ pub fn report(
     config: Option<&Path>,
 ) -> Result<()> {
     let rec = open(input)?;
-    let configs = replay::configs_of(&rec, config).map_err(anyhow::Error::msg)?;
+    let configs = frsba_replay::configs_of(&rec, config).map_err(anyhow::Error::msg)?;
     let out = out.map_or_else(|| default_report_dir(input), Path::to_path_buf);
     let mut runs = Vec::new();
     for e in replay::episodes(&rec.topics)
         .iter()
         .filter(|e| e.kind == EpisodeKind::Tracking as u8)
     {
-        let r = match replay::tracking_run(&rec.topics, e, &configs) {
+        let r = match frsba_replay::tracking_run(&rec.topics, e, &configs) {
             Ok(r) => r,
             // An episode whose samples are all in a lost part: say so, report the others.
             Err(err) => {
@@ -217,7 +218,7 @@ pub fn identify(
     model: Option<&Path>,
 ) -> Result<()> {
     let rec = open(input)?;
-    let configs: ConfigSet = replay::configs_of(&rec, config).map_err(anyhow::Error::msg)?;
+    let configs: ConfigSet = frsba_replay::configs_of(&rec, config).map_err(anyhow::Error::msg)?;
     let study = &configs.study;
     // The plant of the recorded excitations (its noise seed travels in the episode; the sensor
     // latencies the fit aligns come from the plant configuration).

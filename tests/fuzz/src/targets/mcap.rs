@@ -392,7 +392,7 @@ fn run(input: &[u8]) -> Result<String, String> {
             .fold(0u64, |h, f| h.rotate_left(7) ^ fnv64(&rec.attachments[*f]));
         let cached = CONFIGS.lock().ok().and_then(|c| c.get(&key).cloned());
         let result = cached.unwrap_or_else(|| {
-            let r = replay::configs_of(&rec, None).map(drop);
+            let r = frsba_replay::configs_of(&rec, None).map(drop);
             if let Ok(mut c) = CONFIGS.lock()
                 && c.len() < 4096
             {

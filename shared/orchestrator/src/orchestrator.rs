@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use frsba_control::{ControllerModel, PidGains, Reference, RelayConfig, RelayResult, RelayTuner};
 use frsba_signal::{IndexAccumulator, IndexSample, Trajectory};
-use frsba_study::claims::ControllerKind;
+use frsba_stages::ControllerKind;
 use frsba_study::closed_loop::{LogRow, TrackingRun, control_input, sample_count};
 use frsba_wire::{
     Bus, CLOCK_REALTIME, CoilSample, CommandSample, ControllerCode, Doorbell, EpisodeKind,
@@ -15,9 +15,11 @@ use frsba_wire::{
 };
 use iceoryx2::service::Service;
 
-use crate::PipelineError;
-use crate::convert::{coils_from_wire, header, measurement_from_wire, model_to_wire};
-use crate::names::{ALL_SERVICES, CONTROLLER, ORCHESTRATOR, PLANT_SIM, SENSOR, VALVE_DRIVER};
+use crate::OrchestratorError;
+use frsba_pipeline::convert::{coils_from_wire, header, measurement_from_wire, model_to_wire};
+use frsba_pipeline::names::{
+    ALL_SERVICES, CONTROLLER, ORCHESTRATOR, PLANT_SIM, SENSOR, VALVE_DRIVER,
+};
 
 /// No sample for this long means a service is gone (and was not restarted in time).
 pub const STALL_TIMEOUT: Duration = Duration::from_secs(10);
@@ -182,7 +184,7 @@ pub struct Orchestrator<S: Service> {
     /// Processes replaced during episodes, in order (taken by [`Orchestrator::take_restarts`]).
     restarts: Vec<Restart>,
     /// Fault injection of the orchestrator's process (`ident --fault`).
-    fault: crate::fault::Injector,
+    fault: frsba_pipeline::fault::Injector,
 }
 
 /// An identification episode was broken by a restart: run it again from its start.
@@ -198,7 +200,7 @@ fn code(kind: ControllerKind) -> ControllerCode {
 }
 
 impl<S: Service> Orchestrator<S> {
-    pub fn new(bus: &Bus<S>, sample_hz: f64) -> Result<Self, PipelineError> {
+    pub fn new(bus: &Bus<S>, sample_hz: f64) -> Result<Self, OrchestratorError> {
         Ok(Self {
             progress: None,
             coils_done: 0,
@@ -213,12 +215,12 @@ impl<S: Service> Orchestrator<S> {
             next_episode: u64::from(std::process::id()) << 32,
             sample_hz,
             restarts: Vec::new(),
-            fault: crate::fault::Injector::default(),
+            fault: frsba_pipeline::fault::Injector::default(),
         })
     }
 
     /// Break this process on purpose at a sample of the tracking run (docs/faults.md).
-    pub fn set_fault(&mut self, fault: crate::fault::Injector) {
+    pub fn set_fault(&mut self, fault: frsba_pipeline::fault::Injector) {
         self.fault = fault;
     }
 
@@ -256,7 +258,7 @@ impl<S: Service> Orchestrator<S> {
     /// Take what arrived on the truth, measurement and coil topics of `episode` (samples from
     /// `from` on; earlier ones are repeats of samples already used). A new publisher on one of
     /// them is a replaced process: noted in `changes`.
-    fn drain(&mut self, episode: u64, from: u64, a: &mut Arrived) -> Result<(), PipelineError> {
+    fn drain(&mut self, episode: u64, from: u64, a: &mut Arrived) -> Result<(), OrchestratorError> {
         while let Some((id, t)) = self.truth.receive_with_origin()? {
             if t.header.episode == episode && t.header.seq >= from {
                 if a.origins.changed(PLANT_SIM, id) {
@@ -307,7 +309,7 @@ impl<S: Service> Orchestrator<S> {
         e: EpisodeSample,
         n: usize,
         mut on_row: impl FnMut(u64, &TruthSample, &MeasurementSample, &CommandSample) -> bool,
-    ) -> Result<Result<(), Interrupted>, PipelineError> {
+    ) -> Result<Result<(), Interrupted>, OrchestratorError> {
         let episode = e.header.episode;
         let tracking = e.kind == EpisodeKind::Tracking as u8;
         self.coils_done = 0;
@@ -424,7 +426,7 @@ impl<S: Service> Orchestrator<S> {
                 } else {
                     format!("controller published no command for sample {done}")
                 };
-                return Err(PipelineError::Episode {
+                return Err(OrchestratorError::Episode {
                     episode,
                     message: format!(
                         "{label}: {stage} within {STALL_TIMEOUT:?}: is every service running?"
@@ -451,8 +453,8 @@ impl<S: Service> Orchestrator<S> {
     /// broke it, at most [`MAX_EPISODE_RETRIES`] times.
     fn retried<T>(
         &mut self,
-        mut attempt: impl FnMut(&mut Self) -> Result<Result<T, Interrupted>, PipelineError>,
-    ) -> Result<T, PipelineError> {
+        mut attempt: impl FnMut(&mut Self) -> Result<Result<T, Interrupted>, OrchestratorError>,
+    ) -> Result<T, OrchestratorError> {
         let mut tries = 0;
         loop {
             match attempt(self)? {
@@ -469,7 +471,7 @@ impl<S: Service> Orchestrator<S> {
                     self.restarts.push(r);
                 }
                 Err(Interrupted(r)) => {
-                    return Err(PipelineError::Episode {
+                    return Err(OrchestratorError::Episode {
                         episode: r.episode,
                         message: format!(
                             "{}: {} was replaced at sample {} in each of {} tries",
@@ -494,7 +496,7 @@ impl<S: Service> Orchestrator<S> {
         duration_s: f64,
         seed: u64,
         skip_s: f64,
-    ) -> Result<TrackingRun, PipelineError> {
+    ) -> Result<TrackingRun, OrchestratorError> {
         let n = sample_count(duration_s, self.sample_hz);
         let mut e = self.next_episode(EpisodeKind::Tracking, seed, n);
         e.model = model_to_wire(model);
@@ -509,7 +511,7 @@ impl<S: Service> Orchestrator<S> {
             log.push(row);
             true
         })?
-        .map_err(|Interrupted(r)| PipelineError::Episode {
+        .map_err(|Interrupted(r)| OrchestratorError::Episode {
             episode: r.episode,
             message: "tracking was interrupted".into(),
         })?;
@@ -531,7 +533,7 @@ impl<S: Service> Orchestrator<S> {
         precharge_s: f64,
         duration_s: f64,
         seed: u64,
-    ) -> Result<Vec<LogRow>, PipelineError> {
+    ) -> Result<Vec<LogRow>, OrchestratorError> {
         let n_pre = sample_count(precharge_s, self.sample_hz);
         let n = sample_count(duration_s, self.sample_hz);
         let sample_hz = self.sample_hz;
@@ -556,7 +558,7 @@ impl<S: Service> Orchestrator<S> {
         &mut self,
         relay: &RelayConfig,
         seed: u64,
-    ) -> Result<(RelayResult, Vec<LogRow>), PipelineError> {
+    ) -> Result<(RelayResult, Vec<LogRow>), OrchestratorError> {
         let n = sample_count(relay.timeout_s, self.sample_hz) + 1;
         self.retried(|me| {
             let e = me.next_episode(EpisodeKind::Relay, seed, n);
@@ -580,7 +582,7 @@ impl<S: Service> Orchestrator<S> {
             if let Err(interrupted) = run {
                 return Ok(Err(interrupted));
             }
-            let result = outcome.ok_or_else(|| PipelineError::Episode {
+            let result = outcome.ok_or_else(|| OrchestratorError::Episode {
                 episode,
                 message: format!(
                     "relay: no sustained oscillation within relay.timeout_s = {} s",
@@ -604,7 +606,7 @@ impl<S: Service> Orchestrator<S> {
         duration_s: f64,
         seed: u64,
         skip_s: f64,
-    ) -> Result<(TrackingRun, RealtimeStats), PipelineError> {
+    ) -> Result<(TrackingRun, RealtimeStats), OrchestratorError> {
         let n = sample_count(duration_s, self.sample_hz);
         let mut e = self.next_episode(EpisodeKind::Tracking, seed, n);
         e.model = model_to_wire(model);
@@ -713,7 +715,7 @@ impl<S: Service> Orchestrator<S> {
             log.push(row);
         }
         if log.is_empty() {
-            return Err(PipelineError::Episode {
+            return Err(OrchestratorError::Episode {
                 episode,
                 message: "real-time run produced no sample: is every service running?".into(),
             });
@@ -803,7 +805,7 @@ pub fn row(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::convert::coils_to_wire;
+    use frsba_pipeline::convert::coils_to_wire;
     use frsba_valve::PwmGenerator;
 
     /// One publish reaches its subscribers one after another, and waits at a full queue on the
@@ -875,7 +877,7 @@ mod tests {
                     .unwrap();
             }
         });
-        let model = crate::convert::model_from_wire(&frsba_wire::ModelWire::default());
+        let model = frsba_pipeline::convert::model_from_wire(&frsba_wire::ModelWire::default());
         let gains = PidGains {
             kp: 1.0,
             ki: 0.0,

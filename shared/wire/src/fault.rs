@@ -105,7 +105,7 @@ impl Injector {
     /// Before the ports exist: an `exit-at-start` fault ends the process here.
     pub fn at_start(&self, service: &str) {
         if self.fault == Some(Fault::ExitAtStart) {
-            frsba_wire::say!("{service}: injected fault exit-at-start");
+            crate::say!("{service}: injected fault exit-at-start");
             std::process::exit(i32::from(FAULT_EXIT_CODE));
         }
     }
@@ -131,7 +131,7 @@ impl Injector {
             return;
         }
         self.fired = true;
-        frsba_wire::say!("{service}: injected fault {fault} at sample {k}");
+        crate::say!("{service}: injected fault {fault} at sample {k}");
         match fault {
             Fault::ExitAt(_) => std::process::exit(i32::from(FAULT_EXIT_CODE)),
             Fault::KillAt(_) => signal_self(rustix::process::Signal::KILL),
@@ -150,7 +150,7 @@ impl Injector {
                     .spawn();
                 match cont {
                     Ok(_) => signal_self(rustix::process::Signal::STOP),
-                    Err(e) => frsba_wire::say!("{service}: cannot inject stop: {e}"),
+                    Err(e) => crate::say!("{service}: cannot inject stop: {e}"),
                 }
             }
             Fault::ExitAtStart => {}
@@ -160,8 +160,8 @@ impl Injector {
 
 impl Injector {
     /// Sinks, which see every topic: note an episode as it arrives…
-    pub fn note_episode(&mut self, e: &frsba_wire::EpisodeSample) {
-        if self.fault.is_some() && e.kind == frsba_wire::EpisodeKind::Tracking as u8 {
+    pub fn note_episode(&mut self, e: &crate::EpisodeSample) {
+        if self.fault.is_some() && e.kind == crate::EpisodeKind::Tracking as u8 {
             self.tracking.insert(e.header.episode);
         }
     }

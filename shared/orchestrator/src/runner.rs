@@ -6,19 +6,19 @@ use std::path::{Path, PathBuf};
 use frsba_control::ControllerModel;
 use frsba_plant::PlantConfig;
 use frsba_signal::{Multisine, Trajectory};
-use frsba_study::claims::ControllerKind;
+use frsba_stages::ControllerKind;
+use frsba_stages::plant_with_seed;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_study::config::ExcitationConfig;
 use frsba_study::identification::{Excitation, PRECHARGE_S};
 use frsba_study::runner::Runner;
-use frsba_study::study::plant_with_seed;
 use frsba_study::tuning::RelayTuning;
 use frsba_study::{ConfigSet, StudyError};
 use frsba_wire::Bus;
 use iceoryx2::service::ipc;
 
-use crate::local::{LocalPipeline, OwnedDomain};
 use crate::orchestrator::Orchestrator;
+use frsba_pipeline::local::{LocalPipeline, OwnedDomain};
 
 fn other(e: impl std::fmt::Display) -> StudyError {
     StudyError::Other(e.to_string())
@@ -49,7 +49,7 @@ impl IpcRunner {
         cpu: Option<usize>,
     ) -> Result<Self, StudyError> {
         if let Some(c) = cpu {
-            crate::pin_to_cpu(c).map_err(other)?;
+            frsba_pipeline::pin_to_cpu(c).map_err(other)?;
         }
         let domain = OwnedDomain::new("study");
         let services =

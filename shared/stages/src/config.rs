@@ -357,7 +357,7 @@ impl ConfigSet {
         let srivc = &self.ident.srivc;
         let ts = study.timing.sample_time_s();
         let needed = frsba_ident::min_record_samples(srivc, ts);
-        let have = crate::closed_loop::sample_count(study.estimation_s, study.timing.sample_hz);
+        let have = crate::io::sample_count(study.estimation_s, study.timing.sample_hz);
         if have < needed {
             return Err(Invalid::new(
                 "estimation_s",

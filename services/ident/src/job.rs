@@ -8,18 +8,18 @@
 
 use std::path::PathBuf;
 
-use frsba_study::claims::ControllerKind;
+use frsba_stages::ControllerKind;
+use frsba_stages::plant_with_seed;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_study::identification::{Identification, identify_plant_with, valve_bench_of};
 use frsba_study::report::RunJson;
 use frsba_study::runner::Runner;
-use frsba_study::study::plant_with_seed;
 use frsba_study::tuning::RelayTuning;
 use frsba_study::{ConfigSet, StudyError, outputs};
 use frsba_wire::{Bus, FitSample, SourceId, topic};
 use iceoryx2::service::ipc;
 
-use crate::runner::IpcRunner;
+use frsba_orchestrator::runner::IpcRunner;
 
 /// What the job runs.
 #[derive(Debug, Clone)]
@@ -37,7 +37,7 @@ pub struct Job {
     /// Print a progress line (simulated time, %, ETA) twice a second while an episode runs.
     pub progress: bool,
     /// Fault injection of the job's own process (docs/faults.md).
-    pub fault: crate::fault::Injector,
+    pub fault: frsba_pipeline::fault::Injector,
 }
 
 /// The run JSON of the job: the shape of `frsba run --json`.
@@ -46,11 +46,11 @@ pub struct JobJson {
     #[serde(flatten)]
     pub run: RunJson,
     pub deadline_misses: u64,
-    pub latency_us: Option<crate::orchestrator::Latency>,
+    pub latency_us: Option<frsba_orchestrator::orchestrator::Latency>,
     pub wall_s: f64,
     /// Processes of the chain replaced during the job (restarted or swapped), where the run
     /// resumed (tracking) or started again (identification episodes).
-    pub restarts: Vec<crate::orchestrator::Restart>,
+    pub restarts: Vec<frsba_orchestrator::orchestrator::Restart>,
 }
 
 /// Everything the job produced.
@@ -69,7 +69,7 @@ fn publish_fit(
     id: &Identification,
     plant: &frsba_plant::PlantConfig,
     sample_hz: f64,
-) -> Result<(), crate::PipelineError> {
+) -> Result<(), frsba_orchestrator::OrchestratorError> {
     let lag = frsba_study::identification::output_lag(plant);
     for (record, data, simulated, fit_pct) in [
         (
@@ -85,7 +85,7 @@ fn publish_fit(
                 break;
             };
             out.send(FitSample {
-                header: crate::convert::header(k as u64, 0, sample_hz, SourceId::Ident),
+                header: frsba_pipeline::convert::header(k as u64, 0, sample_hz, SourceId::Ident),
                 time_s: input.time_s,
                 pressure_kpa: input.pressure_kpa,
                 angle_deg: output.angle_deg,
@@ -119,12 +119,12 @@ pub fn run(
     if job.progress {
         runner
             .orchestrator()
-            .set_progress(Some(crate::orchestrator::ProgressFn(Box::new(
-                |what, done_s, total_s, elapsed_s| {
+            .set_progress(Some(frsba_orchestrator::orchestrator::ProgressFn(
+                Box::new(|what, done_s, total_s, elapsed_s| {
                     let line = frsba_study::progress::line(what, done_s, total_s, elapsed_s);
                     frsba_wire::say_stdout!("ident: {line}");
-                },
-            ))));
+                }),
+            )));
     }
     // Created now, long before the burst of fit samples, so every sink is connected to it by
     // then (see `frsba_wire::Delivery::Lossless`).

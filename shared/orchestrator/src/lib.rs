@@ -1,0 +1,24 @@
+//! The orchestrator: the side of the bus that runs experiments on the pipeline — it announces
+//! episodes, paces real time, joins what the chain publishes by sample number, and turns it into
+//! the study's records (excitation logs, relay results, tracking runs with their indexes). The
+//! `ident` service's job, `frsba run --transport ipc` and the cross-process tests drive the
+//! pipeline through it ([`runner::IpcRunner`] is the study's `Runner` over iceoryx2).
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod orchestrator;
+pub mod runner;
+
+/// Why an experiment on the pipeline stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum OrchestratorError {
+    #[error(transparent)]
+    Bus(#[from] frsba_wire::BusError),
+    #[error(transparent)]
+    Pipeline(#[from] frsba_pipeline::PipelineError),
+    #[error(transparent)]
+    Study(#[from] frsba_study::StudyError),
+    #[error(transparent)]
+    Stage(#[from] frsba_stages::StageError),
+    #[error("episode {episode}: {message}")]
+    Episode { episode: u64, message: String },
+}

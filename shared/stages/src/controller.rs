@@ -1,0 +1,161 @@
+//! The controller stage: what the controller runs in an episode — ARC, SMC or PID tracking a
+//! trajectory, the inner pressure loop tracking a multi-sine (identification), or the relay
+//! tuner — stepped on measurements.
+
+use frsba_control::{
+    Arc, ControlOutput, Controller, ControllerModel, Pid, PidGains, PressureLoop, Reference,
+    RelayTuner,
+};
+use frsba_sensor::Measurement;
+use frsba_signal::{Multisine, Trajectory};
+
+use crate::config::ConfigSet;
+use crate::io::{control_input, reference_from};
+use crate::{ControllerKind, StageError};
+
+/// A controller of the comparison; `pid_gains` are used by the PID only.
+pub fn build_controller(
+    kind: ControllerKind,
+    configs: &ConfigSet,
+    model: &ControllerModel,
+    pid_gains: PidGains,
+) -> Result<Box<dyn Controller + Send>, StageError> {
+    let ts = configs.study.timing.sample_time_s();
+    Ok(match kind {
+        ControllerKind::Pid => Box::new(Pid::new(configs.control.pid.with_gains(pid_gains), ts)?),
+        ControllerKind::Smc => Box::new(Arc::smc(configs.control.smc.clone(), model.clone(), ts)?),
+        ControllerKind::Arc => Box::new(Arc::new(configs.control.arc.clone(), model.clone(), ts)?),
+    })
+}
+
+enum Task {
+    Track(Box<dyn Controller + Send>, Trajectory),
+    Excite {
+        pressure_loop: Box<PressureLoop>,
+        signal: Box<Multisine>,
+        precharge: u64,
+    },
+    Relay(Box<RelayTuner>),
+}
+
+/// One episode's controller.
+pub struct ControllerStage {
+    task: Task,
+    sample_hz: f64,
+    relay_setpoint_deg: f64,
+}
+
+impl std::fmt::Debug for ControllerStage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let task = match &self.task {
+            Task::Track(c, t) => format!("track {} with {}", t.name(), c.name()),
+            Task::Excite { precharge, .. } => format!("excite (precharge {precharge})"),
+            Task::Relay(_) => "relay".to_string(),
+        };
+        f.debug_struct("ControllerStage")
+            .field("task", &task)
+            .finish()
+    }
+}
+
+impl ControllerStage {
+    fn with(task: Task, configs: &ConfigSet) -> Self {
+        Self {
+            task,
+            sample_hz: configs.study.timing.sample_hz,
+            relay_setpoint_deg: configs.control.relay.setpoint_deg,
+        }
+    }
+
+    /// `kind` tracking the trajectory named `trajectory` with the identified `model`.
+    pub fn track(
+        kind: ControllerKind,
+        configs: &ConfigSet,
+        model: &ControllerModel,
+        pid_gains: PidGains,
+        trajectory: &str,
+    ) -> Result<Self, StageError> {
+        let t = configs
+            .trajectories
+            .get(trajectory)
+            .cloned()
+            .ok_or_else(|| StageError::UnknownTrajectory(trajectory.to_string()))?;
+        let c = build_controller(kind, configs, model, pid_gains)?;
+        Ok(Self::with(Task::Track(c, t), configs))
+    }
+
+    /// The inner pressure loop tracking record `record`'s multi-sine (1: Data 1, 2: Data 2),
+    /// holding its initial value for the first `precharge` samples.
+    pub fn excite(
+        configs: &ConfigSet,
+        model: &ControllerModel,
+        record: u8,
+        precharge: u64,
+    ) -> Result<Self, StageError> {
+        let data = match record {
+            1 => &configs.study.data1,
+            2 => &configs.study.data2,
+            other => return Err(StageError::UnknownRecord(other)),
+        };
+        let signal = Multisine::design(&data.signal)?;
+        let ts = configs.study.timing.sample_time_s();
+        let pressure_loop =
+            PressureLoop::new(configs.control.pressure_loop.clone(), model.clone(), ts)?;
+        Ok(Self::with(
+            Task::Excite {
+                pressure_loop: Box::new(pressure_loop),
+                signal: Box::new(signal),
+                precharge,
+            },
+            configs,
+        ))
+    }
+
+    /// The relay tuner around the configured setpoint.
+    pub fn relay(configs: &ConfigSet) -> Self {
+        Self::with(
+            Task::Relay(Box::new(RelayTuner::new(configs.control.relay.clone()))),
+            configs,
+        )
+    }
+
+    /// Step 3 of a period: the output for sample `k` and the reference it used (the same
+    /// calls as the in-process `track`, `excite` and relay-tuning loops).
+    pub fn step(&mut self, k: u64, m: &Measurement) -> (ControlOutput, Reference) {
+        match &mut self.task {
+            Task::Track(ctrl, trajectory) => {
+                let reference = reference_from(&trajectory.sample(m.time_s));
+                (ctrl.step(&control_input(m, reference)), reference)
+            }
+            Task::Excite {
+                pressure_loop,
+                signal,
+                precharge,
+            } => {
+                let (pvd, rate) = if k < *precharge {
+                    (signal.value(0.0), 0.0)
+                } else {
+                    let t = (k - *precharge) as f64 / self.sample_hz;
+                    let [pvd, rate, _, _] = signal.derivatives(t);
+                    (pvd, rate)
+                };
+                let reference = Reference {
+                    angle_deg: pvd,
+                    rate_dps: rate,
+                    ..Reference::default()
+                };
+                (
+                    pressure_loop.step(m.chamber_kpa, m.supply_kpa, pvd, rate),
+                    reference,
+                )
+            }
+            Task::Relay(tuner) => {
+                let reference = Reference {
+                    angle_deg: self.relay_setpoint_deg,
+                    ..Reference::default()
+                };
+                (tuner.step(&control_input(m, reference)), reference)
+            }
+        }
+    }
+}
