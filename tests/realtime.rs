@@ -211,7 +211,7 @@ fn arc_can_be_swapped_for_pid_mid_run() {
 }
 
 #[test]
-fn a_killed_recorder_restarts_into_a_new_segment_and_the_gap_is_reported() {
+fn a_killed_recorder_restarts_into_a_new_segment_and_the_history_fills_the_gap() {
     let _one_at_a_time = REALTIME
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -237,30 +237,34 @@ fn a_killed_recorder_restarts_into_a_new_segment_and_the_gap_is_reported() {
     assert!(first.truncated && first.lost.is_none(), "{first:?}");
     assert!(!second.truncated && second.lost == Some(0), "{second:?}");
     assert_eq!(coverage.warnings.len(), 1);
-    // The first segment holds the run up to the kill (flushed at most 200 ms before it), the
-    // second from the restart on: one gap of about the second between.
+    // The first segment holds the run up to the kill (flushed at most 200 ms before it); the
+    // second begins with the publishers' history (`bus::HISTORY`, ≈ 20 s at 200 Hz), which
+    // reaches back past the kill: the 1 s outage and the unflushed part are recovered, no gap.
     let episode = first.first.unwrap().0;
     let gaps: Vec<_> = coverage
         .gaps
         .iter()
         .filter(|g| g.episode == episode)
         .collect();
-    assert_eq!(gaps.len(), 1, "{:?}", coverage.gaps);
-    let gap = gaps[0];
+    assert!(gaps.is_empty(), "{:?}", coverage.gaps);
+    let (last_before, first_after) = (first.last.unwrap(), second.first.unwrap());
+    assert!(last_before.1 > 200, "{first:?}");
     assert!(
-        (150..=400).contains(&gap.samples),
-        "a 1 s outage plus the unflushed part: {gap:?}"
+        first_after.0 < episode || first_after.1 <= last_before.1 + 1,
+        "the history does not reach back to the kill: {first:?} then {second:?}"
     );
-    assert!(gap.from_seq > 200 && gap.to_seq < 1000, "{gap:?}");
-    assert_eq!(second.first.unwrap(), (episode, gap.to_seq + 1));
-    // Both segments together hold every sample the live run had outside the gap.
+    // Both segments together, repeats dropped, hold every sample of the live run once.
     let rec = frsba_record::Recording::open(&out).unwrap();
-    let held = rec
+    let held: Vec<u64> = rec
         .topics
         .measurements
         .iter()
         .filter(|m| m.header.episode == episode)
-        .count();
-    assert!(held + gap.samples as usize >= run.log.len(), "held {held}");
+        .map(|m| m.header.seq)
+        .collect();
+    let mut unique = held.clone();
+    unique.dedup();
+    assert_eq!(unique, held, "a sample recorded twice");
+    assert!(held.len() >= run.log.len(), "held {}", held.len());
     let _ = std::fs::remove_dir_all(&out);
 }

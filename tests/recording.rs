@@ -12,7 +12,7 @@ use std::time::Duration;
 use frsba_pipeline::names::{ALL_SERVICES, SINKS};
 use frsba_record::replay;
 use frsba_record::{End, Recording};
-use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir, pyenv_bin, rerun};
+use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir, pyenv_bin};
 use frsba_wire::{EpisodeKind, WireSample, topic};
 
 fn scratch(tag: &str) -> PathBuf {
@@ -503,7 +503,10 @@ fn a_killed_launcher_takes_its_processes_down_cleanly() {
         End::Complete,
         "the recorder did not finish its file"
     );
-    rerun(&["rrd", "verify"], &out.join("viewer.rrd"));
+    assert!(
+        frsba_system_tests::rrd_finished(&out.join("viewer.rrd")),
+        "the viewer did not finish its file"
+    );
     let left = frsba_pipeline::local::domain_leftovers(&domain);
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
     // The launcher's domain outlived it: remove the management file it would have removed.

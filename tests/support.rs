@@ -117,6 +117,15 @@ pub fn pyenv_bin(name: &str) -> PathBuf {
 
 /// `rerun <args> <rrd>` with the venv's CLI; its output (stdout and stderr). Panics, with the
 /// output, when it fails.
+/// Whether the viewer finished `rrd`: Rerun's CLI loads it (the viewer writes no footer, whose
+/// manifest would grow its memory with the run) and it ends with the summary the viewer logs at
+/// its close (`service_viewer::sink::SUMMARY`, by value: this crate does not link Rerun; a file
+/// the viewer did not finish verifies too, as a stream cut at a message boundary).
+pub fn rrd_finished(rrd: &Path) -> bool {
+    rerun(&["rrd", "verify", "--check-footers", "false"], rrd);
+    rerun(&["rrd", "print"], rrd).contains(" - /viewer/summary - ")
+}
+
 pub fn rerun(args: &[&str], rrd: &Path) -> String {
     let out = std::process::Command::new(pyenv_bin("rerun"))
         .args(args)

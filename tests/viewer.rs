@@ -297,9 +297,8 @@ fn an_idle_viewer_finishes_a_valid_file_and_needs_an_output() {
         pipeline.stop_one("viewer");
     }
     let rrd = dir.join("viewer.rrd");
-    rerun(&["rrd", "verify", "--check-footers", "false"], &rrd);
+    assert!(frsba_system_tests::rrd_finished(&rrd), "not finished");
     let print = rerun(&["rrd", "print"], &rrd);
-    assert!(finished(&print), "not finished:\n{print}");
     assert!(print.contains("Blueprint"), "no blueprint:\n{print}");
     assert!(scalar_rows(&print).is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
