@@ -169,11 +169,13 @@ impl<S: Service, T: WireSample> Ordered<S, T> {
 }
 
 fn is_tracking(e: &EpisodeSample) -> bool {
-    e.kind == EpisodeKind::Tracking as u8
+    e.episode_kind() == Ok(EpisodeKind::Tracking)
 }
 
+/// An episode a stage has work in: not idle, with samples (an unknown kind is an error of the
+/// controller, which must know what to run; the other stages serve its samples).
 fn runs_something(e: &EpisodeSample) -> bool {
-    e.kind != EpisodeKind::Idle as u8 && e.n_samples > 0
+    e.episode_kind() != Ok(EpisodeKind::Idle) && e.n_samples > 0
 }
 
 fn episode_error(e: &EpisodeSample, message: impl Into<String>) -> PipelineError {
@@ -466,14 +468,21 @@ fn episode_stage(
     kind_override: Option<ControllerKind>,
 ) -> Result<Option<ControllerStage>, PipelineError> {
     let model = model_from_wire(&e.model);
-    let stage = match e.kind {
-        k if k == EpisodeKind::Tracking as u8 => {
-            let kind = match e.controller {
-                _ if let Some(k) = kind_override => k,
-                c if c == ControllerCode::Pid as u8 => ControllerKind::Pid,
-                c if c == ControllerCode::Smc as u8 => ControllerKind::Smc,
-                c if c == ControllerCode::Arc as u8 => ControllerKind::Arc,
-                other => return Err(episode_error(e, format!("unknown controller code {other}"))),
+    let kind = e
+        .episode_kind()
+        .map_err(|x| episode_error(e, x.to_string()))?;
+    let stage = match kind {
+        EpisodeKind::Tracking => {
+            let kind = match kind_override {
+                Some(k) => k,
+                None => match e
+                    .controller_code()
+                    .map_err(|x| episode_error(e, x.to_string()))?
+                {
+                    ControllerCode::Pid => ControllerKind::Pid,
+                    ControllerCode::Smc => ControllerKind::Smc,
+                    ControllerCode::Arc => ControllerKind::Arc,
+                },
             };
             let gains = PidGains {
                 kp: e.pid_gains[0],
@@ -482,11 +491,11 @@ fn episode_stage(
             };
             ControllerStage::track(kind, configs, &model, gains, e.trajectory_name())
         }
-        k if k == EpisodeKind::Excitation as u8 => {
+        EpisodeKind::Excitation => {
             ControllerStage::excite(configs, &model, e.signal, e.precharge_samples)
         }
-        k if k == EpisodeKind::Relay as u8 => Ok(ControllerStage::relay(configs)),
-        _ => return Ok(None),
+        EpisodeKind::Relay => Ok(ControllerStage::relay(configs)),
+        EpisodeKind::Idle => return Ok(None),
     };
     stage.map(Some).map_err(|x| episode_error(e, x.to_string()))
 }

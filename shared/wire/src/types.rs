@@ -175,6 +175,40 @@ pub enum ControllerCode {
     Arc = 3,
 }
 
+/// A code on the wire that names no variant of its enum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} code {code}")]
+pub struct UnknownCode {
+    pub what: &'static str,
+    pub code: u8,
+}
+
+impl TryFrom<u8> for EpisodeKind {
+    type Error = UnknownCode;
+    fn try_from(code: u8) -> Result<Self, UnknownCode> {
+        [Self::Idle, Self::Tracking, Self::Excitation, Self::Relay]
+            .into_iter()
+            .find(|k| *k as u8 == code)
+            .ok_or(UnknownCode {
+                what: "episode kind",
+                code,
+            })
+    }
+}
+
+impl TryFrom<u8> for ControllerCode {
+    type Error = UnknownCode;
+    fn try_from(code: u8) -> Result<Self, UnknownCode> {
+        [Self::Pid, Self::Smc, Self::Arc]
+            .into_iter()
+            .find(|c| *c as u8 == code)
+            .ok_or(UnknownCode {
+                what: "controller",
+                code,
+            })
+    }
+}
+
 /// The controller's plant model, inline (as `frsba_control::ControllerModel`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::ModelWire")]
@@ -241,6 +275,16 @@ pub fn monotonic_ns() -> u64 {
 }
 
 impl EpisodeSample {
+    /// What the episode runs.
+    pub fn episode_kind(&self) -> Result<EpisodeKind, UnknownCode> {
+        EpisodeKind::try_from(self.kind)
+    }
+
+    /// The controller a tracking episode names.
+    pub fn controller_code(&self) -> Result<ControllerCode, UnknownCode> {
+        ControllerCode::try_from(self.controller)
+    }
+
     /// The trajectory name as text.
     pub fn trajectory_name(&self) -> &str {
         let end = self.trajectory.iter().position(|&b| b == 0).unwrap_or(16);
@@ -298,3 +342,33 @@ wire_sample!(
     EpisodeSample,
     FitSample
 );
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_code_converts_back_and_an_unknown_one_is_named() {
+        for k in [
+            EpisodeKind::Idle,
+            EpisodeKind::Tracking,
+            EpisodeKind::Excitation,
+            EpisodeKind::Relay,
+        ] {
+            assert_eq!(EpisodeKind::try_from(k as u8), Ok(k));
+        }
+        for c in [
+            ControllerCode::Pid,
+            ControllerCode::Smc,
+            ControllerCode::Arc,
+        ] {
+            assert_eq!(ControllerCode::try_from(c as u8), Ok(c));
+        }
+        let e = EpisodeKind::try_from(9).unwrap_err();
+        assert_eq!(e.to_string(), "unknown episode kind code 9");
+        assert_eq!(
+            ControllerCode::try_from(0).unwrap_err().to_string(),
+            "unknown controller code 0"
+        );
+    }
+}
