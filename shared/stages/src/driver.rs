@@ -79,6 +79,17 @@ mod tests {
         DriverStage::new(&timing, &SafetyConfig::default()).unwrap()
     }
 
+    /// Sample 0's command: charge at 60 %.
+    fn charging() -> Command {
+        Command {
+            source_id: 1,
+            seq: 0,
+            sample_time_s: 0.0,
+            duty: [0.6, 0.0],
+            mode: 1,
+        }
+    }
+
     fn open_time(w: &Window, valve: usize) -> f64 {
         w.schedule.on_time_s(valve)
     }
@@ -86,13 +97,7 @@ mod tests {
     #[test]
     fn no_command_for_two_periods_closes_both_valves() {
         let mut d = stage();
-        let c = Command {
-            source_id: 1,
-            seq: 0,
-            sample_time_s: 0.0,
-            duty: [0.6, 0.0],
-            mode: 1,
-        };
+        let c = charging();
         let first = d.window(0, 0.0, Some(&c), 40.0);
         assert!(first.duty[0] > 0.0);
         // Held for one period, closed at the start of the second.
@@ -106,13 +111,7 @@ mod tests {
     #[test]
     fn a_missing_chamber_reading_and_a_stop_close_both_valves() {
         let mut d = stage();
-        let c = Command {
-            source_id: 1,
-            seq: 0,
-            sample_time_s: 0.0,
-            duty: [0.6, 0.0],
-            mode: 1,
-        };
+        let c = charging();
         assert_eq!(d.window(0, 0.0, Some(&c), f64::NAN).duty, [0.0; 2]);
         let off = d.off(1);
         assert_eq!(off.duty, [0.0; 2]);
