@@ -682,6 +682,6 @@ fn the_matrix_covers_every_process_of_the_pipeline_file() {
 fn the_injector_reads_the_restart_count_the_launcher_sets() {
     assert_eq!(
         frsba_launch::supervisor::RESTARTS_ENV,
-        frsba_pipeline::fault::RESTARTS_ENV
+        frsba_wire::fault::RESTARTS_ENV
     );
 }

@@ -37,7 +37,7 @@ pub struct Job {
     /// Print a progress line (simulated time, %, ETA) twice a second while an episode runs.
     pub progress: bool,
     /// Fault injection of the job's own process (docs/faults.md).
-    pub fault: frsba_pipeline::fault::Injector,
+    pub fault: frsba_wire::fault::Injector,
 }
 
 /// The run JSON of the job: the shape of `frsba run --json`.

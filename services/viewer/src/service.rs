@@ -11,7 +11,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use frsba_pipeline::fault::Injector;
+use frsba_wire::fault::Injector;
 use frsba_wire::{
     Bus, BusError, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample,
     RawSample, TruthSample,

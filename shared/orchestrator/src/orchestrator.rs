@@ -184,7 +184,7 @@ pub struct Orchestrator<S: Service> {
     /// Processes replaced during episodes, in order (taken by [`Orchestrator::take_restarts`]).
     restarts: Vec<Restart>,
     /// Fault injection of the orchestrator's process (`ident --fault`).
-    fault: frsba_pipeline::fault::Injector,
+    fault: frsba_wire::fault::Injector,
 }
 
 /// An identification episode was broken by a restart: run it again from its start.
@@ -215,12 +215,12 @@ impl<S: Service> Orchestrator<S> {
             next_episode: u64::from(std::process::id()) << 32,
             sample_hz,
             restarts: Vec::new(),
-            fault: frsba_pipeline::fault::Injector::default(),
+            fault: frsba_wire::fault::Injector::default(),
         })
     }
 
     /// Break this process on purpose at a sample of the tracking run (docs/faults.md).
-    pub fn set_fault(&mut self, fault: frsba_pipeline::fault::Injector) {
+    pub fn set_fault(&mut self, fault: frsba_wire::fault::Injector) {
         self.fault = fault;
     }
 

@@ -16,7 +16,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod convert;
-pub use frsba_wire::fault;
+use frsba_wire::fault;
 pub mod hop;
 pub mod local;
 pub mod services;

@@ -35,8 +35,8 @@ use crate::convert::{
     coils_from_wire, coils_to_wire, command_to_wire, header, measurement_from_wire,
     measurement_to_wire, model_from_wire, raw_from_wire, raw_to_wire, truth_to_wire,
 };
-use crate::fault::Injector;
 use crate::names::{CONTROLLER, ORCHESTRATOR, PLANT_SIM, SENSOR, VALVE_DRIVER};
+use frsba_wire::fault::Injector;
 
 /// How long a service sleeps on its doorbell before it checks for termination.
 const IDLE_WAIT: Duration = Duration::from_millis(100);

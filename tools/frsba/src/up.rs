@@ -119,7 +119,7 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
         let (process, fault) = spec
             .split_once('=')
             .with_context(|| format!("--fault {spec}: expected PROCESS=FAULT"))?;
-        let fault: frsba_pipeline::fault::Fault = fault.parse()?;
+        let fault: frsba_wire::fault::Fault = fault.parse()?;
         plan.append_args(process, &["--fault".into(), fault.to_string()])
             .map_err(|e| anyhow::anyhow!("--fault {spec}: {e}"))?;
     }
