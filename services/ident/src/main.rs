@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use frsba_pipeline::args::{Clock, Controller};
 use frsba_stages::ControllerKind;
 
 #[derive(Debug, Parser)]
@@ -15,29 +16,29 @@ use frsba_stages::ControllerKind;
 struct Args {
     #[command(flatten)]
     service: frsba_pipeline::ServiceArgs,
-    /// Controller of the tracking run: arc, smc or pid.
-    #[arg(long, default_value = "arc")]
-    controller: String,
+    /// Controller of the tracking run.
+    #[arg(long, env = "FRSBA_CONTROLLER", value_enum, default_value = "arc")]
+    controller: Controller,
     /// Trajectory of the tracking run.
-    #[arg(long, default_value = "T3")]
+    #[arg(long, env = "FRSBA_TRAJECTORY", default_value = "T3")]
     trajectory: String,
     /// Tracking duration, s (default: the trajectory's own).
-    #[arg(long, value_name = "S")]
+    #[arg(long, env = "FRSBA_DURATION_S", value_name = "S")]
     duration_s: Option<f64>,
     /// Sensor-noise seed of the simulated plant (default: study.toml's first_seed).
-    #[arg(long)]
+    #[arg(long, env = "FRSBA_SEED")]
     seed: Option<u64>,
     /// Directory for run.csv, run.json, run.png and the model file.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, env = "FRSBA_OUT", value_name = "DIR")]
     out: Option<PathBuf>,
     /// Write the run JSON here.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, env = "FRSBA_JSON", value_name = "FILE")]
     json: Option<PathBuf>,
-    /// Clock of the tracking run: lockstep or realtime.
-    #[arg(long, default_value = "lockstep")]
-    clock: String,
+    /// Clock of the tracking run.
+    #[arg(long, env = "FRSBA_CLOCK", value_enum, default_value = "lockstep")]
+    clock: Clock,
     /// Print progress lines (simulated time, %, ETA) while each experiment runs.
-    #[arg(long)]
+    #[arg(long, env = "FRSBA_PROGRESS", value_parser = clap::builder::BoolishValueParser::new())]
     progress: bool,
 }
 
@@ -46,12 +47,6 @@ fn main() -> ExitCode {
     frsba_config::private::restrict_umask();
     let args = Args::parse();
     let result = (|| -> Result<(), String> {
-        let Some(controller) = ControllerKind::parse(&args.controller) else {
-            return Err(format!(
-                "--controller {}: must be arc, smc or pid",
-                args.controller
-            ));
-        };
         if let Some(d) = args.duration_s
             && !(d.is_finite() && d > 0.0)
         {
@@ -59,11 +54,6 @@ fn main() -> ExitCode {
                 "--duration-s {d}: must be a positive number of seconds"
             ));
         }
-        let realtime = match args.clock.as_str() {
-            "lockstep" => false,
-            "realtime" => true,
-            other => return Err(format!("--clock {other}: must be lockstep or realtime")),
-        };
         let s = &args.service;
         let fault = s.injector("ident");
         let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())
@@ -78,13 +68,13 @@ fn main() -> ExitCode {
             .map_err(|e| format!("cannot ask for SIGTERM when the parent dies: {e}"))?;
         frsba_wire::say_stdout!("ready");
         let job = service_ident::job::Job {
-            controller,
+            controller: ControllerKind::from(args.controller),
             trajectory: args.trajectory.clone(),
             duration_s: args.duration_s,
             seed: args.seed.unwrap_or(configs.study.comparison.first_seed),
             out: args.out.clone(),
             json: args.json.clone(),
-            realtime,
+            realtime: args.clock == Clock::Realtime,
             progress: args.progress,
             fault,
         };

@@ -1,5 +1,5 @@
-//! `frsba-plant-sim`: see `frsba_pipeline::services::plant_sim`.
+//! `frsba-plant-sim`: the plant-sim service ([`service_plant_sim::run`]).
 
 fn main() -> std::process::ExitCode {
-    frsba_pipeline::service_main("plant-sim", frsba_pipeline::services::plant_sim)
+    frsba_pipeline::service_main("plant-sim", service_plant_sim::run)
 }

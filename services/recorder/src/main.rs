@@ -1,12 +1,12 @@
 //! `frsba-recorder`: writes every topic of the domain into `<out>/recording.mcap` (a restarted
-//! recorder starts `recording.1.mcap`, …) until SIGINT/SIGTERM (`frsba_record::recorder`).
+//! recorder starts `recording.1.mcap`, …) until SIGINT/SIGTERM (`service_recorder`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use frsba_record::recorder::{RecorderOptions, record};
 use frsba_record::replay::CONFIG_FILES;
+use service_recorder::{RecorderOptions, record};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -17,7 +17,7 @@ struct Args {
     #[command(flatten)]
     service: frsba_pipeline::ServiceArgs,
     /// Run directory: the segments go here.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, env = "FRSBA_OUT", value_name = "DIR")]
     out: PathBuf,
 }
 

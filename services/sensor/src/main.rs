@@ -1,5 +1,5 @@
-//! `frsba-sensor`: see `frsba_pipeline::services::sensor`.
+//! `frsba-sensor`: the sensor service ([`service_sensor::run`]).
 
 fn main() -> std::process::ExitCode {
-    frsba_pipeline::service_main("sensor", frsba_pipeline::services::sensor)
+    frsba_pipeline::service_main("sensor", service_sensor::run)
 }

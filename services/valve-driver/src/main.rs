@@ -1,5 +1,5 @@
-//! `frsba-valve-driver`: see `frsba_pipeline::services::valve_driver`.
+//! `frsba-valve-driver`: the valve-driver service ([`service_valve_driver::run`]).
 
 fn main() -> std::process::ExitCode {
-    frsba_pipeline::service_main("valve-driver", frsba_pipeline::services::valve_driver)
+    frsba_pipeline::service_main("valve-driver", service_valve_driver::run)
 }

@@ -1,6 +1,10 @@
-//! The services' logic: each service is a loop that blocks on its doorbell, drains its inboxes
-//! and runs the same pure cores as the in-process rig (`frsba_stages::rig::SimulatedRig`) in the
-//! same order, so a lockstep episode over IPC gives exactly the in-process numbers.
+//! What every service is built from: each service (`services/<name>`) is a loop that blocks on
+//! its doorbell, drains its inboxes and runs the same stage core as the in-process rig
+//! (`frsba_stages::rig::SimulatedRig`) in the same order, so a lockstep episode over IPC gives
+//! exactly the in-process numbers. This crate holds the parts they share: the episode and
+//! ordering rules of a loop ([`chain`]), the wire conversions ([`convert`]), the common start-up
+//! ([`service_main`]), the shared command-line values ([`args`]), and the launcher of a local
+//! pipeline ([`local`]).
 //!
 //! Lockstep chain of one control period k (the plant simulator is the time master):
 //!
@@ -15,11 +19,14 @@
 //! (process-compose's `ready_log_line`).
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod args;
+pub mod chain;
 pub mod convert;
-use frsba_wire::fault;
 pub mod hop;
 pub mod local;
-pub mod services;
+pub mod testing;
+
+use frsba_wire::fault;
 
 /// Process (and doorbell) names.
 pub mod names {
@@ -51,21 +58,26 @@ pub enum PipelineError {
 #[derive(Debug, clap::Parser)]
 pub struct ServiceArgs {
     /// Directory holding plant.toml, control.toml, ident.toml, trajectories.toml, study.toml.
-    #[arg(long, value_name = "DIR", default_value = "config")]
+    #[arg(
+        long,
+        env = "FRSBA_CONFIG",
+        value_name = "DIR",
+        default_value = "config"
+    )]
     pub config: std::path::PathBuf,
     /// Plant file replacing <config>/plant.toml.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, env = "FRSBA_PLANT", value_name = "FILE")]
     pub plant: Option<std::path::PathBuf>,
     /// iceoryx2 domain (resource prefix): every process of one run uses the same one.
-    #[arg(long, default_value = "frsba")]
+    #[arg(long, env = "FRSBA_DOMAIN", default_value = "frsba")]
     pub domain: String,
     /// Pin this process to one CPU. A lockstep chain is sequential: on one CPU each hop is a
     /// same-core wake-up (≈ 4 µs here) instead of an inter-processor one (≈ 30–40 µs).
-    #[arg(long, value_name = "CPU")]
+    #[arg(long, env = "FRSBA_CPU", value_name = "CPU")]
     pub cpu: Option<usize>,
     /// Break this process on purpose, for the fault tests (docs/faults.md): exit-at-start, or
     /// exit@K, kill@K, stop@K at sample K of the tracking episode.
-    #[arg(long, value_name = "FAULT")]
+    #[arg(long, env = "FRSBA_FAULT", value_name = "FAULT")]
     pub fault: Option<fault::Fault>,
 }
 
@@ -108,11 +120,51 @@ pub type ServiceLoop = fn(
 ) -> Result<(), PipelineError>;
 
 /// The whole `main` of a service binary: parse, load, join, run, map the error to an exit code.
-pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
-    use clap::Parser as _;
+pub fn service_main(name: &'static str, run: ServiceLoop) -> std::process::ExitCode {
+    service_main_with(name, |bus, configs, faults, _: &NoArgs| {
+        run(bus, configs, faults)
+    })
+}
+
+/// A service without arguments of its own.
+#[derive(Debug, Clone, Copy, Default, clap::Args)]
+pub struct NoArgs {}
+
+/// The command line of a service: the common [`ServiceArgs`] and its own `A`.
+#[derive(Debug, clap::Parser)]
+struct ServiceCli<A: clap::Args> {
+    #[command(flatten)]
+    service: ServiceArgs,
+    #[command(flatten)]
+    own: A,
+}
+
+/// [`service_main`] of a service with arguments of its own (`A`, e.g. the controller's
+/// `--kind`).
+pub fn service_main_with<A: clap::Args>(
+    name: &'static str,
+    run: impl FnOnce(
+        &frsba_wire::Bus<iceoryx2::service::ipc::Service>,
+        &frsba_stages::ConfigSet,
+        &mut fault::Injector,
+        &A,
+    ) -> Result<(), PipelineError>,
+) -> std::process::ExitCode {
+    use clap::{CommandFactory as _, FromArgMatches as _};
     // Owner-only files and directories, whatever the caller's umask (docs/security.md).
     frsba_config::private::restrict_umask();
-    let args = ServiceArgs::parse();
+    // Once per process: clap names a command by a 'static string.
+    let binary: &'static str = Box::leak(format!("frsba-{name}").into_boxed_str());
+    let matches = ServiceCli::<A>::command()
+        .name(binary)
+        .bin_name(binary)
+        .about(format!("The {name} service of the frsba pipeline"))
+        .get_matches();
+    let cli = match ServiceCli::<A>::from_arg_matches(&matches) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
+    let args = &cli.service;
     let result = (|| -> Result<(), String> {
         if let Some(cpu) = args.cpu {
             pin_to_cpu(cpu)?;
@@ -121,7 +173,7 @@ pub fn service_main(name: &str, run: ServiceLoop) -> std::process::ExitCode {
             .map_err(|e| e.to_string())?;
         let mut faults = args.injector(name);
         let bus = frsba_wire::Bus::for_service(&args.domain, name).map_err(|e| e.to_string())?;
-        match run(&bus, &configs, &mut faults) {
+        match run(&bus, &configs, &mut faults, &cli.own) {
             // A stop request that came while a send waited at a full queue ends that wait
             // with an error (EINTR): the service was stopping anyway.
             Err(e) if bus.termination_requested() => {

@@ -1,11 +1,11 @@
-//! Recordings of the frsba pipeline.
+//! Recordings of the frsba pipeline: the MCAP format of the topics, written and read back (the
+//! recorder service's loop, which polls the topics into a [`writer::SegmentWriter`], lives with
+//! that service, `services/recorder`).
 //!
 //! - [`schema`] and [`codec`]: every topic as an MCAP channel with a `ros2msg` schema and CDR
 //!   messages, so standard tools (Foxglove, ROS 2 bag tools, Rerun, Python `mcap`) decode the
 //!   fields.
 //! - [`writer`]: one segment file, chunked, compressed, flushed every [`writer::FLUSH_EVERY`].
-//! - [`recorder`]: the recorder service's loop — polls every topic, writes every sample, counts
-//!   what it lost from the publishers' `pub_seq`.
 //! - [`reader`]: a recording back, also one cut short by a crash (every complete chunk).
 //! - [`replay`]: the runs rebuilt from a recording — the same rows and indexes as the live
 //!   run (`frsba report`), the excitation records (`frsba identify --input REC.mcap`), and what
@@ -16,7 +16,6 @@ use std::path::PathBuf;
 
 pub mod codec;
 pub mod reader;
-pub mod recorder;
 pub mod replay;
 pub mod schema;
 pub mod writer;

@@ -132,13 +132,24 @@ pub fn doorbell_name(process: &str) -> String {
     format!("frsba/wake/{process}")
 }
 
+/// Stops the loop of one [`Bus`] from another thread ([`Bus::stop_handle`]).
+#[derive(Debug, Clone)]
+pub struct StopHandle(std::sync::Arc<core::sync::atomic::AtomicBool>);
+
+impl StopHandle {
+    pub fn stop(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+}
+
 /// One process's connection to the domain.
 #[derive(Debug)]
 pub struct Bus<S: Service> {
     node: Node<S>,
     domain: String,
-    /// Set once a SIGINT/SIGTERM was seen (iceoryx2 hands each signal out only once).
-    stop: Cell<bool>,
+    /// Set once a SIGINT/SIGTERM was seen (iceoryx2 hands each signal out only once), or by a
+    /// [`StopHandle`] (a test stopping a loop it runs on a thread).
+    stop: std::sync::Arc<core::sync::atomic::AtomicBool>,
 }
 
 impl<S: Service> Bus<S> {
@@ -173,7 +184,7 @@ impl<S: Service> Bus<S> {
         Ok(Self {
             node,
             domain: domain.to_string(),
-            stop: Cell::new(false),
+            stop: std::sync::Arc::default(),
         })
     }
 
@@ -227,17 +238,24 @@ impl<S: Service> Bus<S> {
         &self.node
     }
 
-    /// True once SIGINT or SIGTERM arrived (and from then on: the answer sticks).
+    /// True once SIGINT or SIGTERM arrived or a [`StopHandle`] asked (and from then on: the
+    /// answer sticks).
     pub fn termination_requested(&self) -> bool {
-        if !self.stop.get()
+        if !self.stop.load(Ordering::Relaxed)
             && matches!(
                 self.node.wait(Duration::ZERO),
                 Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt)
             )
         {
-            self.stop.set(true);
+            self.stop.store(true, Ordering::Relaxed);
         }
-        self.stop.get()
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// A handle that stops this bus's loop from another thread, as SIGTERM does a process's
+    /// (the loop sees it at its next wake-up: ring its doorbell, or wait for its idle timeout).
+    pub fn stop_handle(&self) -> StopHandle {
+        StopHandle(self.stop.clone())
     }
 
     fn service_name(topic: &str) -> Result<ServiceName, BusError> {

@@ -17,7 +17,9 @@ pub mod fault;
 pub mod loss;
 pub mod types;
 
-pub use bus::{Bus, BusError, Delivery, Doorbell, Inbox, Outbox, delivery, set_delivery};
+pub use bus::{
+    Bus, BusError, Delivery, Doorbell, Inbox, Outbox, StopHandle, delivery, set_delivery,
+};
 pub use domain::{OwnedDomain, unique_domain};
 pub use types::*;
 

@@ -3,7 +3,6 @@
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use frsba_study::ConfigSet;
-use frsba_study::claims::ControllerKind;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Parser)]
@@ -68,14 +67,7 @@ impl ConfigArgs {
     }
 }
 
-/// How time advances in a run over IPC.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub(crate) enum Clock {
-    /// Simulated time: the plant simulator advances when the chain has completed the period.
-    Lockstep,
-    /// 200 Hz paced by CLOCK_MONOTONIC; a late command is a deadline miss.
-    Realtime,
-}
+pub(crate) use frsba_pipeline::args::Clock;
 
 /// Where the samples of a run travel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -120,12 +112,7 @@ pub(crate) struct StudyArgs {
     pub(crate) clock: Clock,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub(crate) enum ControllerArg {
-    Arc,
-    Smc,
-    Pid,
-}
+pub(crate) use frsba_pipeline::args::Controller as ControllerArg;
 
 #[derive(Debug, Args)]
 pub(crate) struct RunArgs {
@@ -304,14 +291,4 @@ pub(crate) struct BenchArgs {
     /// With --repeat-up: arguments for every `frsba up`, after `--` (e.g. `-- --duration-s 5`).
     #[arg(last = true, value_name = "UP_ARGS")]
     pub(crate) up_args: Vec<String>,
-}
-
-impl From<ControllerArg> for ControllerKind {
-    fn from(c: ControllerArg) -> Self {
-        match c {
-            ControllerArg::Arc => ControllerKind::Arc,
-            ControllerArg::Smc => ControllerKind::Smc,
-            ControllerArg::Pid => ControllerKind::Pid,
-        }
-    }
 }

@@ -8,10 +8,11 @@
 //! loses the sample, which [`Gaps`] counts from the jump in the publisher's `pub_seq`.
 //!
 //! A recorder that is killed leaves its segment truncated (every flushed chunk readable); a new
-//! one starts the next segment ([`crate::writer::next_segment`]) with the publishers' history
+//! one starts the next segment ([`frsba_record::writer::next_segment`]) with the publishers' history
 //! ([`frsba_wire::bus::HISTORY`]): what its predecessor received but had not flushed, and what
 //! was published while no recorder ran, unless that was more than the history holds. The
 //! repeats of samples the predecessor had written are dropped by the reader.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -25,8 +26,8 @@ use frsba_wire::{
 };
 use iceoryx2::service::Service;
 
-use crate::RecordError;
-use crate::writer::{
+use frsba_record::RecordError;
+use frsba_record::writer::{
     FLUSH_EVERY, FLUSH_MESSAGES, SegmentInfo, SegmentWriter, next_segment, segment_name,
 };
 
