@@ -46,10 +46,17 @@ pub struct ProcessConfig {
     /// A disabled process is not started.
     #[serde(default)]
     pub disabled: bool,
-    /// A shell command, run as `sh -c command` (exactly one of `command` and `executable`).
+    /// A shell command, run as `sh -c command` (exactly one of `command`, `entrypoint` and
+    /// `executable`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command: Option<String>,
-    /// A program run without a shell, with `args`.
+    /// A program and its arguments, `[program, arg, …]`, run without a shell: process-compose's
+    /// own way to run a program without one, so a file meant for both tools uses this.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub entrypoint: Option<Vec<String>>,
+    /// A program run without a shell, with `args`. Only `frsba up` runs these as written:
+    /// process-compose derives its `executable` and `args` from `command` or `entrypoint` and
+    /// overwrites what the file gives (it would run its shell with `args`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub executable: Option<String>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -272,35 +279,61 @@ impl Validate for Shutdown {
 
 impl Validate for ProcessConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        match (&self.command, &self.executable) {
-            (Some(_), Some(_)) => {
+        const ONE_OF: &str = "give one of `command` (run by sh -c), `entrypoint` ([program, \
+                              args…], no shell) and `executable` with `args`";
+        let given: Vec<&str> = [
+            ("command", self.command.is_some()),
+            ("entrypoint", self.entrypoint.is_some()),
+            ("executable", self.executable.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(key, set)| set.then_some(key))
+        .collect();
+        match given[..] {
+            [] => return Err(Invalid::new("command", "missing", ONE_OF)),
+            [first, second, ..] => {
                 return Err(Invalid::new(
-                    "executable",
-                    "set together with command",
-                    "give either `command` (run by sh -c) or `executable` with `args`",
+                    second,
+                    format!("set together with {first}"),
+                    ONE_OF,
                 ));
             }
-            (None, None) => {
-                return Err(Invalid::new(
-                    "command",
-                    "missing",
-                    "give either `command` (run by sh -c) or `executable` with `args`",
-                ));
+            [_] => {}
+        }
+        if let Some(command) = &self.command
+            && command.trim().is_empty()
+        {
+            return Err(Invalid::new("command", "\"\"", "must not be empty"));
+        }
+        if let Some(entrypoint) = &self.entrypoint {
+            match entrypoint.first() {
+                None => {
+                    return Err(Invalid::new(
+                        "entrypoint",
+                        "[]",
+                        "must name the program first",
+                    ));
+                }
+                Some(program) if program.is_empty() => {
+                    return Err(Invalid::new("entrypoint[0]", "\"\"", "must not be empty"));
+                }
+                Some(_) => {}
             }
-            (Some(command), None) if command.trim().is_empty() => {
-                return Err(Invalid::new("command", "\"\"", "must not be empty"));
-            }
-            (None, Some(executable)) if executable.is_empty() => {
-                return Err(Invalid::new("executable", "\"\"", "must not be empty"));
-            }
-            (Some(_), None) if !self.args.is_empty() => {
-                return Err(Invalid::new(
-                    "args",
-                    format!("{:?}", self.args),
-                    "`args` go with `executable`; put them into `command` instead",
-                ));
-            }
-            _ => {}
+        }
+        if self.executable.as_deref() == Some("") {
+            return Err(Invalid::new("executable", "\"\"", "must not be empty"));
+        }
+        if self.executable.is_none() && !self.args.is_empty() {
+            let instead = if self.command.is_some() {
+                "put them into `command` instead"
+            } else {
+                "put them into `entrypoint` after the program instead"
+            };
+            return Err(Invalid::new(
+                "args",
+                format!("{:?}", self.args),
+                format!("`args` go with `executable`; {instead}"),
+            ));
         }
         if self.working_dir.as_deref() == Some("") {
             return Err(Invalid::new("working_dir", "\"\"", "must not be empty"));
@@ -739,6 +772,48 @@ processes:
             "{message}"
         );
         assert!(message.starts_with("pc.yaml:2:3:"), "{message}");
+    }
+
+    #[test]
+    fn entrypoint_is_a_program_and_its_arguments() {
+        let text = "processes:\n  a:\n    entrypoint: [/bin/echo, 'two words', \"it's\"]\n";
+        let loaded = parse(text).unwrap();
+        assert!(loaded.ignored.is_empty(), "{:?}", loaded.ignored);
+        assert_eq!(
+            loaded.file.processes["a"].entrypoint.as_deref(),
+            Some(&["/bin/echo".to_string(), "two words".into(), "it's".into()][..])
+        );
+        for (text, field, reason) in [
+            (
+                "processes:\n  a:\n    command: x\n    entrypoint: [y]\n",
+                "processes.a.entrypoint",
+                "set together with command",
+            ),
+            (
+                "processes:\n  a:\n    entrypoint: [y]\n    executable: y\n",
+                "processes.a.executable",
+                "set together with entrypoint",
+            ),
+            (
+                "processes:\n  a:\n    entrypoint: []\n",
+                "processes.a.entrypoint",
+                "must name the program first",
+            ),
+            (
+                "processes:\n  a:\n    entrypoint: ['']\n",
+                "processes.a.entrypoint[0]",
+                "must not be empty",
+            ),
+            (
+                "processes:\n  a:\n    entrypoint: [y]\n    args: [z]\n",
+                "processes.a.args",
+                "after the program",
+            ),
+        ] {
+            let message = parse(text).unwrap_err().to_string();
+            assert!(message.contains(&format!("`{field}`")), "{message}");
+            assert!(message.contains(reason), "{message}");
+        }
     }
 
     #[test]

@@ -12,7 +12,9 @@
 //! - [`subst`]: `${VAR}` / `${VAR:-default}` from a map the caller passes;
 //! - [`order`]: topological start order, ties by name, cycles named;
 //! - [`policy`]: `availability` as [`RestartPolicy::decide`];
-//! - [`plan`]: the enabled processes, substituted, in start order;
+//! - [`plan`]: the enabled processes, substituted, in start order, with the caller's typed
+//!   environment ([`Plan::set_env`], [`Plan::unset_env`]): how `frsba up` hands its values to
+//!   the programs, without shell words;
 //! - [`supervisor`]: spawning, readiness, log forwarding, restarts, reverse-order shutdown,
 //!   reaping, hooks.
 //!
@@ -20,10 +22,14 @@
 //! use frsba_launch::{Supervisor, Vars, install_signal_handlers, load, StopSignal};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let loaded = load(std::path::Path::new("process-compose.yaml"))?;
-//! let vars = Vars::from([("FRSBA_DOMAIN".to_string(), "frsba".to_string())]);
+//! let vars = Vars::from([("FRSBA_BIN_DIR".to_string(), "target/release".to_string())]);
+//! let mut plan = loaded.plan(&vars)?;
+//! // Values, not words: every process reads FRSBA_DOMAIN itself; one gets a fault.
+//! plan.set_env(None, "FRSBA_DOMAIN", "frsba_1")?;
+//! plan.set_env(Some("sensor"), "FRSBA_FAULT", "kill@100")?;
 //! let stop = StopSignal::new();
 //! let _guard = install_signal_handlers(&stop)?;
-//! let mut supervisor = Supervisor::new(loaded.plan(&vars)?).with_stop_signal(stop);
+//! let mut supervisor = Supervisor::new(plan).with_stop_signal(stop);
 //! supervisor.on_all_stopped(Box::new(|| { /* remove shared memory */ }));
 //! let report = supervisor.run()?;
 //! eprintln!("{}", report.summary());
@@ -47,7 +53,7 @@ pub use compose::{
     ProcessConfig, Shutdown, SourceMap, from_str, load,
 };
 pub use order::{Cycle, start_order};
-pub use plan::{Plan, ProbeSpec, ProcessSpec, Program, ShutdownSpec};
+pub use plan::{EnvError, Plan, ProbeSpec, ProcessSpec, Program, ShutdownSpec};
 pub use policy::{Action, Exit, Restart, RestartPolicy};
 pub use schema::{IgnoredKey, UnknownKey};
 pub use subst::{SubstError, Vars, substitute};

@@ -15,7 +15,7 @@ use crate::compose::{ComposeError, ComposeFile, Condition, Loaded};
 use crate::order::start_order;
 use crate::policy::RestartPolicy;
 use crate::schema::join;
-use crate::subst::{Vars, substitute};
+use crate::subst::{Vars, is_name, substitute};
 
 /// How a process is run.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -75,14 +75,27 @@ pub struct ProcessSpec {
     pub name: String,
     pub program: Program,
     pub working_dir: Option<PathBuf>,
-    /// Added to the inherited environment (the file's entries, then the process's).
-    pub environment: BTreeMap<String, String>,
+    /// How the child's environment differs from the supervisor's: `Some(value)` set, `None`
+    /// removed. Filled from the file's `environment` entries, then the process's, then the
+    /// caller's [`Plan::set_env`] and [`Plan::unset_env`] (the last one wins).
+    pub environment: BTreeMap<String, Option<OsString>>,
     /// (index of an earlier process in the plan, condition).
     pub depends_on: Vec<(usize, Condition)>,
     pub readiness: Option<ProbeSpec>,
     pub ready_log_line: Option<String>,
     pub policy: RestartPolicy,
     pub shutdown: ShutdownSpec,
+}
+
+/// Why [`Plan::set_env`] or [`Plan::unset_env`] refused a change.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum EnvError {
+    #[error("no process `{name}` (known: {known})")]
+    UnknownProcess { name: String, known: String },
+    #[error("`{key}` is not a variable name")]
+    BadKey { key: String },
+    #[error("the value of {key} holds a NUL byte, which no environment can carry")]
+    Nul { key: String },
 }
 
 /// The enabled processes in start order.
@@ -125,11 +138,22 @@ impl Plan {
                     Invalid::new(join(&field, key), format!("{text:?}"), e.to_string())
                 })
             };
-            let program = match (&config.command, &config.executable) {
-                (Some(command), _) => Program::Shell {
+            let program = match (&config.command, &config.entrypoint, &config.executable) {
+                (Some(command), _, _) => Program::Shell {
                     command: sub("command", command)?,
                 },
-                (None, Some(executable)) => {
+                (None, Some(entrypoint), _) if !entrypoint.is_empty() => {
+                    let mut words = Vec::with_capacity(entrypoint.len());
+                    for (i, word) in entrypoint.iter().enumerate() {
+                        words.push(sub(&format!("entrypoint[{i}]"), word)?);
+                    }
+                    let executable = words.remove(0);
+                    Program::Exec {
+                        executable,
+                        args: words,
+                    }
+                }
+                (None, _, Some(executable)) => {
                     let mut args = Vec::with_capacity(config.args.len());
                     for (i, arg) in config.args.iter().enumerate() {
                         args.push(sub(&format!("args[{i}]"), arg)?);
@@ -139,11 +163,11 @@ impl Plan {
                         args,
                     }
                 }
-                (None, None) => {
+                (None, _, None) => {
                     return Err(Invalid::new(
                         join(&field, "command"),
                         "missing",
-                        "give either `command` or `executable`",
+                        "give `command`, `entrypoint` or `executable`",
                     ));
                 }
             };
@@ -161,7 +185,7 @@ impl Plan {
                         Invalid::new(format!("{key}[{i}]"), format!("{entry:?}"), e.to_string())
                     })?;
                     if let Some((k, v)) = entry.split_once('=') {
-                        environment.insert(k.to_string(), v.to_string());
+                        environment.insert(k.to_string(), Some(OsString::from(v)));
                     }
                 }
             }
@@ -232,6 +256,63 @@ impl Plan {
         &self.processes
     }
 
+    /// Set `key` to `value` in the environment of `process` (`None`: of every process), over
+    /// the inherited environment and the file's `environment` entries. The value reaches the
+    /// program as it is, bytes and all: no shell, no quoting. `frsba up` hands its typed
+    /// arguments to the programs this way (each program reads its variables with clap's `env`).
+    pub fn set_env(
+        &mut self,
+        process: Option<&str>,
+        key: &str,
+        value: impl Into<OsString>,
+    ) -> Result<(), EnvError> {
+        let value = value.into();
+        if value.as_encoded_bytes().contains(&0) {
+            return Err(EnvError::Nul {
+                key: key.to_string(),
+            });
+        }
+        self.change_env(process, key, Some(value))
+    }
+
+    /// Remove `key` from the environment of `process` (`None`: of every process), whether it
+    /// was inherited or set by the file: so that a variable a program reads cannot reach it
+    /// from whatever shell started the supervisor.
+    pub fn unset_env(&mut self, process: Option<&str>, key: &str) -> Result<(), EnvError> {
+        self.change_env(process, key, None)
+    }
+
+    fn change_env(
+        &mut self,
+        process: Option<&str>,
+        key: &str,
+        value: Option<OsString>,
+    ) -> Result<(), EnvError> {
+        if !is_name(key) {
+            return Err(EnvError::BadKey {
+                key: key.to_string(),
+            });
+        }
+        match process {
+            None => {
+                for spec in &mut self.processes {
+                    spec.environment.insert(key.to_string(), value.clone());
+                }
+            }
+            Some(name) => {
+                let known = self.names().join(", ");
+                let Some(spec) = self.processes.iter_mut().find(|p| p.name == name) else {
+                    return Err(EnvError::UnknownProcess {
+                        name: name.to_string(),
+                        known,
+                    });
+                };
+                spec.environment.insert(key.to_string(), value);
+            }
+        }
+        Ok(())
+    }
+
     /// Append `args` to the command of `process` (each one word, quoted for the shell where
     /// the command is a shell command). Used by `frsba up --fault` to aim a fault at one
     /// process; an unknown name is an error naming the known ones.
@@ -292,8 +373,8 @@ impl ProcessSpec {
         let search = self
             .environment
             .get("PATH")
-            .map(OsString::from)
-            .or_else(|| std::env::var_os("PATH"))
+            .cloned()
+            .unwrap_or_else(|| std::env::var_os("PATH"))
             .unwrap_or_default();
         let found =
             std::env::split_paths(&search).any(|dir| check_executable(&dir.join(&program)).is_ok());
@@ -434,6 +515,8 @@ processes:
     executable: ${BIN:-bin}/a
     args: ["--x", "${OUT}"]
     working_dir: /tmp
+  m-mid:
+    entrypoint: ["${BIN:-bin}/m", "--out", "${OUT}/a b"]
   off:
     command: never
     disabled: true
@@ -443,7 +526,7 @@ processes:
     fn plan_orders_substitutes_and_skips_disabled() {
         let vars = Vars::from([("OUT".to_string(), "/o".to_string())]);
         let plan = plan(FILE, &vars).unwrap();
-        assert_eq!(plan.names(), ["a-first", "z-last"]);
+        assert_eq!(plan.names(), ["a-first", "m-mid", "z-last"]);
         let a = &plan.processes()[0];
         assert_eq!(
             a.program,
@@ -453,7 +536,15 @@ processes:
             }
         );
         assert_eq!(a.working_dir.as_deref(), Some(Path::new("/tmp")));
-        let z = &plan.processes()[1];
+        // An entrypoint: the program, then its arguments, each one word whatever it holds.
+        assert_eq!(
+            plan.processes()[1].program,
+            Program::Exec {
+                executable: "bin/m".into(),
+                args: vec!["--out".into(), "/o/a b".into()]
+            }
+        );
+        let z = &plan.processes()[2];
         assert_eq!(
             z.program,
             Program::Shell {
@@ -461,9 +552,10 @@ processes:
             }
         );
         assert_eq!(z.depends_on, [(0, Condition::ProcessStarted)]);
-        assert_eq!(z.environment["SHARED"], "1");
-        assert_eq!(z.environment["OVER"], "proc");
-        assert_eq!(z.environment["DIR"], "/o/d");
+        let env = |key: &str| z.environment[key].clone().unwrap();
+        assert_eq!(env("SHARED"), "1");
+        assert_eq!(env("OVER"), "proc");
+        assert_eq!(env("DIR"), "/o/d");
         let probe = z.readiness.as_ref().unwrap();
         assert_eq!(probe.command, "test -e /o/ready");
         assert_eq!((probe.period_s, probe.failure_threshold), (10, 3));
@@ -475,6 +567,60 @@ processes:
                 timeout_s: 10
             }
         );
+    }
+
+    #[test]
+    fn typed_environment_over_the_files_entries() {
+        let vars = Vars::from([("OUT".to_string(), "/o".to_string())]);
+        let mut plan = plan(FILE, &vars).unwrap();
+        // Every process, then one: the last change wins, over the file's entries.
+        plan.set_env(None, "OVER", "caller").unwrap();
+        let odd = OsString::from("/runs/it's a \"dir\"; $(x) *");
+        plan.set_env(Some("z-last"), "OUT_DIR", odd.clone())
+            .unwrap();
+        plan.unset_env(Some("a-first"), "OVER").unwrap();
+        plan.unset_env(None, "GONE").unwrap();
+        let [a, _, z] = plan.processes() else {
+            panic!("three processes")
+        };
+        assert_eq!(z.environment["OVER"].as_deref(), Some("caller".as_ref()));
+        assert_eq!(z.environment["SHARED"].as_deref(), Some("1".as_ref()));
+        assert_eq!(z.environment["OUT_DIR"], Some(odd));
+        assert_eq!(a.environment["OVER"], None);
+        assert!(!a.environment.contains_key("OUT_DIR"));
+        assert!(a.environment["GONE"].is_none() && z.environment["GONE"].is_none());
+        // Not UTF-8: the bytes are the value.
+        use std::os::unix::ffi::OsStringExt as _;
+        let bytes = OsString::from_vec(vec![b'/', 0xff, b'x']);
+        plan.set_env(Some("a-first"), "RAW", bytes.clone()).unwrap();
+        assert_eq!(plan.processes()[0].environment["RAW"], Some(bytes));
+    }
+
+    #[test]
+    fn bad_environment_changes_are_refused() {
+        let vars = Vars::from([("OUT".to_string(), "/o".to_string())]);
+        let mut plan = plan(FILE, &vars).unwrap();
+        let before = plan.clone();
+        let unknown = plan.set_env(Some("nope"), "A", "1").unwrap_err();
+        assert_eq!(
+            unknown.to_string(),
+            "no process `nope` (known: a-first, m-mid, z-last)"
+        );
+        assert!(
+            plan.unset_env(Some("off"), "A").is_err(),
+            "disabled: not in the plan"
+        );
+        for key in ["", "A=B", "1A", "A B"] {
+            assert_eq!(
+                plan.set_env(None, key, "1"),
+                Err(EnvError::BadKey { key: key.into() })
+            );
+        }
+        assert_eq!(
+            plan.set_env(None, "A", "a\0b"),
+            Err(EnvError::Nul { key: "A".into() })
+        );
+        assert_eq!(plan, before, "a refused change changes nothing");
     }
 
     #[test]

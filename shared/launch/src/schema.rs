@@ -174,7 +174,7 @@ pub(crate) static DEFS: &[Def] = &[
             p("disabled", Bool, true),
             p("is_daemon", Bool, false),
             p("command", Str, true),
-            p("entrypoint", StrList, false),
+            p("entrypoint", StrList, true),
             p("log_location", Str, false),
             p("log_configuration", Kind::Def("LoggerConfig"), false),
             p("environment", Kind::Def("Environment"), true),
@@ -667,6 +667,8 @@ processes:
     args: []
     depends_on:
       a: { condition: process_started }
+  c:
+    entrypoint: [/bin/true, x]
 "#;
         let loaded = crate::compose::from_str(text, std::path::Path::new("all.yaml")).unwrap();
         assert!(loaded.ignored.is_empty(), "{:?}", loaded.ignored);
@@ -677,9 +679,9 @@ processes:
                 _ => 0,
             })
             .sum();
-        // Project 4, ProcessConfig 12, Probe 6, ExecProbe 2, ProcessDependency 1,
+        // Project 4, ProcessConfig 13, Probe 6, ExecProbe 2, ProcessDependency 1,
         // RestartPolicyConfig 4, ShutDownParams 2.
-        assert_eq!(acted, 31);
+        assert_eq!(acted, 32);
     }
 
     #[test]

@@ -844,7 +844,7 @@ impl Run {
         if let Some(dir) = &spec.working_dir {
             command.current_dir(dir);
         }
-        command.envs(&spec.environment);
+        apply_environment(&mut command, &spec.environment);
         // How many times this process was restarted before this start: a service can tell a
         // restart from its first start (an injected fault is armed only in the first).
         command.env(RESTARTS_ENV, self.procs[i].restarts.to_string());
@@ -1082,6 +1082,19 @@ impl LineReader {
     }
 }
 
+/// A process's environment changes ([`ProcessSpec::environment`]) on a command: set or removed.
+fn apply_environment(
+    command: &mut Command,
+    environment: &std::collections::BTreeMap<String, Option<std::ffi::OsString>>,
+) {
+    for (key, value) in environment {
+        match value {
+            Some(value) => command.env(key, value),
+            None => command.env_remove(key),
+        };
+    }
+}
+
 fn contains(haystack: &[u8], needle: &[u8]) -> bool {
     needle.is_empty() || haystack.windows(needle.len()).any(|w| w == needle)
 }
@@ -1090,7 +1103,7 @@ fn contains(haystack: &[u8], needle: &[u8]) -> bool {
 /// fails `failure_threshold` times in a row, or is cancelled.
 struct Prober {
     probe: ProbeSpec,
-    environment: std::collections::BTreeMap<String, String>,
+    environment: std::collections::BTreeMap<String, Option<std::ffi::OsString>>,
     proc: usize,
     start: u32,
     events: Sender<Event>,
@@ -1160,7 +1173,7 @@ impl Prober {
     fn once(&self) -> Option<Result<(), String>> {
         let mut command = Command::new("sh");
         command.arg("-c").arg(&self.probe.command);
-        command.envs(&self.environment);
+        apply_environment(&mut command, &self.environment);
         if let Some(dir) = &self.probe.working_dir {
             command.current_dir(dir);
         }
