@@ -6,14 +6,45 @@
 # process-compose's schema (test `pipeline_file_validates_against_the_upstream_schema`), and
 # `frsba up` rejects keys the schema does not know, with their line.
 #
-# Variables: `${NAME:-default}` is filled in by both tools. process-compose takes the values
-# from the environment; `frsba up` from the values it passes (FRSBA_BIN_DIR, FRSBA_CONFIG,
-# FRSBA_DOMAIN, FRSBA_SERVICE_ARGS — e.g. `--cpu 1` to pin every process of the lockstep
-# chain to one CPU —, FRSBA_OUT, the run directory the recorder and the viewer write to,
-# FRSBA_VIEWER_ARGS (`--spawn`, `--connect [URL]`), FRSBA_SINK_ARGS (`--plant FILE`) and
-# FRSBA_JOB_ARGS, the ident job's `--controller … --trajectory …`);
-# without a value the default after `:-` applies. FRSBA_DOMAIN is the iceoryx2 domain (prefix), so several runs, such
-# as parallel tests, do not see each other's services.
+# No shell: every process is an `entrypoint`, [program, fixed arguments…] (none here), which
+# both tools run as it is: no value is split into words, expanded or quoted. (Not `executable`
+# and `args`: process-compose fills those in itself from `command` or `entrypoint`.)
+#
+# Substitution: `${NAME:-default}` only in the programs' paths (FRSBA_BIN_DIR) and in the
+# sinks' default run directory. process-compose substitutes from its environment, in the text
+# of the file before it parses it (a `"` or `\` in a value would break the YAML string);
+# `frsba up` substitutes after parsing, from the values it passes (FRSBA_BIN_DIR: its own binary
+# directory), so a value with spaces or quotes stays one argv element.
+#
+# Run-specific values reach the programs through environment variables that they read
+# themselves (clap's `env` on each option; an option on the command line wins). Unset, the
+# program's default applies:
+#   every process (`frsba_pipeline::ServiceArgs`):
+#     FRSBA_CONFIG          --config DIR    configuration directory (default: config)
+#     FRSBA_PLANT           --plant FILE    plant file replacing <config>/plant.toml
+#     FRSBA_DOMAIN          --domain NAME   iceoryx2 domain (resource prefix; default: frsba),
+#                                           so several runs, such as parallel tests, do not
+#                                           see each other's services
+#     FRSBA_CPU             --cpu N         pin the process to one CPU (`frsba up`, lockstep:
+#                                           the chain and ident, not the sinks)
+#     FRSBA_FAULT           --fault FAULT   break the process on purpose (docs/faults.md)
+#   recorder, viewer and ident:
+#     FRSBA_OUT             --out DIR       run directory (the sinks' default:
+#                                           runs/process-compose, their `environment` below)
+#   viewer:
+#     FRSBA_VIEWER_SPAWN    --spawn         true/false: spawn a Rerun viewer
+#     FRSBA_VIEWER_CONNECT  --connect URL   also stream to a running Rerun viewer
+#   ident (the job):
+#     FRSBA_CONTROLLER      --controller    arc, smc or pid (default: arc)
+#     FRSBA_TRAJECTORY      --trajectory    default: T3
+#     FRSBA_DURATION_S      --duration-s S  default: the trajectory's own
+#     FRSBA_SEED            --seed N        default: study.toml's first_seed
+#     FRSBA_JSON            --json FILE     the run JSON
+#     FRSBA_CLOCK           --clock         lockstep (default) or realtime
+#     FRSBA_PROGRESS        --progress      true/false (1/0, yes/no, on/off)
+# process-compose passes its environment on: `FRSBA_TRAJECTORY=T1 process-compose up`.
+# `frsba up` sets each of them, per process, from its own typed arguments and removes the rest,
+# so a variable exported in the shell that started it does not reach its run.
 #
 # Readiness: every service prints a line `ready` on stdout once its iceoryx2 ports exist; a
 # service that depends on another starts only after that line (`process_log_ready`), so no
@@ -31,7 +62,9 @@ processes:
   # the gap), at most 5 times in a run: a new recorder starts the next segment
   # (recording.1.mcap, …) and `frsba up` reports the gap between them.
   recorder:
-    command: "${FRSBA_BIN_DIR:-target/release}/frsba-recorder --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} --out ${FRSBA_OUT:-runs/process-compose} ${FRSBA_SINK_ARGS:-}"
+    entrypoint: ["${FRSBA_BIN_DIR:-target/release}/frsba-recorder"]
+    environment:
+      - "FRSBA_OUT=${FRSBA_OUT:-runs/process-compose}"
     ready_log_line: "ready"
     availability:
       restart: on_failure
@@ -42,11 +75,13 @@ processes:
       timeout_seconds: 10
 
   # The Rerun sink: every topic to <out>/viewer.rrd (and to a live viewer with
-  # FRSBA_VIEWER_ARGS=--spawn or --connect [URL]). A sink like the recorder; restarted at once
+  # FRSBA_VIEWER_SPAWN=true or FRSBA_VIEWER_CONNECT=URL). A sink like the recorder; restarted at once
   # after a failure, at most 5 times, into the next file (viewer.1.rrd, …). In real time it
   # drops and counts rather than slow the loop.
   viewer:
-    command: "${FRSBA_BIN_DIR:-target/release}/frsba-viewer --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} --out ${FRSBA_OUT:-runs/process-compose} ${FRSBA_VIEWER_ARGS:-} ${FRSBA_SINK_ARGS:-}"
+    entrypoint: ["${FRSBA_BIN_DIR:-target/release}/frsba-viewer"]
+    environment:
+      - "FRSBA_OUT=${FRSBA_OUT:-runs/process-compose}"
     ready_log_line: "ready"
     availability:
       restart: on_failure
@@ -59,7 +94,7 @@ processes:
   # The simulated hardware: truth model, valves with their delays, sensor models. It owns the
   # simulation clock; without it nothing can run, so a failure ends the run.
   plant-sim:
-    command: "${FRSBA_BIN_DIR:-target/release}/frsba-plant-sim --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
+    entrypoint: ["${FRSBA_BIN_DIR:-target/release}/frsba-plant-sim"]
     ready_log_line: "ready"
     availability:
       restart: exit_on_failure
@@ -72,7 +107,7 @@ processes:
   # failing exit, 1 s apart, at most 5 times in a run (meanwhile the valve driver has no fresh
   # pressure and the controller no measurement: both valves closed).
   sensor:
-    command: "${FRSBA_BIN_DIR:-target/release}/frsba-sensor --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
+    entrypoint: ["${FRSBA_BIN_DIR:-target/release}/frsba-sensor"]
     ready_log_line: "ready"
     depends_on:
       plant-sim:
@@ -88,7 +123,7 @@ processes:
   # 60 Hz PWM and valve safety. Restarted after a failing exit, without limit (restart:
   # on_failure, max_restarts 0), 1 s apart (the default backoff).
   valve-driver:
-    command: "${FRSBA_BIN_DIR:-target/release}/frsba-valve-driver --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
+    entrypoint: ["${FRSBA_BIN_DIR:-target/release}/frsba-valve-driver"]
     ready_log_line: "ready"
     depends_on:
       plant-sim:
@@ -102,7 +137,7 @@ processes:
   # ARC / SMC / PID. Restarted after a failing exit, 1 s apart, at most 5 times in a run; after
   # that it stays down and the run goes on until ident ends or Ctrl-C.
   controller:
-    command: "${FRSBA_BIN_DIR:-target/release}/frsba-controller --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-}"
+    entrypoint: ["${FRSBA_BIN_DIR:-target/release}/frsba-controller"]
     ready_log_line: "ready"
     depends_on:
       sensor:
@@ -120,7 +155,7 @@ processes:
   # Identification and then tracking: it drives the experiment, and when it is done the run is
   # done (exit_on_end); its exit status is the run's.
   ident:
-    command: "${FRSBA_BIN_DIR:-target/release}/frsba-ident --config ${FRSBA_CONFIG:-config} --domain ${FRSBA_DOMAIN:-frsba} ${FRSBA_SERVICE_ARGS:-} ${FRSBA_JOB_ARGS:-}"
+    entrypoint: ["${FRSBA_BIN_DIR:-target/release}/frsba-ident"]
     ready_log_line: "ready"
     depends_on:
       controller:

@@ -28,13 +28,14 @@ pub struct Args {
     #[arg(long, value_name = "FILE.rrd", conflicts_with = "out")]
     pub save: Option<PathBuf>,
     /// Run directory: write DIR/viewer.rrd (DIR is created).
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, env = "FRSBA_OUT", value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Spawn a Rerun viewer (the `rerun` executable on PATH) and stream to it.
-    #[arg(long)]
+    /// Spawn a Rerun viewer (the `rerun` executable on PATH) and stream to it (from the
+    /// environment: true/false, 1/0, yes/no, on/off).
+    #[arg(long, env = "FRSBA_VIEWER_SPAWN", value_parser = clap::builder::BoolishValueParser::new())]
     pub spawn: bool,
     /// Stream to a running Rerun viewer.
-    #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = DEFAULT_CONNECT_URL)]
+    #[arg(long, env = "FRSBA_VIEWER_CONNECT", value_name = "URL", num_args = 0..=1, default_missing_value = DEFAULT_CONNECT_URL)]
     pub connect: Option<String>,
     /// Write per-topic received/lost counts and per-entity rows as JSON at exit.
     #[arg(long, value_name = "FILE.json")]

@@ -2,8 +2,10 @@
 //!
 //! `cargo run --release -p frsba-launch --example up -- [process-compose.yaml]`
 //!
-//! The variables FRSBA_BIN_DIR, FRSBA_CONFIG, FRSBA_DOMAIN and FRSBA_OUT are taken from the
-//! environment when set (only these, named here, so the dependency is visible).
+//! The file's substitutions FRSBA_BIN_DIR and FRSBA_OUT are taken from the environment when
+//! set (only these, named here, so the dependency is visible). The programs' own variables
+//! (FRSBA_CONFIG, FRSBA_DOMAIN, …: the file's header) reach them as the rest of the
+//! environment does, inherited.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -32,7 +34,7 @@ fn main() -> ExitCode {
         );
     }
     let mut vars = Vars::new();
-    for name in ["FRSBA_BIN_DIR", "FRSBA_CONFIG", "FRSBA_DOMAIN", "FRSBA_OUT"] {
+    for name in ["FRSBA_BIN_DIR", "FRSBA_OUT"] {
         if let Ok(value) = std::env::var(name) {
             vars.insert(name.to_string(), value);
         }

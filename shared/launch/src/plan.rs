@@ -313,27 +313,6 @@ impl Plan {
         Ok(())
     }
 
-    /// Append `args` to the command of `process` (each one word, quoted for the shell where
-    /// the command is a shell command). Used by `frsba up --fault` to aim a fault at one
-    /// process; an unknown name is an error naming the known ones.
-    pub fn append_args(&mut self, process: &str, args: &[String]) -> Result<(), String> {
-        let names = self.names().join(", ");
-        let Some(spec) = self.processes.iter_mut().find(|p| p.name == process) else {
-            return Err(format!("no process `{process}` (known: {names})"));
-        };
-        match &mut spec.program {
-            Program::Exec { args: own, .. } => own.extend(args.iter().cloned()),
-            Program::Shell { command } => {
-                for a in args {
-                    command.push_str(" '");
-                    command.push_str(&a.replace('\'', "'\\''"));
-                    command.push('\'');
-                }
-            }
-        }
-        Ok(())
-    }
-
     /// Names in start order.
     pub fn names(&self) -> Vec<&str> {
         self.processes.iter().map(|p| p.name.as_str()).collect()

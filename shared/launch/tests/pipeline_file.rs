@@ -1,10 +1,19 @@
 //! The repository's `process-compose.yaml`: valid for process-compose's upstream schema, and
-//! loaded by `frsba up` into the pipeline plan the issue asks for.
+//! loaded by `frsba up` into the pipeline plan the issue asks for: bare programs, whose
+//! run-specific values come through the environment.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
+mod common;
 
-use frsba_launch::{Condition, Restart, Vars};
+use std::collections::BTreeMap;
+use std::ffi::{OsStr, OsString};
+use std::os::unix::ffi::{OsStrExt as _, OsStringExt as _};
+use std::os::unix::fs::PermissionsExt as _;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use common::{SharedLog, TempDir, Watchdog, alive, pids_in};
+use frsba_launch::{Condition, Program, Restart, StopSignal, Supervisor, Vars};
 use serde_json::Value;
 use yaml_rust2::{Yaml, YamlLoader};
 
@@ -118,24 +127,26 @@ fn pipeline_file_loads_into_the_pipeline_plan() {
             (spec.shutdown.signal, spec.shutdown.timeout_s),
             (15, timeout)
         );
-        // FRSBA_SERVICE_ARGS (and ident's FRSBA_JOB_ARGS, the sinks' FRSBA_VIEWER_ARGS and
-        // FRSBA_SINK_ARGS) default to nothing; the sinks write to FRSBA_OUT's default.
-        let sink = if matches!(spec.name.as_str(), "recorder" | "viewer") {
-            " --out runs/process-compose"
-        } else {
-            ""
-        };
+        // No shell and no words to split: the bare program; the run's values come through
+        // the environment (the programs' defaults without it), the sinks' run directory
+        // defaults to runs/process-compose.
         assert_eq!(
-            spec.program
-                .display()
-                .split_whitespace()
-                .collect::<Vec<_>>()
-                .join(" "),
-            format!(
-                "target/release/frsba-{} --config config --domain frsba{sink}",
-                spec.name
-            )
+            spec.program,
+            Program::Exec {
+                executable: format!("target/release/frsba-{}", spec.name),
+                args: Vec::new(),
+            },
+            "{}",
+            spec.name
         );
+        let mut environment = BTreeMap::new();
+        if matches!(spec.name.as_str(), "recorder" | "viewer") {
+            environment.insert(
+                "FRSBA_OUT".to_string(),
+                Some(OsString::from("runs/process-compose")),
+            );
+        }
+        assert_eq!(spec.environment, environment, "{}", spec.name);
         assert!(
             spec.depends_on
                 .iter()
@@ -196,19 +207,143 @@ fn pipeline_file_loads_into_the_pipeline_plan() {
 #[test]
 fn pipeline_variables_are_substituted() {
     let loaded = frsba_launch::load(&repo_file()).unwrap();
+    // A path is one argv element, whatever it holds.
+    let bin = r#"/opt/my frsba/it's "bin" $(x) *"#;
     let vars = Vars::from([
-        ("FRSBA_BIN_DIR".to_string(), "/opt/frsba/bin".to_string()),
-        ("FRSBA_CONFIG".to_string(), "/etc/frsba".to_string()),
-        ("FRSBA_DOMAIN".to_string(), "test-7".to_string()),
-        ("FRSBA_SERVICE_ARGS".to_string(), "--cpu 1".to_string()),
+        ("FRSBA_BIN_DIR".to_string(), bin.to_string()),
+        ("FRSBA_OUT".to_string(), "/runs/a b".to_string()),
     ]);
     let plan = loaded.plan(&vars).unwrap();
+    for spec in plan.processes() {
+        let executable = format!("{bin}/frsba-{}", spec.name);
+        assert_eq!(spec.program_path().as_deref(), Some(executable.as_str()));
+        assert_eq!(
+            spec.program,
+            Program::Exec {
+                executable,
+                args: Vec::new()
+            }
+        );
+    }
+    let recorder = plan.processes().iter().find(|p| p.name == "recorder");
     assert_eq!(
-        plan.processes()[0].program.display(),
-        "/opt/frsba/bin/frsba-plant-sim --config /etc/frsba --domain test-7 --cpu 1"
+        recorder.unwrap().environment["FRSBA_OUT"].as_deref(),
+        Some(OsStr::new("/runs/a b"))
     );
+}
+
+/// What a fake program of the pipeline saw, each entry exactly (from /proc, NUL-separated).
+struct Seen {
+    argv: Vec<Vec<u8>>,
+    env: BTreeMap<Vec<u8>, Vec<u8>>,
+}
+
+fn seen(dir: &Path, program: &str) -> Seen {
+    let read = |what: &str| {
+        let path = dir.join(format!("{program}.{what}"));
+        std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    };
+    let entries = |bytes: Vec<u8>| -> Vec<Vec<u8>> {
+        bytes
+            .split(|&b| b == 0)
+            .filter(|e| !e.is_empty())
+            .map(<[u8]>::to_vec)
+            .collect()
+    };
+    let environment = entries(read("environ"))
+        .into_iter()
+        .filter_map(|entry| {
+            let eq = entry.iter().position(|&b| b == b'=')?;
+            Some((entry[..eq].to_vec(), entry[eq + 1..].to_vec()))
+        })
+        .collect();
+    Seen {
+        argv: entries(read("cmdline")),
+        env: environment,
+    }
+}
+
+/// The repository's file under the supervisor, with every program replaced by a script that
+/// records what it got: the programs run bare from a directory whose path has spaces and
+/// quotes, and the typed values of `Plan::set_env` arrive byte for byte, per process.
+#[test]
+fn the_pipeline_runs_bare_programs_with_typed_environments() {
+    let root = TempDir::new("pipeline-env");
+    let bin = root.file(r#"bin dir/it's "here" $(x)"#);
+    std::fs::create_dir_all(&bin).unwrap();
+    // sh's own argv and environment are what the supervisor passed to the program.
+    let script = r#"#!/bin/sh
+here=$(dirname "$0")
+name=$(basename "$0")
+echo $$ > "$here/$name.pid"
+cat /proc/$$/cmdline > "$here/$name.cmdline"
+cat /proc/$$/environ > "$here/$name.environ"
+echo ready
+if [ "$name" = frsba-ident ]; then exit 0; fi
+trap 'exit 0' TERM
+while :; do sleep 0.05; done
+"#;
+    let loaded = frsba_launch::load(&repo_file()).unwrap();
+    let names: Vec<String> = loaded.file.processes.keys().cloned().collect();
+    for name in &names {
+        let path = bin.join(format!("frsba-{name}"));
+        std::fs::write(&path, script).unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
+    let vars = Vars::from([(
+        "FRSBA_BIN_DIR".to_string(),
+        bin.to_str().unwrap().to_string(),
+    )]);
+    let mut plan = loaded.plan(&vars).unwrap();
+    let odd = OsString::from_vec(b"/runs/it's a \"run\"; $(rm -rf x) * \xff".to_vec());
+    plan.set_env(None, "FRSBA_OUT", odd.clone()).unwrap();
+    plan.set_env(None, "FRSBA_DOMAIN", "frsba_test_7").unwrap();
+    plan.set_env(Some("sensor"), "FRSBA_FAULT", "kill@5")
+        .unwrap();
+    plan.unset_env(None, "FRSBA_PLANT").unwrap();
+    // A variable the test inherited (cargo sets it), removed for one process.
+    let inherited = std::env::var_os("CARGO_PKG_NAME").map(|_| "CARGO_PKG_NAME");
+    if let Some(key) = inherited {
+        plan.unset_env(Some("plant-sim"), key).unwrap();
+    }
+
+    let log = SharedLog::default();
+    let stop = StopSignal::new();
+    let watchdog = Watchdog::start(Duration::from_secs(60), stop.clone(), bin.clone());
+    let report = Supervisor::new(plan)
+        .with_log_sink(Box::new(log.clone()))
+        .with_stop_signal(stop)
+        .run();
+    watchdog.finish();
+    let report = report.unwrap_or_else(|e| panic!("{e}\n{}", log.text()));
     assert_eq!(
-        plan.processes()[0].program_path().as_deref(),
-        Some("/opt/frsba/bin/frsba-plant-sim")
+        report.exit_code(),
+        0,
+        "{}\n{}",
+        report.summary(),
+        log.text()
     );
+
+    for name in &names {
+        let program = format!("frsba-{name}");
+        let Seen { argv, env } = seen(&bin, &program);
+        // sh, the script's path as one word, nothing else.
+        let path = bin.join(&program);
+        assert_eq!(argv.len(), 2, "{name}: {argv:?}");
+        assert_eq!(argv[1], path.as_os_str().as_bytes(), "{name}");
+        let get = |key: &str| env.get(key.as_bytes()).map(Vec::as_slice);
+        // The caller's value over the file's default (the sinks' runs/process-compose).
+        assert_eq!(get("FRSBA_OUT"), Some(odd.as_bytes()), "{name}");
+        assert_eq!(get("FRSBA_DOMAIN"), Some(&b"frsba_test_7"[..]), "{name}");
+        let fault = (name == "sensor").then_some(&b"kill@5"[..]);
+        assert_eq!(get("FRSBA_FAULT"), fault, "{name}");
+        assert_eq!(get("FRSBA_PLANT"), None, "{name}");
+        assert_eq!(get("FRSBA_RESTARTS"), Some(&b"0"[..]), "{name}");
+        if let Some(key) = inherited {
+            assert_eq!(get(key).is_none(), name == "plant-sim", "{name}: {key}");
+        }
+    }
+    for pid in pids_in(&bin) {
+        assert!(!alive(pid), "pid {pid} is still there after the run");
+    }
 }

@@ -53,76 +53,27 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
     // Dropped when `up` returns, after the supervisor has reaped every process of the domain.
     let owned_domain = local::OwnedDomain::new("up");
     let domain = owned_domain.name().to_string();
-    let quote = |p: &Path| format!("'{}'", p.display().to_string().replace('\'', "'\\''"));
-    let mut job = format!(
-        "--controller {} --trajectory {}",
-        ControllerKind::from(args.controller).name(),
-        args.trajectory
-    );
-    if let Some(d) = args.duration_s {
-        job.push_str(&format!(" --duration-s {d}"));
-    }
-    if let Some(s) = args.seed {
-        job.push_str(&format!(" --seed {s}"));
-    }
     let out = args.out.clone().unwrap_or_else(default_run_dir);
-    frsba_config::private::create_dir_all(&out)
-        .with_context(|| format!("--out {}", out.display()))?;
     let json_path = args.json.clone().unwrap_or_else(|| out.join("run.json"));
-    // Progress lines only when someone watches: pipes and CI stay quiet.
-    if std::io::stdout().is_terminal() {
-        job.push_str(" --progress");
-    }
-    job.push_str(&format!(" --out {}", quote(&out)));
-    job.push_str(&format!(" --json {}", quote(&json_path)));
-    // Lockstep chains run fastest on one CPU; real time leaves placement to the scheduler.
-    let mut service_args = match args.clock {
-        Clock::Lockstep => {
-            job.push_str(" --clock lockstep");
-            format!("--cpu {}", local::lockstep_cpu())
-        }
-        Clock::Realtime => {
-            job.push_str(" --clock realtime");
-            String::new()
-        }
-    };
-    let mut sink_args = String::new();
-    if let Some(p) = &args.config.plant {
-        service_args.push_str(&format!(" --plant {}", quote(p)));
-        sink_args.push_str(&format!("--plant {}", quote(p)));
-    }
-    let service_args = service_args.trim().to_string();
+    // The one substitution of the file: where the programs are.
     let mut vars = Vars::new();
     vars.insert(
         "FRSBA_BIN_DIR".into(),
         local::own_bin_dir().display().to_string(),
     );
-    vars.insert(
-        "FRSBA_CONFIG".into(),
-        args.config.dir().display().to_string(),
-    );
-    vars.insert("FRSBA_DOMAIN".into(), domain.clone());
-    vars.insert("FRSBA_SERVICE_ARGS".into(), service_args);
-    vars.insert("FRSBA_JOB_ARGS".into(), job);
-    vars.insert("FRSBA_OUT".into(), out.display().to_string());
-    vars.insert("FRSBA_SINK_ARGS".into(), sink_args);
-    let mut viewer_args = Vec::new();
-    if args.spawn_viewer {
-        viewer_args.push("--spawn".to_string());
-    }
-    if let Some(url) = &args.connect_viewer {
-        viewer_args.push(format!("--connect {}", quote(Path::new(url))));
-    }
-    vars.insert("FRSBA_VIEWER_ARGS".into(), viewer_args.join(" "));
     let mut plan = loaded.plan(&vars)?;
-    for spec in &args.fault {
-        let (process, fault) = spec
-            .split_once('=')
-            .with_context(|| format!("--fault {spec}: expected PROCESS=FAULT"))?;
-        let fault: frsba_wire::fault::Fault = fault.parse()?;
-        plan.append_args(process, &["--fault".into(), fault.to_string()])
-            .map_err(|e| anyhow::anyhow!("--fault {spec}: {e}"))?;
-    }
+    let run = RunEnv {
+        domain: &domain,
+        out: &out,
+        json: &json_path,
+        // Progress lines only when someone watches: pipes and CI stay quiet.
+        progress: std::io::stdout().is_terminal(),
+        lockstep_cpu: local::lockstep_cpu(),
+    };
+    // A bad --fault is named before anything is created.
+    run.apply(args, &mut plan)?;
+    frsba_config::private::create_dir_all(&out)
+        .with_context(|| format!("--out {}", out.display()))?;
     let stop = StopSignal::new();
     let _guard = install_signal_handlers(&stop).context("install signal handlers")?;
     let log_path = out.join("launcher.log");
@@ -150,6 +101,113 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
     }
     eprintln!("frsba up: run directory {}", out.display());
     Ok(ExitCode::from(code))
+}
+
+/// What `frsba up` decides for one run besides its arguments.
+struct RunEnv<'a> {
+    domain: &'a str,
+    out: &'a Path,
+    json: &'a Path,
+    progress: bool,
+    /// The CPU of the chain in lockstep.
+    lockstep_cpu: usize,
+}
+
+/// Every variable the programs read (process-compose.yaml's header): the ones a run does not
+/// set are removed, so that none reaches it from the shell that started `frsba up`.
+const PROGRAM_VARIABLES: [&str; 15] = [
+    "FRSBA_CONFIG",
+    "FRSBA_PLANT",
+    "FRSBA_DOMAIN",
+    "FRSBA_CPU",
+    "FRSBA_FAULT",
+    "FRSBA_OUT",
+    "FRSBA_VIEWER_SPAWN",
+    "FRSBA_VIEWER_CONNECT",
+    "FRSBA_CONTROLLER",
+    "FRSBA_TRAJECTORY",
+    "FRSBA_DURATION_S",
+    "FRSBA_SEED",
+    "FRSBA_JSON",
+    "FRSBA_CLOCK",
+    "FRSBA_PROGRESS",
+];
+
+impl RunEnv<'_> {
+    /// Hand the run's typed values to the programs, as environment variables of the plan's
+    /// processes: every process gets the same ones (each program reads its own), except
+    /// FRSBA_CPU (the lockstep chain's CPU, not for the sinks) and FRSBA_FAULT (`--fault
+    /// PROCESS=FAULT`, that process only).
+    fn apply(&self, args: &UpArgs, plan: &mut frsba_launch::Plan) -> Result<()> {
+        let names: Vec<String> = plan.names().iter().map(|n| n.to_string()).collect();
+        // Checked before anything is set: a bad --fault names the known processes.
+        let mut faults = std::collections::BTreeMap::new();
+        for spec in &args.fault {
+            let (process, fault) = spec
+                .split_once('=')
+                .with_context(|| format!("--fault {spec}: expected PROCESS=FAULT"))?;
+            if !names.iter().any(|n| n == process) {
+                bail!(
+                    "--fault {spec}: no process `{process}` (known: {})",
+                    names.join(", ")
+                );
+            }
+            // Its error names the fault: "--fault boom@3: expected …".
+            let fault: frsba_wire::fault::Fault = fault.parse()?;
+            if faults.insert(process.to_string(), fault).is_some() {
+                bail!("--fault {spec}: `{process}` already has a fault (one per process)");
+            }
+        }
+        for key in PROGRAM_VARIABLES {
+            plan.unset_env(None, key)?;
+        }
+        let all = None;
+        plan.set_env(all, "FRSBA_CONFIG", args.config.dir())?;
+        if let Some(plant) = &args.config.plant {
+            plan.set_env(all, "FRSBA_PLANT", plant)?;
+        }
+        plan.set_env(all, "FRSBA_DOMAIN", self.domain)?;
+        plan.set_env(all, "FRSBA_OUT", self.out)?;
+        // The viewer's outputs besides <out>/viewer.rrd.
+        plan.set_env(all, "FRSBA_VIEWER_SPAWN", bool_value(args.spawn_viewer))?;
+        if let Some(url) = &args.connect_viewer {
+            plan.set_env(all, "FRSBA_VIEWER_CONNECT", url)?;
+        }
+        // The job.
+        let controller = ControllerKind::from(args.controller).name();
+        plan.set_env(all, "FRSBA_CONTROLLER", controller)?;
+        plan.set_env(all, "FRSBA_TRAJECTORY", &args.trajectory)?;
+        if let Some(d) = args.duration_s {
+            plan.set_env(all, "FRSBA_DURATION_S", d.to_string())?;
+        }
+        if let Some(seed) = args.seed {
+            plan.set_env(all, "FRSBA_SEED", seed.to_string())?;
+        }
+        plan.set_env(all, "FRSBA_JSON", self.json)?;
+        let clock = match args.clock {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        };
+        plan.set_env(all, "FRSBA_CLOCK", clock)?;
+        plan.set_env(all, "FRSBA_PROGRESS", bool_value(self.progress))?;
+        // Lockstep chains run fastest on one CPU; real time leaves placement to the scheduler,
+        // and the sinks always to it (they yield to the chain instead).
+        if args.clock == Clock::Lockstep {
+            let cpu = self.lockstep_cpu.to_string();
+            let sinks = frsba_pipeline::names::SINKS;
+            for name in names.iter().filter(|n| !sinks.contains(&n.as_str())) {
+                plan.set_env(Some(name), "FRSBA_CPU", &cpu)?;
+            }
+        }
+        for (process, fault) in &faults {
+            plan.set_env(Some(process), "FRSBA_FAULT", fault.to_string())?;
+        }
+        Ok(())
+    }
+}
+
+fn bool_value(b: bool) -> &'static str {
+    if b { "true" } else { "false" }
 }
 
 /// `runs/<UTC timestamp>/`, e.g. runs/20261212-223005.
@@ -192,4 +250,186 @@ pub(crate) fn report_recording(out: &Path, json_path: &Path) -> Result<()> {
         add_to_json_file(json_path, "recording", serde_json::to_value(&coverage)?)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser as _;
+    use std::ffi::OsString;
+
+    fn up_args(args: &[&str]) -> UpArgs {
+        match Cli::try_parse_from(["frsba", "up"].iter().chain(args))
+            .unwrap()
+            .command
+        {
+            Command::Up(a) => a,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// The repository's pipeline file, planned and given the run's environment.
+    fn planned(args: &UpArgs, run: &RunEnv) -> Result<frsba_launch::Plan> {
+        let loaded = frsba_launch::load(&default_compose_file())?;
+        let mut plan = loaded.plan(&Default::default())?;
+        run.apply(args, &mut plan)?;
+        Ok(plan)
+    }
+
+    /// A process's environment changes: `Some` set, `None` removed.
+    type Env = std::collections::BTreeMap<String, Option<OsString>>;
+
+    fn env_of<'p>(plan: &'p frsba_launch::Plan, process: &str) -> &'p Env {
+        &plan
+            .processes()
+            .iter()
+            .find(|p| p.name == process)
+            .unwrap()
+            .environment
+    }
+
+    fn value<'e>(env: &'e Env, key: &str) -> Option<&'e std::ffi::OsStr> {
+        env.get(key).and_then(|v| v.as_deref())
+    }
+
+    const CHAIN: [&str; 5] = ["plant-sim", "sensor", "valve-driver", "controller", "ident"];
+
+    #[test]
+    fn the_run_reaches_the_programs_as_typed_values() {
+        let odd = "/tmp/a run/it's \"quoted\" $(x) *";
+        let args = up_args(&[
+            "--controller",
+            "smc",
+            "--trajectory",
+            "T1",
+            "--duration-s",
+            "2.5",
+            "--seed",
+            "7",
+            "--plant",
+            odd,
+            "--connect-viewer",
+            "--fault",
+            "sensor=kill@100",
+        ]);
+        let out = PathBuf::from(odd);
+        let json = out.join("run.json");
+        let run = RunEnv {
+            domain: "frsba_up_1",
+            out: &out,
+            json: &json,
+            progress: false,
+            lockstep_cpu: 3,
+        };
+        let plan = planned(&args, &run).unwrap();
+        for spec in plan.processes() {
+            let env = &spec.environment;
+            let name = spec.name.as_str();
+            // No words for a shell: the programs run bare, the values are whole.
+            match &spec.program {
+                frsba_launch::Program::Exec { args, .. } => assert!(args.is_empty(), "{name}"),
+                other => panic!("{name}: {other:?}"),
+            }
+            assert_eq!(value(env, "FRSBA_PLANT"), Some(odd.as_ref()), "{name}");
+            assert_eq!(value(env, "FRSBA_OUT"), Some(odd.as_ref()), "{name}");
+            assert_eq!(value(env, "FRSBA_DOMAIN"), Some("frsba_up_1".as_ref()));
+            assert_eq!(value(env, "FRSBA_CONTROLLER"), Some("smc".as_ref()));
+            assert_eq!(value(env, "FRSBA_TRAJECTORY"), Some("T1".as_ref()));
+            assert_eq!(value(env, "FRSBA_DURATION_S"), Some("2.5".as_ref()));
+            assert_eq!(value(env, "FRSBA_SEED"), Some("7".as_ref()));
+            assert_eq!(value(env, "FRSBA_JSON"), Some(json.as_os_str()));
+            assert_eq!(value(env, "FRSBA_CLOCK"), Some("lockstep".as_ref()));
+            assert_eq!(value(env, "FRSBA_PROGRESS"), Some("false".as_ref()));
+            assert_eq!(value(env, "FRSBA_VIEWER_SPAWN"), Some("false".as_ref()));
+            assert_eq!(
+                value(env, "FRSBA_VIEWER_CONNECT"),
+                Some("rerun+http://127.0.0.1:9876/proxy".as_ref())
+            );
+            // The lockstep CPU for the chain and the job, never for a sink.
+            let cpu = CHAIN.contains(&name).then_some("3".as_ref());
+            assert_eq!(value(env, "FRSBA_CPU"), cpu, "{name}");
+            // The fault for its process only; removed (not just unset) for the others.
+            let fault = (name == "sensor").then_some("kill@100".as_ref());
+            assert_eq!(value(env, "FRSBA_FAULT"), fault, "{name}");
+            assert!(env.contains_key("FRSBA_FAULT"), "{name}");
+        }
+        assert_eq!(plan.names().len(), 7);
+    }
+
+    #[test]
+    fn what_a_run_does_not_set_is_removed() {
+        let out = PathBuf::from("/tmp/o");
+        let json = out.join("run.json");
+        let run = RunEnv {
+            domain: "d",
+            out: &out,
+            json: &json,
+            progress: true,
+            lockstep_cpu: 0,
+        };
+        let plan = planned(&up_args(&["--clock", "realtime", "--spawn-viewer"]), &run).unwrap();
+        for spec in plan.processes() {
+            let env = &spec.environment;
+            for key in PROGRAM_VARIABLES {
+                assert!(env.contains_key(key), "{}: {key}", spec.name);
+            }
+            for key in [
+                "FRSBA_PLANT",
+                "FRSBA_CPU",
+                "FRSBA_FAULT",
+                "FRSBA_DURATION_S",
+                "FRSBA_SEED",
+                "FRSBA_VIEWER_CONNECT",
+            ] {
+                assert_eq!(env[key], None, "{}: {key}", spec.name);
+            }
+            assert_eq!(value(env, "FRSBA_CLOCK"), Some("realtime".as_ref()));
+            assert_eq!(value(env, "FRSBA_PROGRESS"), Some("true".as_ref()));
+            assert_eq!(value(env, "FRSBA_VIEWER_SPAWN"), Some("true".as_ref()));
+        }
+        // The file's default run directory of the sinks gives way to the run's.
+        assert_eq!(
+            value(env_of(&plan, "recorder"), "FRSBA_OUT"),
+            Some("/tmp/o".as_ref())
+        );
+    }
+
+    #[test]
+    fn a_fault_must_name_one_known_process_once() {
+        let out = PathBuf::from("/tmp/o");
+        let json = out.join("run.json");
+        let run = RunEnv {
+            domain: "d",
+            out: &out,
+            json: &json,
+            progress: false,
+            lockstep_cpu: 0,
+        };
+        let error = |args: &[&str]| format!("{:#}", planned(&up_args(args), &run).unwrap_err());
+        assert_eq!(
+            error(&["--fault", "sensr=kill@5"]),
+            "--fault sensr=kill@5: no process `sensr` (known: plant-sim, recorder, sensor, \
+             valve-driver, controller, viewer, ident)"
+        );
+        assert!(error(&["--fault", "sensor"]).contains("expected PROCESS=FAULT"));
+        assert!(error(&["--fault", "sensor=boom"]).starts_with("--fault boom: expected"));
+        assert!(
+            error(&["--fault", "sensor=kill@5", "--fault", "sensor=exit@9"])
+                .contains("`sensor` already has a fault")
+        );
+        // Two processes, one fault each.
+        let plan = planned(
+            &up_args(&["--fault", "viewer=exit-at-start", "--fault", "ident=stop@3"]),
+            &run,
+        )
+        .unwrap();
+        assert_eq!(
+            value(env_of(&plan, "viewer"), "FRSBA_FAULT"),
+            Some("exit-at-start".as_ref())
+        );
+        assert_eq!(
+            value(env_of(&plan, "ident"), "FRSBA_FAULT"),
+            Some("stop@3".as_ref())
+        );
+    }
 }

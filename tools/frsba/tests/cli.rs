@@ -372,7 +372,7 @@ fn up_with_a_missing_service_binary_names_it_and_stops_the_rest() {
     .unwrap();
     std::fs::write(
         &compose,
-        text.replace("frsba-controller ", "frsba-no-such-controller "),
+        text.replace("/frsba-controller\"", "/frsba-no-such-controller\""),
     )
     .unwrap();
     let run_dir = c.path("run");
