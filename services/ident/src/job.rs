@@ -131,13 +131,13 @@ pub fn run(
     let fit_out = bus
         .outbox::<FitSample>(topic::FIT, &[])
         .map_err(|e| StudyError::Other(format!("ident: {e}")))?;
-    frsba_wire::say!(
-        "ident: valve bench ({} conditions)",
+    tracing::info!(
+        "valve bench ({} conditions)",
         study.valve_bench.conditions_kpa.len()
     );
     let bench = valve_bench_of(configs)?;
-    frsba_wire::say!(
-        "ident: Data 1 ({} s) and Data 2 ({} s) through the pipeline",
+    tracing::info!(
+        "Data 1 ({} s) and Data 2 ({} s) through the pipeline",
         study.data1.duration_s,
         study.data2.duration_s
     );
@@ -145,7 +145,7 @@ pub fn run(
         identify_plant_with(&mut runner, configs, &plant, &bench, &outputs::timestamp())?;
     frsba_wire::say_stdout!("ident: {}", identification.summary());
     for w in identification.warnings() {
-        frsba_wire::say!("ident: warning: {w}");
+        tracing::warn!("{w}");
     }
     publish_fit(&fit_out, &identification, &plant, study.timing.sample_hz)
         .map_err(|e| StudyError::Other(format!("ident: publishing the fit: {e}")))?;

@@ -46,6 +46,7 @@ fn main() -> ExitCode {
     // Owner-only files and directories, whatever the caller's umask (docs/security.md).
     frsba_config::private::restrict_umask();
     let args = Args::parse();
+    let mut log = frsba_wire::logging::init("ident");
     let result = (|| -> Result<(), String> {
         if let Some(d) = args.duration_s
             && !(d.is_finite() && d > 0.0)
@@ -63,6 +64,7 @@ fn main() -> ExitCode {
         }
         let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(&s.domain, "ident")
             .map_err(|e| e.to_string())?;
+        log.publish_to::<iceoryx2::service::ipc::Service>(&s.domain);
         // A killed launcher takes the job with it (SIGTERM, whose default action ends it).
         frsba_wire::bus::stop_with_parent()
             .map_err(|e| format!("cannot ask for SIGTERM when the parent dies: {e}"))?;
@@ -84,7 +86,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
-            frsba_wire::say!("ident: error: {message}");
+            tracing::error!("{message}");
             ExitCode::FAILURE
         }
     }

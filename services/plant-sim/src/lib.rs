@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use frsba_pipeline::PipelineError;
 use frsba_pipeline::chain::{
-    Episodes, IDLE_WAIT, STALL_REPUBLISH, Wakes, announce_ready, episode_error, is_tracking,
-    runs_something, sleep_until,
+    Episodes, IDLE_WAIT, STALL_REPUBLISH, Wakes, announce_ready, episode_error, episode_span,
+    is_tracking, runs_something, sleep_until,
 };
 use frsba_pipeline::convert::{coils_from_wire, header, raw_to_wire, truth_to_wire};
 use frsba_pipeline::names::{PLANT_SIM, SENSOR};
@@ -34,8 +34,9 @@ pub fn run<S: Service>(
     let raw_out = bus.outbox::<RawSample>(topic::RAW, &[SENSOR])?;
     let truth_out = bus.outbox::<TruthSample>(topic::TRUTH, &[])?;
     let doorbell = bus.doorbell(PLANT_SIM)?;
-    announce_ready(PLANT_SIM);
+    announce_ready();
     struct Run {
+        span: tracing::Span,
         episode: u64,
         tracking: bool,
         n: u64,
@@ -54,6 +55,7 @@ pub fn run<S: Service>(
         let plant = PlantStage::new(&plant_with_seed(&configs.plant, e.seed))
             .map_err(|x| episode_error(e, x.to_string()))?;
         Ok(Run {
+            span: episode_span(e),
             episode: e.header.episode,
             tracking: is_tracking(e),
             n: e.n_samples,
@@ -163,6 +165,15 @@ pub fn run<S: Service>(
             r.k += 1;
             advanced = true;
             if r.k >= r.n {
+                if r.misses > 0 {
+                    let _e = r.span.enter();
+                    tracing::warn!(
+                        misses = r.misses,
+                        "real-time episode ended: {} of {} windows had no coil schedule in time",
+                        r.misses,
+                        r.n
+                    );
+                }
                 run = None;
             }
         }

@@ -25,6 +25,7 @@ fn main() -> ExitCode {
     // Owner-only files and directories, whatever the caller's umask (docs/security.md).
     frsba_config::private::restrict_umask();
     let args = Args::parse();
+    let mut log = frsba_wire::logging::init("recorder");
     let result = (|| -> Result<(), String> {
         let s = &args.service;
         let fault = s.injector("recorder");
@@ -50,6 +51,7 @@ fn main() -> ExitCode {
         let bus =
             frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_sink(&s.domain, "recorder")
                 .map_err(|e| e.to_string())?;
+        log.publish_to::<iceoryx2::service::ipc::Service>(&s.domain);
         let options = RecorderOptions {
             out_dir: args.out.clone(),
             attach,
@@ -57,12 +59,17 @@ fn main() -> ExitCode {
         };
         let report = record(&bus, &options, |path| {
             frsba_wire::say_stdout!("ready");
-            frsba_wire::say!("recorder: writing {}", path.display());
+            tracing::info!("writing {}", path.display());
         })
         .map_err(|e| e.to_string())?;
         let lost = report.gaps.total_lost();
-        frsba_wire::say!(
-            "recorder: {} messages in {}; {lost} lost{}",
+        let level = if lost > 0 {
+            tracing::Level::WARN
+        } else {
+            tracing::Level::INFO
+        };
+        let summary = format!(
+            "{} messages in {}; {lost} lost{}",
             report.messages,
             report
                 .paths
@@ -76,12 +83,17 @@ fn main() -> ExitCode {
                 .map(|t| format!(" ({t}: {})", report.gaps.lost(t)))
                 .collect::<String>()
         );
+        if level == tracing::Level::WARN {
+            tracing::warn!("{summary}");
+        } else {
+            tracing::info!("{summary}");
+        }
         Ok(())
     })();
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
-            frsba_wire::say!("recorder: error: {message}");
+            tracing::error!("{message}");
             ExitCode::FAILURE
         }
     }

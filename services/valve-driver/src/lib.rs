@@ -7,7 +7,7 @@
 use frsba_pipeline::PipelineError;
 use frsba_pipeline::chain::{
     Episodes, IDLE_WAIT, Ordered, Wakes, announce_ready, current_window, episode_error,
-    is_tracking, runs_something, wait_until,
+    episode_span, is_tracking, runs_something, wait_until,
 };
 use frsba_pipeline::convert::{coils_to_wire, header};
 use frsba_pipeline::names::{PLANT_SIM, VALVE_DRIVER};
@@ -58,8 +58,11 @@ pub fn run<S: Service>(
     let mut measurements = Ordered::<S, MeasurementSample>::new(bus, topic::MEASUREMENT)?;
     let out = bus.outbox::<CoilSample>(topic::COILS, &[PLANT_SIM])?;
     let doorbell = bus.doorbell(VALVE_DRIVER)?;
-    announce_ready(VALVE_DRIVER);
+    announce_ready();
     struct Run {
+        span: tracing::Span,
+        /// The safety state of the last window (a change out of Normal is logged).
+        state: frsba_valve::SafetyState,
         episode: u64,
         tracking: bool,
         driver: DriverStage,
@@ -91,6 +94,8 @@ pub fn run<S: Service>(
             0
         };
         Ok(Some(Run {
+            span: episode_span(e),
+            state: frsba_valve::SafetyState::Watchdog,
             episode: e.header.episode,
             tracking: is_tracking(e),
             driver,
@@ -117,6 +122,19 @@ pub fn run<S: Service>(
             r.chamber_kpa
         };
         let w = r.driver.window(k, now_s, command, chamber_kpa);
+        if w.state != r.state {
+            let _e = r.span.enter();
+            match w.state {
+                frsba_valve::SafetyState::Normal => {
+                    tracing::debug!(k, "normal operation");
+                }
+                state if r.state == frsba_valve::SafetyState::Normal => {
+                    tracing::warn!(k, ?state, "valves closed by the safety core");
+                }
+                state => tracing::debug!(k, ?state, "safety state"),
+            }
+            r.state = w.state;
+        }
         out.send(coils_to_wire(
             header(k, r.episode, timing.sample_hz, SourceId::ValveDriver),
             &w.schedule,

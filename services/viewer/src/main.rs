@@ -9,6 +9,7 @@ fn main() -> ExitCode {
     // Owner-only files and directories, whatever the caller's umask (docs/security.md).
     frsba_config::private::restrict_umask();
     let args = Args::parse();
+    let mut log = frsba_wire::logging::init("viewer");
     let result = (|| -> anyhow::Result<()> {
         let config = args.config()?;
         // A sink yields to the control chain (before Rerun starts its threads, so they inherit).
@@ -20,16 +21,17 @@ fn main() -> ExitCode {
             &args.service.domain,
             frsba_pipeline::names::VIEWER,
         )?;
+        log.publish_to::<iceoryx2::service::ipc::Service>(&args.service.domain);
         service_viewer::service::run(&bus, &config)?;
         Ok(())
     })();
     match result {
         Ok(()) => {
-            frsba_wire::say!("viewer: stopped");
+            tracing::info!("stopped");
             ExitCode::SUCCESS
         }
         Err(e) => {
-            frsba_wire::say!("viewer: error: {e:#}");
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
     }

@@ -374,8 +374,9 @@ impl<S: Service> Orchestrator<S> {
                         at_sample,
                         resumed_after_ms: stalled_ms,
                     };
-                    frsba_wire::say!(
-                        "ident: {label}: a new {process} took over at sample {at_sample}, {stalled_ms:.0} ms after the last sample"
+                    tracing::warn!(
+                        episode,
+                        "{label}: a new {process} took over at sample {at_sample}, {stalled_ms:.0} ms after the last sample"
                     );
                     if !tracking {
                         break 'episode Err(Interrupted(restart));
@@ -401,8 +402,9 @@ impl<S: Service> Orchestrator<S> {
             {
                 last_dead_check = Instant::now();
                 for name in frsba_wire::bus::remove_dead_nodes::<S>(&self.config) {
-                    frsba_wire::say!(
-                        "ident: {label}: process `{name}` died at sample {done}; its iceoryx2 resources were removed"
+                    tracing::warn!(
+                        episode,
+                        "{label}: process `{name}` died at sample {done}; its iceoryx2 resources were removed"
                     );
                 }
             }
@@ -461,8 +463,8 @@ impl<S: Service> Orchestrator<S> {
                 Ok(v) => return Ok(v),
                 Err(Interrupted(r)) if tries < MAX_EPISODE_RETRIES => {
                     tries += 1;
-                    frsba_wire::say!(
-                        "ident: {} is run again from its start (try {} of {MAX_EPISODE_RETRIES}): {} was replaced at sample {}",
+                    tracing::warn!(
+                        "{} is run again from its start (try {} of {MAX_EPISODE_RETRIES}): {} was replaced at sample {}",
                         r.what,
                         tries,
                         r.process,
@@ -635,8 +637,9 @@ impl<S: Service> Orchestrator<S> {
         let mut note = |me: &mut Self, process: &'static str, id: u128, k: u64, last: Instant| {
             if origins.changed(process, id) {
                 let resumed_after_ms = last.elapsed().as_secs_f64() * 1e3;
-                frsba_wire::say!(
-                    "ident: {what}: a new {process} took over at sample {k}, {resumed_after_ms:.0} ms after the last sample"
+                tracing::warn!(
+                    episode,
+                    "{what}: a new {process} took over at sample {k}, {resumed_after_ms:.0} ms after the last sample"
                 );
                 me.restarts.push(Restart {
                     process,

@@ -185,10 +185,26 @@ pub fn current_window(e: &EpisodeSample, period_ns: u64) -> u64 {
     frsba_wire::monotonic_ns().saturating_sub(e.start_ns) / period_ns
 }
 
-/// Print the readiness line process-compose waits for.
-pub fn announce_ready(name: &str) {
+/// Print the readiness line process-compose waits for (stdout: it is the launcher's protocol,
+/// not a log line).
+pub fn announce_ready() {
     frsba_wire::say_stdout!("ready");
-    frsba_wire::say!("{name}: ports up, waiting for episodes");
+    tracing::info!("ports up, waiting for episodes");
+}
+
+/// The span of one episode in a service: every event while it runs carries its id.
+pub fn episode_span(e: &EpisodeSample) -> tracing::Span {
+    let span = tracing::info_span!("episode", episode = e.header.episode);
+    span.in_scope(|| {
+        tracing::debug!(
+            kind = ?e.episode_kind(),
+            samples = e.n_samples,
+            seed = e.seed,
+            realtime = e.clock == CLOCK_REALTIME,
+            "episode applied"
+        );
+    });
+    span
 }
 
 /// Block on the doorbell until `due_ns`; the last 1.5 ms are slept on CLOCK_MONOTONIC, since
@@ -220,6 +236,7 @@ pub fn sleep_until(t_ns: u64) {
 /// One episode of a stage that answers each input sample with one output sample (sensor,
 /// controller): the stage core, and its last answer.
 struct Answering<R, O> {
+    span: tracing::Span,
     episode: u64,
     tracking: bool,
     stage: R,
@@ -251,9 +268,10 @@ where
     let mut inbox = Ordered::<S, I>::new(bus, input)?;
     let out = bus.outbox::<O>(output, consumers)?;
     let doorbell = bus.doorbell(name)?;
-    announce_ready(name);
+    announce_ready();
     let mut begin = |e: &EpisodeSample| -> Result<Option<Answering<R, O>>, PipelineError> {
         Ok(start(e)?.map(|stage| Answering {
+            span: episode_span(e),
             episode: e.header.episode,
             tracking: is_tracking(e),
             stage,
@@ -285,6 +303,8 @@ where
                 }
                 continue;
             }
+            let _episode = r.span.enter();
+            let _sample = tracing::trace_span!("sample", k).entered();
             faults.at_sample(name, r.episode, r.tracking, k);
             let answer = step(&mut r.stage, r.episode, k, &sample);
             out.send(answer)?;

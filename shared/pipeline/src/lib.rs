@@ -165,6 +165,7 @@ pub fn service_main_with<A: clap::Args>(
         Err(e) => e.exit(),
     };
     let args = &cli.service;
+    let mut log = frsba_wire::logging::init(name);
     let result = (|| -> Result<(), String> {
         if let Some(cpu) = args.cpu {
             pin_to_cpu(cpu)?;
@@ -173,11 +174,12 @@ pub fn service_main_with<A: clap::Args>(
             .map_err(|e| e.to_string())?;
         let mut faults = args.injector(name);
         let bus = frsba_wire::Bus::for_service(&args.domain, name).map_err(|e| e.to_string())?;
+        log.publish_to::<iceoryx2::service::ipc::Service>(&args.domain);
         match run(&bus, &configs, &mut faults, &cli.own) {
             // A stop request that came while a send waited at a full queue ends that wait
             // with an error (EINTR): the service was stopping anyway.
             Err(e) if bus.termination_requested() => {
-                frsba_wire::say!("{name}: stop request while sending ({e})");
+                tracing::info!("stop request while sending ({e})");
                 Ok(())
             }
             other => other.map_err(|e| e.to_string()),
@@ -185,11 +187,11 @@ pub fn service_main_with<A: clap::Args>(
     })();
     match result {
         Ok(()) => {
-            frsba_wire::say!("{name}: stopped");
+            tracing::info!("stopped");
             std::process::ExitCode::SUCCESS
         }
         Err(message) => {
-            frsba_wire::say!("{name}: error: {message}");
+            tracing::error!("{message}");
             std::process::ExitCode::FAILURE
         }
     }

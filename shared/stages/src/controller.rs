@@ -81,7 +81,16 @@ impl ControllerStage {
             .cloned()
             .ok_or_else(|| StageError::UnknownTrajectory(trajectory.to_string()))?;
         let c = build_controller(kind, configs, model, pid_gains)?;
-        Ok(Self::with(Task::Track(c, t), configs))
+        Ok(Self::tracking(c, t, configs))
+    }
+
+    /// `controller` tracking `trajectory`.
+    pub fn tracking(
+        controller: Box<dyn Controller + Send>,
+        trajectory: Trajectory,
+        configs: &ConfigSet,
+    ) -> Self {
+        Self::with(Task::Track(controller, trajectory), configs)
     }
 
     /// The inner pressure loop tracking record `record`'s multi-sine (1: Data 1, 2: Data 2),
@@ -101,14 +110,42 @@ impl ControllerStage {
         let ts = configs.study.timing.sample_time_s();
         let pressure_loop =
             PressureLoop::new(configs.control.pressure_loop.clone(), model.clone(), ts)?;
-        Ok(Self::with(
+        Ok(Self::exciting(pressure_loop, signal, precharge, configs))
+    }
+
+    /// `pressure_loop` tracking `signal` as the desired pressure, holding its initial value for
+    /// the first `precharge` samples (sample `precharge` is the record's t = 0).
+    pub fn exciting(
+        pressure_loop: PressureLoop,
+        signal: Multisine,
+        precharge: u64,
+        configs: &ConfigSet,
+    ) -> Self {
+        Self::with(
             Task::Excite {
                 pressure_loop: Box::new(pressure_loop),
                 signal: Box::new(signal),
                 precharge,
             },
             configs,
-        ))
+        )
+    }
+
+    /// The tracking controller's name (`ARC`, …), or what else the stage runs.
+    pub fn name(&self) -> &str {
+        match &self.task {
+            Task::Track(c, _) => c.name(),
+            Task::Excite { .. } => "pressure loop",
+            Task::Relay(_) => "relay",
+        }
+    }
+
+    /// The relay tuner, in a relay episode (its result once it has one).
+    pub fn relay_tuner(&self) -> Option<&RelayTuner> {
+        match &self.task {
+            Task::Relay(t) => Some(t),
+            _ => None,
+        }
     }
 
     /// The relay tuner around the configured setpoint.

@@ -7,8 +7,22 @@ use frsba_plant::{PlantConfig, TruthState};
 use frsba_sensor::{Measurement, RateEstimatorConfig};
 use frsba_valve::{Command, SafetyConfig, SafetyStats};
 
+use frsba_control::{ControlOutput, Reference};
+
 use crate::config::TimingConfig;
-use crate::{DriverStage, PlantStage, SensorStage, StageError};
+use crate::{ControllerStage, DriverStage, PlantStage, SensorStage, StageError};
+
+/// What one control period saw and decided.
+#[derive(Debug, Clone, Copy)]
+pub struct Period {
+    /// The sample index k.
+    pub k: u64,
+    /// The plant's true state at t_k (for logs and figures, never for control).
+    pub truth: TruthState,
+    pub measurement: Measurement,
+    pub output: ControlOutput,
+    pub reference: Reference,
+}
 
 /// Plant + sensors + acquisition + valve driver, advanced one control period per call.
 #[derive(Debug)]
@@ -52,6 +66,24 @@ impl SimulatedRig {
     /// The true plant state at the current sample (for logs and figures, never for control).
     pub fn truth(&self) -> &TruthState {
         self.plant.truth()
+    }
+
+    /// One whole control period, in the order every transport follows: sensors and acquisition
+    /// ([`SimulatedRig::measure`]), the `controller` stage, then the valve driver and the plant
+    /// ([`SimulatedRig::apply`]).
+    pub fn period(&mut self, controller: &mut ControllerStage) -> Period {
+        let k = self.k;
+        let truth = *self.truth();
+        let measurement = self.measure();
+        let (output, reference) = controller.step(k, &measurement);
+        self.apply(output.duty, output.mode.as_u8());
+        Period {
+            k,
+            truth,
+            measurement,
+            output,
+            reference,
+        }
     }
 
     /// Steps 1 and 2 of the period: sample the sensors at the current instant and run

@@ -1,10 +1,14 @@
 //! Closed-loop runs on the simulated rig: a controller tracking a trajectory, and the inner
-//! pressure loop tracking a multi-sine (the identification experiment). Both log every sample
-//! and feed the performance-index accumulator as they go.
+//! pressure loop tracking a multi-sine (the identification experiment). Both run the
+//! controller stage one period at a time ([`SimulatedRig::period`], the order every transport
+//! follows), log every sample and feed the performance-index accumulator as they go.
 
-use frsba_control::{ControlOutput, Controller, PressureLoop};
+use frsba_control::{ControlOutput, PressureLoop};
+use frsba_plant::TruthState;
 use frsba_sensor::Measurement;
 use frsba_signal::{IndexAccumulator, IndexSample, Indexes, Multisine, Trajectory};
+use frsba_stages::ControllerStage;
+use frsba_stages::rig::Period;
 use serde::Serialize;
 
 use crate::rig::SimulatedRig;
@@ -33,12 +37,11 @@ pub struct LogRow {
 
 impl LogRow {
     pub(crate) fn new(
-        rig: &SimulatedRig,
+        truth: &TruthState,
         m: &Measurement,
         reference_deg: f64,
         out: &ControlOutput,
     ) -> Self {
-        let truth = rig.truth();
         Self {
             time_s: m.time_s,
             reference_deg,
@@ -73,10 +76,18 @@ pub struct TrackingRun {
     pub log: Vec<LogRow>,
 }
 
-/// Track `trajectory` for `duration_s` with `controller` on `rig`.
+impl LogRow {
+    /// The row of one period.
+    pub(crate) fn of(p: &Period, reference_deg: f64) -> Self {
+        Self::new(&p.truth, &p.measurement, reference_deg, &p.output)
+    }
+}
+
+/// Track `trajectory` for `duration_s` on `rig` with `controller` (a stage tracking that
+/// trajectory: [`ControllerStage::tracking`]).
 pub fn track(
     rig: &mut SimulatedRig,
-    controller: &mut dyn Controller,
+    controller: &mut ControllerStage,
     trajectory: &Trajectory,
     duration_s: f64,
     skip_s: f64,
@@ -86,17 +97,15 @@ pub fn track(
     let mut log = Vec::with_capacity(n);
     let mut indexes = IndexAccumulator::new(skip_s);
     for _ in 0..n {
-        let m = rig.measure();
-        let sample = trajectory.sample(m.time_s);
-        let out = controller.step(&control_input(&m, reference_from(&sample)));
+        let p = rig.period(controller);
+        let m = &p.measurement;
         indexes.push(&IndexSample {
             time_s: m.time_s,
-            error_deg: m.angle_deg - sample.angle_deg,
-            duty: out.duty,
+            error_deg: m.angle_deg - p.reference.angle_deg,
+            duty: p.output.duty,
             quasi_steady: trajectory.is_quasi_steady(m.time_s),
         });
-        log.push(LogRow::new(rig, &m, sample.angle_deg, &out));
-        rig.apply(out.duty, out.mode.as_u8());
+        log.push(LogRow::of(&p, p.reference.angle_deg));
     }
     TrackingRun {
         controller: controller.name().to_string(),
@@ -113,28 +122,24 @@ pub fn track(
 /// nothing meaningful (0); the desired pressure is in `desired_pressure_kpa`.
 pub fn excite(
     rig: &mut SimulatedRig,
-    pressure_loop: &mut PressureLoop,
-    signal: &Multisine,
+    pressure_loop: PressureLoop,
+    signal: Multisine,
     precharge_s: f64,
     duration_s: f64,
-    sample_hz: f64,
+    configs: &crate::config::ConfigSet,
 ) -> Vec<LogRow> {
+    let sample_hz = configs.study.timing.sample_hz;
     let n_pre = sample_count(precharge_s, sample_hz);
-    let initial_kpa = signal.value(0.0);
+    let mut stage = ControllerStage::exciting(pressure_loop, signal, n_pre as u64, configs);
     for _ in 0..n_pre {
-        let m = rig.measure();
-        let out = pressure_loop.step(m.chamber_kpa, m.supply_kpa, initial_kpa, 0.0);
-        rig.apply(out.duty, out.mode.as_u8());
+        rig.period(&mut stage);
     }
     let n = sample_count(duration_s, sample_hz);
     let mut log = Vec::with_capacity(n);
     for i in 0..n {
-        let mut m = rig.measure();
-        m.time_s = i as f64 / sample_hz;
-        let [pvd, pvd_rate, _, _] = signal.derivatives(m.time_s);
-        let out = pressure_loop.step(m.chamber_kpa, m.supply_kpa, pvd, pvd_rate);
-        log.push(LogRow::new(rig, &m, 0.0, &out));
-        rig.apply(out.duty, out.mode.as_u8());
+        let mut p = rig.period(&mut stage);
+        p.measurement.time_s = i as f64 / sample_hz;
+        log.push(LogRow::of(&p, 0.0));
     }
     log
 }

@@ -210,18 +210,18 @@ pub fn excitation_run(
         &configs.study.acquisition,
         &configs.study.valve_safety,
     )?;
-    let mut pressure_loop = PressureLoop::new(
+    let pressure_loop = PressureLoop::new(
         configs.control.pressure_loop.clone(),
         model.clone(),
         timing.sample_time_s(),
     )?;
     let log = excite(
         &mut rig,
-        &mut pressure_loop,
-        &signal,
+        pressure_loop,
+        signal.clone(),
         PRECHARGE_S,
         data.duration_s,
-        timing.sample_hz,
+        configs,
     );
     Ok(Excitation { signal, log })
 }

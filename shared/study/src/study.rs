@@ -8,6 +8,8 @@ use frsba_plant::PlantConfig;
 use frsba_signal::{Indexes, Trajectory};
 use serde::Serialize;
 
+use frsba_stages::ControllerStage;
+
 use crate::StudyError;
 use crate::claims::{ClaimResult, ControllerKind, Triple, judge};
 use crate::closed_loop::{TrackingRun, track};
@@ -38,7 +40,8 @@ pub fn tracking_run(
     duration_s: f64,
 ) -> Result<TrackingRun, StudyError> {
     let study = &configs.study;
-    let mut controller = build_controller(kind, configs, model, tuning.gains_for(trajectory))?;
+    let controller = build_controller(kind, configs, model, tuning.gains_for(trajectory))?;
+    let mut controller = ControllerStage::tracking(controller, trajectory.clone(), configs);
     let mut rig = SimulatedRig::new(
         plant,
         &study.timing,
@@ -47,7 +50,7 @@ pub fn tracking_run(
     )?;
     Ok(track(
         &mut rig,
-        controller.as_mut(),
+        &mut controller,
         trajectory,
         duration_s,
         study.comparison.skip_s,

@@ -2,12 +2,13 @@
 //! the point-to-point trajectories larger Kp and Ki, for the tracking ones the base gains with a
 //! stronger integral (SPEC §7.6; the scales are config, `[pid.refinement.*]`).
 
-use frsba_control::{PidGains, Reference, RelayResult, RelayTuner, refine, ziegler_nichols};
+use frsba_control::{PidGains, RelayResult, refine, ziegler_nichols};
 use frsba_plant::PlantConfig;
 use frsba_signal::Trajectory;
+use frsba_stages::ControllerStage;
 
 use crate::StudyError;
-use crate::closed_loop::{LogRow, control_input};
+use crate::closed_loop::LogRow;
 use crate::config::ConfigSet;
 use crate::rig::SimulatedRig;
 
@@ -46,17 +47,14 @@ pub fn relay_tuning(configs: &ConfigSet, plant: &PlantConfig) -> Result<RelayTun
         &configs.study.acquisition,
         &configs.study.valve_safety,
     )?;
-    let mut tuner = RelayTuner::new(relay.clone());
-    let reference = Reference {
-        angle_deg: relay.setpoint_deg,
-        ..Reference::default()
-    };
+    let mut stage = ControllerStage::relay(configs);
     let mut log = Vec::new();
     let result = loop {
-        let m = rig.measure();
-        let out = tuner.step(&control_input(&m, reference));
-        log.push(LogRow::new(&rig, &m, relay.setpoint_deg, &out));
-        rig.apply(out.duty, out.mode.as_u8());
+        let p = rig.period(&mut stage);
+        log.push(LogRow::of(&p, relay.setpoint_deg));
+        let Some(tuner) = stage.relay_tuner() else {
+            return Err(StudyError::Relay("the relay stage holds no tuner".into()));
+        };
         if let Some(result) = tuner.result() {
             break result;
         }

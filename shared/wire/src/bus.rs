@@ -84,6 +84,8 @@ fn on_full_queue(info: &BackpressureInfo) -> BackpressureAction {
 }
 /// Publishers per topic: two, so a replacement controller can start before the old one is gone.
 const MAX_PUBLISHERS: usize = 4;
+/// Publishers of the log topic: one per process of a run, restarts included.
+const LOG_PUBLISHERS: usize = 24;
 const MAX_SUBSCRIBERS: usize = 16;
 const MAX_NODES: usize = 32;
 
@@ -290,7 +292,11 @@ impl<S: Service> Bus<S> {
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
             .enable_safe_overflow(false)
             .history_size(HISTORY)
-            .max_publishers(MAX_PUBLISHERS)
+            .max_publishers(if topic == crate::topic::LOG {
+                LOG_PUBLISHERS
+            } else {
+                MAX_PUBLISHERS
+            })
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
@@ -303,10 +309,25 @@ impl<S: Service> Bus<S> {
         topic: &str,
         consumers: &[&str],
     ) -> Result<Outbox<S, T>, BusError> {
+        self.outbox_with(topic, consumers, on_full_queue)
+    }
+
+    /// A publisher that never waits, whatever the [`Delivery`]: a full subscriber queue loses
+    /// the sample (the log, which must never hold a process up).
+    pub fn lossy_outbox<T: WireSample>(&self, topic: &str) -> Result<Outbox<S, T>, BusError> {
+        self.outbox_with(topic, &[], |_| BackpressureAction::DiscardData)
+    }
+
+    fn outbox_with<T: WireSample>(
+        &self,
+        topic: &str,
+        consumers: &[&str],
+        on_full: fn(&BackpressureInfo) -> BackpressureAction,
+    ) -> Result<Outbox<S, T>, BusError> {
         let service = self.pubsub_service::<T>(topic)?;
         let publisher = service
             .publisher_builder()
-            .set_backpressure_handler(on_full_queue)
+            .set_backpressure_handler(on_full)
             .create()
             .map_err(|e| port_error(topic, e))?;
         let doorbells = consumers

@@ -105,7 +105,7 @@ impl Injector {
     /// Before the ports exist: an `exit-at-start` fault ends the process here.
     pub fn at_start(&self, service: &str) {
         if self.fault == Some(Fault::ExitAtStart) {
-            crate::say!("{service}: injected fault exit-at-start");
+            tracing::warn!(service, "injected fault exit-at-start");
             std::process::exit(i32::from(FAULT_EXIT_CODE));
         }
     }
@@ -131,7 +131,7 @@ impl Injector {
             return;
         }
         self.fired = true;
-        crate::say!("{service}: injected fault {fault} at sample {k}");
+        tracing::warn!(service, episode, k, "injected fault {fault}");
         match fault {
             Fault::ExitAt(_) => std::process::exit(i32::from(FAULT_EXIT_CODE)),
             Fault::KillAt(_) => signal_self(rustix::process::Signal::KILL),
@@ -150,7 +150,7 @@ impl Injector {
                     .spawn();
                 match cont {
                     Ok(_) => signal_self(rustix::process::Signal::STOP),
-                    Err(e) => crate::say!("{service}: cannot inject stop: {e}"),
+                    Err(e) => tracing::error!(service, "cannot inject stop: {e}"),
                 }
             }
             Fault::ExitAtStart => {}

@@ -14,6 +14,7 @@
 pub mod bus;
 pub mod domain;
 pub mod fault;
+pub mod logging;
 pub mod loss;
 pub mod types;
 
@@ -40,7 +41,10 @@ pub mod topic {
     pub const EPISODE: &str = "frsba/run/episode";
     /// `ident` → recorder, viewer: the identification records with the model's output.
     pub const FIT: &str = "frsba/ident/fit";
-    /// Every topic, in chain order (what the recorder and the viewer subscribe to).
+    /// every process → recorder, viewer: warnings and errors the processes logged. Not a data
+    /// topic: it is not in [`ALL`].
+    pub const LOG: &str = "frsba/log";
+    /// Every data topic, in chain order (what the recorder and the viewer subscribe to).
     pub const ALL: [&str; 7] = [EPISODE, RAW, TRUTH, MEASUREMENT, COMMAND, COILS, FIT];
 }
 

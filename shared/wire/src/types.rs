@@ -152,6 +152,118 @@ pub struct FitSample {
     pub _pad: [u8; 7],
 }
 
+/// Bytes of [`LogSample::msg`]: a longer message is cut at a character boundary.
+pub const LOG_MSG_BYTES: usize = 440;
+/// Bytes of [`LogSample::name`].
+pub const LOG_NAME_BYTES: usize = 32;
+
+/// A warning or an error a process logged (through `tracing`): what the recorder writes as its
+/// log channel (ROS 2 `rcl_interfaces/msg/Log`) and the viewer shows as a text log, so a run's
+/// story is read beside its data. Text fields are UTF-8, NUL-padded.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("frsba::LogSample")]
+#[repr(C)]
+pub struct LogSample {
+    /// `seq`: the process's count of log lines sent; `episode`: the episode it was running (0:
+    /// none or unknown); `source_id`: 0 (the process is `name`).
+    pub header: Header,
+    /// CLOCK_REALTIME when it was logged, ns since the Unix epoch.
+    pub wall_ns: u64,
+    /// Severity as ROS 2 numbers it: 10 debug, 20 info, 30 warn, 40 error.
+    pub level: u8,
+    #[serde(skip)]
+    pub _pad: [u8; 7],
+    /// The process (`sensor`, `ident`, …).
+    #[serde(with = "nul_text")]
+    pub name: [u8; LOG_NAME_BYTES],
+    /// The message with its fields (`text key=value …`).
+    #[serde(with = "nul_text")]
+    pub msg: [u8; LOG_MSG_BYTES],
+}
+
+impl Default for LogSample {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            wall_ns: 0,
+            level: 0,
+            _pad: [0; 7],
+            name: [0; LOG_NAME_BYTES],
+            msg: [0; LOG_MSG_BYTES],
+        }
+    }
+}
+
+/// `LogSample::level` values (ROS 2's `rcl_interfaces/msg/Log` constants).
+pub mod log_level {
+    pub const DEBUG: u8 = 10;
+    pub const INFO: u8 = 20;
+    pub const WARN: u8 = 30;
+    pub const ERROR: u8 = 40;
+}
+
+impl LogSample {
+    /// The process name.
+    pub fn name(&self) -> &str {
+        nul_text::as_str(&self.name)
+    }
+
+    /// The message.
+    pub fn msg(&self) -> &str {
+        nul_text::as_str(&self.msg)
+    }
+
+    /// Set the process name (cut to [`LOG_NAME_BYTES`] at a character boundary).
+    pub fn set_name(&mut self, name: &str) {
+        nul_text::fill(&mut self.name, name);
+    }
+
+    /// Set the message (cut to [`LOG_MSG_BYTES`] at a character boundary).
+    pub fn set_msg(&mut self, msg: &str) {
+        nul_text::fill(&mut self.msg, msg);
+    }
+}
+
+/// NUL-padded UTF-8 in a fixed byte array; serialized as a string.
+pub mod nul_text {
+    use serde::{Deserialize as _, Deserializer, Serializer};
+
+    /// The text before the first NUL (a cut that is not UTF-8 yields what is).
+    pub fn as_str(bytes: &[u8]) -> &str {
+        let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+        match core::str::from_utf8(&bytes[..end]) {
+            Ok(s) => s,
+            Err(e) => core::str::from_utf8(&bytes[..e.valid_up_to()]).unwrap_or_default(),
+        }
+    }
+
+    /// `text` into `bytes`, NUL-padded, cut at a character boundary.
+    pub fn fill(bytes: &mut [u8], text: &str) {
+        let mut end = text.len().min(bytes.len());
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        bytes.fill(0);
+        bytes[..end].copy_from_slice(&text.as_bytes()[..end]);
+    }
+
+    pub fn serialize<S: Serializer, const N: usize>(
+        bytes: &[u8; N],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.serialize_str(as_str(bytes))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(
+        d: D,
+    ) -> Result<[u8; N], D::Error> {
+        let text = String::deserialize(d)?;
+        let mut bytes = [0; N];
+        fill(&mut bytes, &text);
+        Ok(bytes)
+    }
+}
+
 /// What an episode runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
@@ -310,6 +422,7 @@ const _: () = {
     assert!(core::mem::size_of::<ModelWire>() == 176);
     assert!(core::mem::size_of::<EpisodeSample>() == 312);
     assert!(core::mem::size_of::<FitSample>() == 96);
+    assert!(core::mem::size_of::<LogSample>() == 536);
 };
 
 /// A message of a topic: every one starts with a [`Header`].
@@ -340,7 +453,8 @@ wire_sample!(
     CommandSample,
     CoilSample,
     EpisodeSample,
-    FitSample
+    FitSample,
+    LogSample
 );
 
 #[cfg(test)]
@@ -370,5 +484,28 @@ mod tests {
             ControllerCode::try_from(0).unwrap_err().to_string(),
             "unknown controller code 0"
         );
+    }
+}
+
+#[cfg(test)]
+mod log_tests {
+    use super::*;
+
+    #[test]
+    fn log_text_is_cut_at_a_character_boundary_and_reads_back() {
+        let mut s = LogSample::default();
+        s.set_name("valve-driver");
+        assert_eq!(s.name(), "valve-driver");
+        // 'é' is two bytes: a cut in its middle keeps the whole characters before it.
+        let long = "é".repeat(LOG_MSG_BYTES);
+        s.set_msg(&long);
+        assert_eq!(s.msg().len(), LOG_MSG_BYTES);
+        assert!(s.msg().chars().all(|c| c == 'é'));
+        s.set_msg("short");
+        assert_eq!(s.msg(), "short");
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(json.contains("\"msg\":\"short\""), "{json}");
+        let back: LogSample = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, s);
     }
 }

@@ -27,6 +27,8 @@ fn main() -> ExitCode {
     // Owner-only files and directories, whatever the caller's umask (docs/security.md).
     frsba_config::private::restrict_umask();
     let cli = Cli::parse();
+    // Warnings of the cores and the orchestrator (stderr; RUST_LOG filters).
+    let _log = frsba_wire::logging::init("frsba");
     if let Command::Up(a) = &cli.command {
         return match up(a) {
             Ok(code) => code,
