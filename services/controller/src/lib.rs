@@ -44,9 +44,7 @@ pub fn run<S: Service>(
         |e| episode_stage(e, configs, kind_override),
         |stage, episode, k, ms: &MeasurementSample| -> CommandSample {
             let (output, reference) = stage.step(k, &measurement_from_wire(ms));
-            let mut h = header(k, episode, sample_hz, SourceId::Controller);
-            // Which controller process wrote it: a restart is a new command source.
-            h.flags = std::process::id();
+            let h = header(k, episode, sample_hz, SourceId::Controller);
             command_to_wire(h, k, &output, &reference)
         },
     )
@@ -60,17 +58,12 @@ fn episode_stage(
     kind_override: Option<ControllerKind>,
 ) -> Result<Option<ControllerStage>, PipelineError> {
     let model = model_from_wire(&e.model);
-    let kind = e
-        .episode_kind()
-        .map_err(|x| episode_error(e, x.to_string()))?;
+    let kind = e.episode_kind().map_err(|x| episode_error(e, x))?;
     let stage = match kind {
         EpisodeKind::Tracking => {
             let kind = match kind_override {
                 Some(k) => k,
-                None => match e
-                    .controller_code()
-                    .map_err(|x| episode_error(e, x.to_string()))?
-                {
+                None => match e.controller_code().map_err(|x| episode_error(e, x))? {
                     ControllerCode::Pid => ControllerKind::Pid,
                     ControllerCode::Smc => ControllerKind::Smc,
                     ControllerCode::Arc => ControllerKind::Arc,
@@ -89,7 +82,7 @@ fn episode_stage(
         EpisodeKind::Relay => Ok(ControllerStage::relay(configs)),
         EpisodeKind::Idle => return Ok(None),
     };
-    stage.map(Some).map_err(|x| episode_error(e, x.to_string()))
+    stage.map(Some).map_err(|x| episode_error(e, x))
 }
 
 #[cfg(test)]
@@ -186,7 +179,7 @@ mod tests {
                     let c = poll(WAIT, || commands.receive().unwrap()).unwrap();
                     let expected = check(&c, k, &mut stage);
                     // The process that wrote it is the command's source.
-                    assert_eq!(c.header.flags, std::process::id());
+                    assert_eq!(c.header.source_pid, std::process::id());
                     m_out.send(measurement(k, hz)).unwrap();
                     let again = poll(WAIT, || commands.receive().unwrap()).unwrap();
                     assert_eq!(again.duty, expected.duty, "repeat of {k}");

@@ -53,7 +53,7 @@ pub fn run<S: Service>(
     }
     let start = |e: &EpisodeSample| -> Result<Run, PipelineError> {
         let plant = PlantStage::new(&plant_with_seed(&configs.plant, e.seed))
-            .map_err(|x| episode_error(e, x.to_string()))?;
+            .map_err(|x| episode_error(e, x))?;
         Ok(Run {
             span: episode_span(e),
             episode: e.header.episode,
@@ -73,9 +73,10 @@ pub fn run<S: Service>(
         faults.at_sample(PLANT_SIM, r.episode, r.tracking, r.k);
         let truth = *r.plant.truth();
         let raw = r.plant.sample();
-        let mut h = header(r.k, r.episode, sample_hz, SourceId::PlantSim);
-        h.flags = r.misses;
-        let (t, w) = (truth_to_wire(h, &truth), raw_to_wire(h, &raw));
+        let h = header(r.k, r.episode, sample_hz, SourceId::PlantSim);
+        let mut t = truth_to_wire(h, &truth);
+        t.deadline_misses = r.misses;
+        let w = raw_to_wire(h, &raw);
         truth_out.send(t)?;
         raw_out.send(w)?;
         r.last = Some((t, w));

@@ -84,7 +84,7 @@ pub fn run<S: Service>(
             return Ok(None);
         }
         let driver = DriverStage::new(timing, &configs.study.valve_safety)
-            .map_err(|x| episode_error(e, x.to_string()))?;
+            .map_err(|x| episode_error(e, x))?;
         let realtime = e.clock == CLOCK_REALTIME;
         // A driver that joins a running real-time episode (a restart) starts at the window the
         // clock is in, not at window 0.
@@ -209,10 +209,10 @@ pub fn run<S: Service>(
             }
             let k = c.header.seq;
             faults.at_sample(VALVE_DRIVER, r.episode, r.tracking, k);
-            // Real time: a restarted controller (another pid in `flags`) is a new source, whose
+            // Real time: a restarted controller (another `source_pid`) is a new source, whose
             // sequencing starts afresh. Lockstep keeps one source, as the in-process rig.
-            if r.realtime && c.header.flags != 0 {
-                r.source = c.header.flags;
+            if r.realtime && c.header.source_pid != 0 {
+                r.source = c.header.source_pid;
             }
             let command = Command {
                 source_id: r.source,

@@ -662,7 +662,7 @@ impl<S: Service> Orchestrator<S> {
             while let Some((id, t)) = self.truth.receive_with_origin()? {
                 if t.header.episode == episode {
                     note(self, PLANT_SIM, id, t.header.seq, last_sample);
-                    misses = misses.max(u64::from(t.header.flags));
+                    misses = misses.max(u64::from(t.deadline_misses));
                     truth.insert(t.header.seq, t);
                     self.fault.at_sample("ident", episode, true, t.header.seq);
                     last_sample = Instant::now();

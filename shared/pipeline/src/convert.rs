@@ -18,7 +18,7 @@ pub fn header(k: u64, episode: u64, sample_hz: f64, source: SourceId) -> Header 
         sample_time_ns: (k as f64 / sample_hz * 1e9).round() as u64,
         episode,
         source_id: source as u32,
-        flags: 0,
+        source_pid: 0,
         stamp_ns: frsba_wire::monotonic_ns(),
         pub_seq: 0,
     }
@@ -54,7 +54,8 @@ pub fn truth_to_wire(header: Header, t: &TruthState) -> TruthSample {
         supply_kpa: t.supply_kpa,
         mass_flow_kg_s: t.mass_flow_kg_s,
         valve_open: t.valve_open.map(u8::from),
-        _pad: [0; 6],
+        _pad: [0; 2],
+        deadline_misses: 0,
     }
 }
 

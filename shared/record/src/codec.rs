@@ -33,7 +33,7 @@ mod tests {
                 sample_time_ns: 35_000_000,
                 episode: 3,
                 source_id: 3,
-                flags: 99,
+                source_pid: 99,
                 stamp_ns: 123_456_789,
                 pub_seq: 6,
             },

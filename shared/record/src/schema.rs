@@ -21,7 +21,7 @@ uint64 seq             # control-sample index k within the episode
 uint64 sample_time_ns  # k * Ts
 uint64 episode         # episode id (0 = none)
 uint32 source_id       # 1 plant-sim, 2 sensor, 3 controller, 4 valve-driver, 5 ident, 6 orchestrator
-uint32 flags
+uint32 source_pid      # process id of the publisher (a restarted process is a new one)
 uint64 stamp_ns        # CLOCK_MONOTONIC at publication
 uint64 pub_seq         # running count of the publisher's samples on this topic
 ";
@@ -103,6 +103,7 @@ float64 pressure_kpa
 float64 supply_kpa
 float64[2] mass_flow_kg_s      # charge, exhaust
 uint8[2] valve_open
+uint32 deadline_misses # real time: windows so far whose coil schedule came too late
 ",
             false,
         ),

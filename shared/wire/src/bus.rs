@@ -419,10 +419,11 @@ impl<S: Service, T: WireSample> Outbox<S, T> {
             .map_err(|e| port_error(&self.topic, e))
     }
 
-    /// Publish a copy of `value`, numbered with this publisher's `pub_seq`, and ring every
-    /// consumer's doorbell.
+    /// Publish a copy of `value`, numbered with this publisher's `pub_seq` and stamped with this
+    /// process's id (`source_pid`), and ring every consumer's doorbell.
     pub fn send(&self, mut value: T) -> Result<(), BusError> {
         value.header_mut().pub_seq = self.sent.get();
+        value.header_mut().source_pid = std::process::id();
         self.sent.set(self.sent.get() + 1);
         self.publisher
             .send_copy(value)

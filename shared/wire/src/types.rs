@@ -16,7 +16,9 @@ pub struct Header {
     pub episode: u64,
     /// Which process wrote it ([`SourceId`] as u32).
     pub source_id: u32,
-    pub flags: u32,
+    /// Process id of the publisher ([`crate::Outbox::send`] sets it): a restarted process is a
+    /// new source (the valve driver restarts its command sequencing for it).
+    pub source_pid: u32,
     /// CLOCK_MONOTONIC when the sample was published, ns (shared by every process of the
     /// machine; for latency measurement only, never for computation).
     pub stamp_ns: u64,
@@ -67,7 +69,10 @@ pub struct TruthSample {
     pub mass_flow_kg_s: [f64; 2],
     pub valve_open: [u8; 2],
     #[serde(skip)]
-    pub _pad: [u8; 6],
+    pub _pad: [u8; 2],
+    /// Real time: windows of the episode so far whose coil schedule had not come when their
+    /// period ended (deadline misses); 0 in lockstep.
+    pub deadline_misses: u32,
 }
 
 /// Calibrated measurement with the angular-rate estimate.
@@ -374,10 +379,6 @@ pub struct EpisodeSample {
 /// `EpisodeSample::clock` values.
 pub const CLOCK_LOCKSTEP: u8 = 0;
 pub const CLOCK_REALTIME: u8 = 1;
-
-/// `TruthSample::header.flags` in real time: deadline misses so far (windows the plant had no
-/// coil schedule for when their period ended).
-pub const FLAGS_MISSES_MASK: u32 = u32::MAX;
 
 /// CLOCK_MONOTONIC now, ns.
 pub fn monotonic_ns() -> u64 {
