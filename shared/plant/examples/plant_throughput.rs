@@ -1,6 +1,6 @@
 //! Wall time of the simulated hardware (PWM + plant + sensors) per simulated second.
 //!
-//! `cargo run --release -p frsba-plant --example throughput [max_step_s]`
+//! `cargo run --release -p frsba-plant --example plant_throughput [max_step_s]`
 //!
 //! Runs a 20 s pressure sweep many times and prints ns per simulated second and the
 //! real-time factor. Not a test: wall time depends on the machine and its load.

@@ -2,7 +2,7 @@
 //! period, as the lockstep chain publishes them) through the same `Mapper` and `RerunSink`
 //! (flushing every `FLUSH_ROWS` rows, as the service does) into an .rrd file, then closed.
 //!
-//! `cargo run --release -p service-viewer --example throughput -- [PERIODS] [FILE.rrd]`
+//! `cargo run --release -p service-viewer --example viewer_throughput -- [PERIODS] [FILE.rrd]`
 //! (default 200 000 periods = 1000 s of simulated time). Prints wall times and rates; the
 //! lockstep chain needs ≈ 30 000 periods/s (≈ 150 000 samples/s).
 #![allow(clippy::unwrap_used)] // A measurement tool: any failure ends it.
