@@ -127,7 +127,7 @@ mod tests {
         let commands = bus.inbox::<CommandSample>(topic::COMMAND).unwrap();
         let gains = [1.5, 0.8, 0.01];
         let mut e = episode(1, EpisodeKind::Tracking, 1000);
-        e.controller = ControllerCode::Arc as u8;
+        e.set_controller(ControllerCode::Arc);
         e.pid_gains = gains;
         e.trajectory[..2].copy_from_slice(b"T1");
         let pid = PidGains {

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::{Context as _, bail};
 use clap::Parser;
 use frsba_pipeline::args::{Clock, Controller};
 use frsba_stages::ControllerKind;
@@ -47,27 +48,24 @@ fn main() -> ExitCode {
     frsba_config::private::restrict_umask();
     let args = Args::parse();
     let mut log = frsba_wire::logging::init("ident");
-    let result = (|| -> Result<(), String> {
+    let result = (|| -> anyhow::Result<()> {
         if let Some(d) = args.duration_s
             && !(d.is_finite() && d > 0.0)
         {
-            return Err(format!(
-                "--duration-s {d}: must be a positive number of seconds"
-            ));
+            bail!("--duration-s {d}: must be a positive number of seconds");
         }
         let s = &args.service;
         let fault = s.injector("ident");
-        let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())
-            .map_err(|e| e.to_string())?;
+        let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())?;
         if let Some(cpu) = s.cpu {
             frsba_pipeline::pin_to_cpu(cpu)?;
         }
         let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(&s.domain, "ident")
-            .map_err(|e| e.to_string())?;
+            .context("cannot join the domain")?;
         log.publish_to::<iceoryx2::service::ipc::Service>(&s.domain);
         // A killed launcher takes the job with it (SIGTERM, whose default action ends it).
         frsba_wire::bus::stop_with_parent()
-            .map_err(|e| format!("cannot ask for SIGTERM when the parent dies: {e}"))?;
+            .context("cannot ask for SIGTERM when the parent dies")?;
         frsba_wire::say_stdout!("ready");
         let job = service_ident::job::Job {
             controller: ControllerKind::from(args.controller),
@@ -80,13 +78,13 @@ fn main() -> ExitCode {
             progress: args.progress,
             fault,
         };
-        service_ident::job::run(&bus, &configs, &job).map_err(|e| e.to_string())?;
+        service_ident::job::run(&bus, &configs, &job)?;
         Ok(())
     })();
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(message) => {
-            tracing::error!("{message}");
+        Err(e) => {
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
     }

@@ -14,9 +14,7 @@ use frsba_pipeline::convert::{coils_from_wire, header, raw_to_wire, truth_to_wir
 use frsba_pipeline::names::{PLANT_SIM, SENSOR};
 use frsba_stages::{ConfigSet, PlantStage, plant_with_seed};
 use frsba_wire::fault::Injector;
-use frsba_wire::{
-    Bus, CLOCK_REALTIME, CoilSample, EpisodeSample, RawSample, SourceId, TruthSample, topic,
-};
+use frsba_wire::{Bus, CoilSample, EpisodeSample, RawSample, SourceId, TruthSample, topic};
 use iceoryx2::service::Service;
 
 /// `plant-sim`: the simulated hardware. Time master of the chain: in lockstep it advances when
@@ -61,7 +59,7 @@ pub fn run<S: Service>(
             n: e.n_samples,
             k: 0,
             plant,
-            realtime: e.clock == CLOCK_REALTIME,
+            realtime: e.is_realtime(),
             start_ns: e.start_ns,
             pending: std::collections::BTreeMap::new(),
             misses: 0,

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context as _;
 use clap::Parser;
 use frsba_record::replay::CONFIG_FILES;
 use service_recorder::{RecorderOptions, record};
@@ -26,12 +27,11 @@ fn main() -> ExitCode {
     frsba_config::private::restrict_umask();
     let args = Args::parse();
     let mut log = frsba_wire::logging::init("recorder");
-    let result = (|| -> Result<(), String> {
+    let result = (|| -> anyhow::Result<()> {
         let s = &args.service;
         let fault = s.injector("recorder");
         // Load the configuration as every service does: a bad file fails here, by name.
-        let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())
-            .map_err(|e| e.to_string())?;
+        let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())?;
         let attach = CONFIG_FILES
             .iter()
             .map(|name| {
@@ -50,7 +50,7 @@ fn main() -> ExitCode {
         }
         let bus =
             frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_sink(&s.domain, "recorder")
-                .map_err(|e| e.to_string())?;
+                .context("cannot join the domain")?;
         log.publish_to::<iceoryx2::service::ipc::Service>(&s.domain);
         let options = RecorderOptions {
             out_dir: args.out.clone(),
@@ -60,8 +60,7 @@ fn main() -> ExitCode {
         let report = record(&bus, &options, |path| {
             frsba_wire::say_stdout!("ready");
             tracing::info!("writing {}", path.display());
-        })
-        .map_err(|e| e.to_string())?;
+        })?;
         let lost = report.gaps.total_lost();
         let level = if lost > 0 {
             tracing::Level::WARN
@@ -92,8 +91,8 @@ fn main() -> ExitCode {
     })();
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(message) => {
-            tracing::error!("{message}");
+        Err(e) => {
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
     }

@@ -32,7 +32,7 @@ pub fn run<S: Service>(
             }
             SensorStage::new(&configs.plant, &configs.study.acquisition, sample_hz)
                 .map(Some)
-                .map_err(|x| episode_error(e, x.to_string()))
+                .map_err(|x| episode_error(e, x))
         },
         |stage, episode, k, raw: &RawSample| -> MeasurementSample {
             let m = stage.step(&raw_from_wire(raw));

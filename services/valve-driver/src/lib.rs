@@ -15,8 +15,7 @@ use frsba_stages::{ConfigSet, DriverStage};
 use frsba_valve::Command;
 use frsba_wire::fault::Injector;
 use frsba_wire::{
-    Bus, CLOCK_REALTIME, CoilSample, CommandSample, EpisodeSample, MeasurementSample, SourceId,
-    topic,
+    Bus, CoilSample, CommandSample, EpisodeSample, MeasurementSample, SourceId, topic,
 };
 use iceoryx2::service::Service;
 
@@ -85,7 +84,7 @@ pub fn run<S: Service>(
         }
         let driver = DriverStage::new(timing, &configs.study.valve_safety)
             .map_err(|x| episode_error(e, x))?;
-        let realtime = e.clock == CLOCK_REALTIME;
+        let realtime = e.is_realtime();
         // A driver that joins a running real-time episode (a restart) starts at the window the
         // clock is in, not at window 0.
         let first_k = if realtime {

@@ -2,6 +2,7 @@
 
 use std::process::ExitCode;
 
+use anyhow::Context as _;
 use clap::Parser;
 use service_viewer::cli::Args;
 
@@ -13,14 +14,15 @@ fn main() -> ExitCode {
     let result = (|| -> anyhow::Result<()> {
         let config = args.config()?;
         // A sink yields to the control chain (before Rerun starts its threads, so they inherit).
-        frsba_pipeline::yield_to_the_chain().map_err(anyhow::Error::msg)?;
+        frsba_pipeline::yield_to_the_chain()?;
         if let Some(cpu) = args.service.cpu {
-            frsba_pipeline::pin_to_cpu(cpu).map_err(anyhow::Error::msg)?;
+            frsba_pipeline::pin_to_cpu(cpu)?;
         }
         let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_sink(
             &args.service.domain,
             frsba_pipeline::names::VIEWER,
-        )?;
+        )
+        .context("cannot join the domain")?;
         log.publish_to::<iceoryx2::service::ipc::Service>(&args.service.domain);
         service_viewer::service::run(&bus, &config)?;
         Ok(())

@@ -158,9 +158,9 @@ impl core::fmt::Debug for ProgressFn {
 pub const PROGRESS_EVERY_S: f64 = 0.5;
 
 fn episode_label(e: &EpisodeSample) -> String {
-    match e.kind {
-        k if k == EpisodeKind::Excitation as u8 => format!("Data {}", e.signal),
-        k if k == EpisodeKind::Relay as u8 => "relay".to_string(),
+    match e.episode_kind() {
+        Ok(EpisodeKind::Excitation) => format!("Data {}", e.signal),
+        Ok(EpisodeKind::Relay) => "relay".to_string(),
         _ => format!("tracking {}", e.trajectory_name()),
     }
 }
@@ -294,7 +294,7 @@ impl<S: Service> Orchestrator<S> {
             header: header(0, self.next_episode, self.sample_hz, SourceId::Orchestrator),
             seed,
             n_samples: n as u64,
-            kind: kind as u8,
+            kind: kind.into(),
             ..EpisodeSample::default()
         }
     }
@@ -311,7 +311,7 @@ impl<S: Service> Orchestrator<S> {
         mut on_row: impl FnMut(u64, &TruthSample, &MeasurementSample, &CommandSample) -> bool,
     ) -> Result<Result<(), Interrupted>, OrchestratorError> {
         let episode = e.header.episode;
-        let tracking = e.kind == EpisodeKind::Tracking as u8;
+        let tracking = e.is(EpisodeKind::Tracking);
         self.coils_done = 0;
         // Drop anything left from earlier episodes.
         while self.truth.receive()?.is_some() {}
@@ -503,7 +503,7 @@ impl<S: Service> Orchestrator<S> {
         let mut e = self.next_episode(EpisodeKind::Tracking, seed, n);
         e.model = model_to_wire(model);
         e.pid_gains = [pid_gains.kp, pid_gains.ki, pid_gains.kd];
-        e.controller = code(kind) as u8;
+        e.set_controller(code(kind));
         e.set_trajectory_name(trajectory.name());
         let mut log = Vec::with_capacity(n);
         let mut indexes = IndexAccumulator::new(skip_s);
@@ -613,7 +613,7 @@ impl<S: Service> Orchestrator<S> {
         let mut e = self.next_episode(EpisodeKind::Tracking, seed, n);
         e.model = model_to_wire(model);
         e.pid_gains = [pid_gains.kp, pid_gains.ki, pid_gains.kd];
-        e.controller = code(kind) as u8;
+        e.set_controller(code(kind));
         e.set_trajectory_name(trajectory.name());
         e.clock = CLOCK_REALTIME;
         // Sample 0 a little ahead, so every service has reset for the episode.
@@ -846,7 +846,7 @@ mod tests {
             let e = loop {
                 assert!(Instant::now() < deadline, "no episode");
                 match episodes.receive().unwrap() {
-                    Some(e) if e.kind == EpisodeKind::Tracking as u8 => break e,
+                    Some(e) if e.is(EpisodeKind::Tracking) => break e,
                     _ => std::thread::sleep(Duration::from_millis(1)),
                 }
             };

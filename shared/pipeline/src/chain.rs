@@ -19,9 +19,7 @@ use core::time::Duration;
 use std::time::Instant;
 
 use frsba_wire::fault::Injector;
-use frsba_wire::{
-    Bus, CLOCK_REALTIME, Delivery, EpisodeKind, EpisodeSample, Inbox, WireSample, topic,
-};
+use frsba_wire::{Bus, Delivery, EpisodeKind, EpisodeSample, Inbox, WireSample, topic};
 use iceoryx2::service::Service;
 
 use crate::PipelineError;
@@ -81,7 +79,7 @@ impl<S: Service> Episodes<S> {
     pub fn newest(&self) -> Result<Option<EpisodeSample>, PipelineError> {
         let e = self.inbox.latest()?;
         if let Some(e) = &e {
-            frsba_wire::set_delivery(if e.clock == CLOCK_REALTIME {
+            frsba_wire::set_delivery(if e.is_realtime() {
                 Delivery::Lossy
             } else {
                 Delivery::Lossless
@@ -200,7 +198,7 @@ pub fn episode_span(e: &EpisodeSample) -> tracing::Span {
             kind = ?e.episode_kind(),
             samples = e.n_samples,
             seed = e.seed,
-            realtime = e.clock == CLOCK_REALTIME,
+            realtime = e.is_realtime(),
             "episode applied"
         );
     });

@@ -50,10 +50,7 @@ pub fn ping<S: Service>(bus: &Bus<S>, rounds: usize) -> Result<Vec<f64>, Pipelin
                 break;
             }
             if !doorbell.wait(Duration::from_secs(5))? {
-                return Err(PipelineError::Episode {
-                    episode: 0,
-                    message: format!("no pong for ping {k} within 5 s"),
-                });
+                return Err(PipelineError::NoPong { seq: k });
             }
         }
         // The first 100 rounds warm up caches and page tables.
@@ -104,10 +101,7 @@ pub fn paced_chain<S: Service>(
                     break;
                 }
                 if !doorbell.wait(Duration::from_secs(5))? {
-                    return Err(PipelineError::Episode {
-                        episode: 0,
-                        message: format!("no pong for ping {seq} within 5 s"),
-                    });
+                    return Err(PipelineError::NoPong { seq });
                 }
             }
         }

@@ -48,10 +48,43 @@ pub mod names {
 pub enum PipelineError {
     #[error(transparent)]
     Bus(#[from] frsba_wire::BusError),
+    /// A service could not run the episode it was sent.
+    #[error("episode {episode}")]
+    Episode {
+        episode: u64,
+        #[source]
+        source: EpisodeError,
+    },
+    /// The bare-hop benchmark's partner did not answer.
+    #[error("no pong for ping {seq} within 5 s")]
+    NoPong { seq: u64 },
+}
+
+/// Why a service cannot run an episode: its stage cannot be built from the episode's values,
+/// or the episode names a code this build does not know.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
     #[error(transparent)]
     Stage(#[from] frsba_stages::StageError),
-    #[error("episode {episode}: {message}")]
-    Episode { episode: u64, message: String },
+    #[error(transparent)]
+    Code(#[from] frsba_wire::UnknownCode),
+}
+
+/// Why this process could not be placed as asked (CPU, priority).
+#[derive(Debug, thiserror::Error)]
+pub enum PlacementError {
+    #[error("cannot pin to cpu {cpu}")]
+    Pin {
+        cpu: usize,
+        #[source]
+        source: nix::errno::Errno,
+    },
+    #[error("cannot lower the priority to nice {nice}")]
+    Nice {
+        nice: i32,
+        #[source]
+        source: rustix::io::Errno,
+    },
 }
 
 /// Command line shared by every service binary.
@@ -92,11 +125,11 @@ impl ServiceArgs {
 }
 
 /// Pin the calling process (all its threads created afterwards) to `cpu`.
-pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+pub fn pin_to_cpu(cpu: usize) -> Result<(), PlacementError> {
+    let pin = |source| PlacementError::Pin { cpu, source };
     let mut set = nix::sched::CpuSet::new();
-    set.set(cpu).map_err(|e| format!("cpu {cpu}: {e}"))?;
-    nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set)
-        .map_err(|e| format!("cannot pin to cpu {cpu}: {e}"))
+    set.set(cpu).map_err(pin)?;
+    nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set).map_err(pin)
 }
 
 /// How much a sink (recorder, viewer) yields to the control chain: its nice value (0 normal,
@@ -107,9 +140,11 @@ pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
 pub const SINK_NICE: i32 = 19;
 
 /// Lower the calling process (and every thread it starts afterwards) to [`SINK_NICE`].
-pub fn yield_to_the_chain() -> Result<(), String> {
-    rustix::process::setpriority_process(None, SINK_NICE)
-        .map_err(|e| format!("cannot lower the priority to nice {SINK_NICE}: {e}"))
+pub fn yield_to_the_chain() -> Result<(), PlacementError> {
+    rustix::process::setpriority_process(None, SINK_NICE).map_err(|source| PlacementError::Nice {
+        nice: SINK_NICE,
+        source,
+    })
 }
 
 /// A service loop: joins the domain, loads the configuration, runs until SIGINT/SIGTERM.
@@ -166,23 +201,24 @@ pub fn service_main_with<A: clap::Args>(
     };
     let args = &cli.service;
     let mut log = frsba_wire::logging::init(name);
-    let result = (|| -> Result<(), String> {
+    let result = (|| -> anyhow::Result<()> {
+        use anyhow::Context as _;
         if let Some(cpu) = args.cpu {
             pin_to_cpu(cpu)?;
         }
-        let configs = frsba_stages::ConfigSet::load(&args.config, args.plant.as_deref())
-            .map_err(|e| e.to_string())?;
+        let configs = frsba_stages::ConfigSet::load(&args.config, args.plant.as_deref())?;
         let mut faults = args.injector(name);
-        let bus = frsba_wire::Bus::for_service(&args.domain, name).map_err(|e| e.to_string())?;
+        let bus =
+            frsba_wire::Bus::for_service(&args.domain, name).context("cannot join the domain")?;
         log.publish_to::<iceoryx2::service::ipc::Service>(&args.domain);
         match run(&bus, &configs, &mut faults, &cli.own) {
             // A stop request that came while a send waited at a full queue ends that wait
             // with an error (EINTR): the service was stopping anyway.
             Err(e) if bus.termination_requested() => {
-                tracing::info!("stop request while sending ({e})");
+                tracing::info!("stop request while sending ({:#})", anyhow::Error::from(e));
                 Ok(())
             }
-            other => other.map_err(|e| e.to_string()),
+            other => Ok(other?),
         }
     })();
     match result {
@@ -190,8 +226,8 @@ pub fn service_main_with<A: clap::Args>(
             tracing::info!("stopped");
             std::process::ExitCode::SUCCESS
         }
-        Err(message) => {
-            tracing::error!("{message}");
+        Err(e) => {
+            tracing::error!("{e:#}");
             std::process::ExitCode::FAILURE
         }
     }

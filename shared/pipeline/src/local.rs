@@ -31,11 +31,12 @@ pub const READY_TIMEOUT: Duration = Duration::from_secs(20);
 pub enum LaunchError {
     #[error("service binary {} not found (build with `cargo build --release`)", path.display())]
     MissingBinary { path: PathBuf },
-    #[error("{name}: cannot start {}: {error}", path.display())]
+    #[error("{name}: cannot start {}", path.display())]
     Spawn {
         name: String,
         path: PathBuf,
-        error: std::io::Error,
+        #[source]
+        source: std::io::Error,
     },
     #[error("{name}: exited before it was ready ({status})")]
     ExitedAtStart { name: String, status: String },
@@ -137,10 +138,10 @@ impl LocalPipeline {
                 .stderr(Stdio::inherit())
                 .stdin(Stdio::null())
                 .spawn()
-                .map_err(|error| LaunchError::Spawn {
+                .map_err(|source| LaunchError::Spawn {
                     name: name.to_string(),
                     path: path.clone(),
-                    error,
+                    source,
                 })?;
             let stdout = child.stdout.take();
             pipeline.children.push((name.to_string(), child));
@@ -157,10 +158,10 @@ impl LocalPipeline {
                             }
                         }
                     })
-                    .map_err(|error| LaunchError::Spawn {
+                    .map_err(|source| LaunchError::Spawn {
                         name: name.to_string(),
                         path: path.clone(),
-                        error,
+                        source,
                     })?;
             }
             pipeline.wait_ready(name, &rx)?;

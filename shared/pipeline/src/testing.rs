@@ -89,7 +89,7 @@ pub fn episode(id: u64, kind: EpisodeKind, n: u64) -> EpisodeSample {
         header: header(0, id, 200.0, SourceId::Orchestrator),
         seed: 1,
         n_samples: n,
-        kind: kind as u8,
+        kind: kind.into(),
         ..EpisodeSample::default()
     }
 }

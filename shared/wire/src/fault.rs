@@ -161,7 +161,7 @@ impl Injector {
 impl Injector {
     /// Sinks, which see every topic: note an episode as it arrives…
     pub fn note_episode(&mut self, e: &crate::EpisodeSample) {
-        if self.fault.is_some() && e.kind == crate::EpisodeKind::Tracking as u8 {
+        if self.fault.is_some() && e.is(crate::EpisodeKind::Tracking) {
             self.tracking.insert(e.header.episode);
         }
     }

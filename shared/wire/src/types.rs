@@ -326,6 +326,18 @@ impl TryFrom<u8> for ControllerCode {
     }
 }
 
+impl From<EpisodeKind> for u8 {
+    fn from(k: EpisodeKind) -> u8 {
+        k as u8
+    }
+}
+
+impl From<ControllerCode> for u8 {
+    fn from(c: ControllerCode) -> u8 {
+        c as u8
+    }
+}
+
 /// The controller's plant model, inline (as `frsba_control::ControllerModel`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("frsba::ModelWire")]
@@ -389,6 +401,26 @@ pub fn monotonic_ns() -> u64 {
 
 impl EpisodeSample {
     /// What the episode runs.
+    /// Set the episode's kind (its code on the wire).
+    pub fn set_kind(&mut self, kind: EpisodeKind) {
+        self.kind = kind.into();
+    }
+
+    /// Set the tracking controller (its code on the wire).
+    pub fn set_controller(&mut self, code: ControllerCode) {
+        self.controller = code.into();
+    }
+
+    /// True for an episode of this kind (false for an unknown code).
+    pub fn is(&self, kind: EpisodeKind) -> bool {
+        self.episode_kind() == Ok(kind)
+    }
+
+    /// Paced by CLOCK_MONOTONIC ([`CLOCK_REALTIME`]) rather than lockstep.
+    pub fn is_realtime(&self) -> bool {
+        self.clock == CLOCK_REALTIME
+    }
+
     pub fn episode_kind(&self) -> Result<EpisodeKind, UnknownCode> {
         EpisodeKind::try_from(self.kind)
     }

@@ -132,7 +132,7 @@ impl Spinner {
         };
         match rx.recv() {
             Ok(Ok(())) => Ok(spinner),
-            Ok(Err(e)) => bail!("busy core: {e}"),
+            Ok(Err(e)) => Err(anyhow::Error::new(e).context("busy core")),
             Err(_) => bail!("busy core: the thread ended before it started spinning"),
         }
     }

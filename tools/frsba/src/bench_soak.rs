@@ -224,7 +224,7 @@ fn baseline(
                 misses: 0,
                 missing_commands: None,
                 latency_us: Latency::default(),
-                error: Some(format!("baseline bus: {e}")),
+                error: Some(format!("baseline bus: {:#}", anyhow::Error::new(e))),
             }];
         }
     };
@@ -251,7 +251,7 @@ fn baseline(
                 misses: 0,
                 missing_commands: None,
                 latency_us: Latency::default(),
-                error: Some(format!("baseline interval: {e}")),
+                error: Some(format!("baseline interval: {:#}", anyhow::Error::new(e))),
             },
         });
     }
@@ -486,7 +486,11 @@ pub fn run(args: &super::BenchArgs) -> Result<()> {
                 misses: 0,
                 missing_commands: None,
                 latency_us: Latency::default(),
-                error: Some(format!("episode {i} ({}): {e}", trajectory.name())),
+                error: Some(format!(
+                    "episode {i} ({}): {:#}",
+                    trajectory.name(),
+                    anyhow::Error::new(e)
+                )),
             },
         };
         eprintln!(
