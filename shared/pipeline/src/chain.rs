@@ -22,7 +22,7 @@ use frsba_wire::fault::Injector;
 use frsba_wire::{Bus, Delivery, EpisodeKind, EpisodeSample, Inbox, WireSample, topic};
 use iceoryx2::service::Service;
 
-use crate::PipelineError;
+use crate::{EpisodeError, PipelineError};
 
 /// How long a service sleeps on its doorbell before it checks for termination.
 pub const IDLE_WAIT: Duration = Duration::from_millis(100);
@@ -171,10 +171,10 @@ pub fn runs_something(e: &EpisodeSample) -> bool {
     e.episode_kind() != Ok(EpisodeKind::Idle) && e.n_samples > 0
 }
 
-pub fn episode_error(e: &EpisodeSample, message: impl Into<String>) -> PipelineError {
+pub fn episode_error(e: &EpisodeSample, source: impl Into<EpisodeError>) -> PipelineError {
     PipelineError::Episode {
         episode: e.header.episode,
-        message: message.into(),
+        source: source.into(),
     }
 }
 
