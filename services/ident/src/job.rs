@@ -16,10 +16,31 @@ use frsba_study::report::RunJson;
 use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
 use frsba_study::{ConfigSet, StudyError, outputs};
-use frsba_wire::{Bus, FitSample, SourceId, topic};
+use frsba_wire::{Bus, BusError, FitSample, SourceId, topic};
 use iceoryx2::service::ipc;
 
+use frsba_orchestrator::OrchestratorError;
 use frsba_orchestrator::runner::IpcRunner;
+
+/// Why the job stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    #[error("--trajectory {name}: no such trajectory (known: {known})")]
+    UnknownTrajectory { name: String, known: String },
+    #[error("cannot publish the fit")]
+    Publish(#[from] BusError),
+    /// The identification, the relay or the tracking run (the orchestrator's errors among
+    /// them, as the study's `Runner` returns them).
+    #[error(transparent)]
+    Study(#[from] StudyError),
+}
+
+/// One path for the orchestrator's errors: the one they take through the study's `Runner`.
+impl From<OrchestratorError> for JobError {
+    fn from(e: OrchestratorError) -> Self {
+        Self::Study(e.into())
+    }
+}
 
 /// What the job runs.
 #[derive(Debug, Clone)]
@@ -69,7 +90,7 @@ fn publish_fit(
     id: &Identification,
     plant: &frsba_plant::PlantConfig,
     sample_hz: f64,
-) -> Result<(), frsba_orchestrator::OrchestratorError> {
+) -> Result<(), BusError> {
     let lag = frsba_study::identification::output_lag(plant);
     for (record, data, simulated, fit_pct) in [
         (
@@ -100,19 +121,16 @@ fn publish_fit(
 }
 
 /// Run the job against the services of `bus`'s domain.
-pub fn run(
-    bus: &Bus<ipc::Service>,
-    configs: &ConfigSet,
-    job: &Job,
-) -> Result<JobResult, StudyError> {
+pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<JobResult, JobError> {
     let study = &configs.study;
-    let trajectory = configs.trajectories.get(&job.trajectory).ok_or_else(|| {
-        StudyError::Other(format!(
-            "--trajectory {}: no such trajectory (known: {})",
-            job.trajectory,
-            configs.trajectories.names().collect::<Vec<_>>().join(", ")
-        ))
-    })?;
+    let trajectory =
+        configs
+            .trajectories
+            .get(&job.trajectory)
+            .ok_or_else(|| JobError::UnknownTrajectory {
+                name: job.trajectory.clone(),
+                known: configs.trajectories.names().collect::<Vec<_>>().join(", "),
+            })?;
     let plant = plant_with_seed(&configs.plant, job.seed);
     let mut runner = IpcRunner::attach(bus, study.timing.sample_hz)?;
     runner.orchestrator().set_fault(job.fault.clone());
@@ -128,9 +146,7 @@ pub fn run(
     }
     // Created now, long before the burst of fit samples, so every sink is connected to it by
     // then (see `frsba_wire::Delivery::Lossless`).
-    let fit_out = bus
-        .outbox::<FitSample>(topic::FIT, &[])
-        .map_err(|e| StudyError::Other(format!("ident: {e}")))?;
+    let fit_out = bus.outbox::<FitSample>(topic::FIT, &[])?;
     tracing::info!(
         "valve bench ({} conditions)",
         study.valve_bench.conditions_kpa.len()
@@ -147,8 +163,7 @@ pub fn run(
     for w in identification.warnings() {
         tracing::warn!("{w}");
     }
-    publish_fit(&fit_out, &identification, &plant, study.timing.sample_hz)
-        .map_err(|e| StudyError::Other(format!("ident: publishing the fit: {e}")))?;
+    publish_fit(&fit_out, &identification, &plant, study.timing.sample_hz)?;
     let tuning = runner.relay(configs, &plant)?;
     frsba_wire::say_stdout!(
         "ident: relay Ku {:.3} %/deg, Tu {:.4} s",

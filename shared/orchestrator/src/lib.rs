@@ -14,11 +14,23 @@ pub enum OrchestratorError {
     #[error(transparent)]
     Bus(#[from] frsba_wire::BusError),
     #[error(transparent)]
-    Pipeline(#[from] frsba_pipeline::PipelineError),
+    Launch(#[from] frsba_pipeline::local::LaunchError),
     #[error(transparent)]
-    Study(#[from] frsba_study::StudyError),
-    #[error(transparent)]
-    Stage(#[from] frsba_stages::StageError),
+    Placement(#[from] frsba_pipeline::PlacementError),
     #[error("episode {episode}: {message}")]
     Episode { episode: u64, message: String },
+    #[error(
+        "the IPC transport runs the configured plant (with any noise seed); pass a different \
+         plant with --plant"
+    )]
+    PlantNotConfigured,
+    #[error("the IPC transport excites with study.toml's data1 or data2 only")]
+    ExcitationNotInStudy,
+}
+
+/// The study's `Runner` over IPC fails with the orchestrator's error.
+impl From<OrchestratorError> for frsba_study::StudyError {
+    fn from(e: OrchestratorError) -> Self {
+        Self::Pipeline(Box::new(e))
+    }
 }

@@ -17,12 +17,9 @@ use frsba_study::{ConfigSet, StudyError};
 use frsba_wire::Bus;
 use iceoryx2::service::ipc;
 
+use crate::OrchestratorError;
 use crate::orchestrator::Orchestrator;
 use frsba_pipeline::local::{LocalPipeline, OwnedDomain};
-
-fn other(e: impl std::fmt::Display) -> StudyError {
-    StudyError::Other(e.to_string())
-}
 
 /// The orchestrator of a pipeline — one it started itself (one domain, one CPU), or one that
 /// runs already (`frsba up`, where the `ident` service drives it).
@@ -47,15 +44,14 @@ impl IpcRunner {
         plant: Option<&Path>,
         sample_hz: f64,
         cpu: Option<usize>,
-    ) -> Result<Self, StudyError> {
+    ) -> Result<Self, OrchestratorError> {
         if let Some(c) = cpu {
-            frsba_pipeline::pin_to_cpu(c).map_err(other)?;
+            frsba_pipeline::pin_to_cpu(c)?;
         }
         let domain = OwnedDomain::new("study");
-        let services =
-            LocalPipeline::spawn(bin_dir, config_dir, plant, domain.name(), cpu).map_err(other)?;
-        let bus = Bus::<ipc::Service>::new(domain.name(), "orchestrator").map_err(other)?;
-        let orchestrator = Orchestrator::new(&bus, sample_hz).map_err(other)?;
+        let services = LocalPipeline::spawn(bin_dir, config_dir, plant, domain.name(), cpu)?;
+        let bus = Bus::<ipc::Service>::new(domain.name(), "orchestrator")?;
+        let orchestrator = Orchestrator::new(&bus, sample_hz)?;
         Ok(Self {
             orchestrator,
             realtime: false,
@@ -81,9 +77,9 @@ impl IpcRunner {
     }
 
     /// Drive services that already run in `bus`'s domain.
-    pub fn attach(bus: &Bus<ipc::Service>, sample_hz: f64) -> Result<Self, StudyError> {
+    pub fn attach(bus: &Bus<ipc::Service>, sample_hz: f64) -> Result<Self, OrchestratorError> {
         Ok(Self {
-            orchestrator: Orchestrator::new(bus, sample_hz).map_err(other)?,
+            orchestrator: Orchestrator::new(bus, sample_hz)?,
             realtime: false,
             _bus: None,
             _services: None,
@@ -92,12 +88,10 @@ impl IpcRunner {
     }
 
     /// The services simulate the configured plant; only its noise seed travels in an episode.
-    fn seed_of(configs: &ConfigSet, plant: &PlantConfig) -> Result<u64, StudyError> {
+    fn seed_of(configs: &ConfigSet, plant: &PlantConfig) -> Result<u64, OrchestratorError> {
         let seed = plant.noise.seed;
         if plant_with_seed(&configs.plant, seed) != *plant {
-            return Err(StudyError::Other(
-                "the IPC transport runs the configured plant (with any noise seed); pass a different plant with --plant".into(),
-            ));
+            return Err(OrchestratorError::PlantNotConfigured);
         }
         Ok(seed)
     }
@@ -143,10 +137,9 @@ impl IpcRunner {
         duration_s: f64,
         seed: u64,
         skip_s: f64,
-    ) -> Result<(TrackingRun, crate::orchestrator::RealtimeStats), StudyError> {
+    ) -> Result<(TrackingRun, crate::orchestrator::RealtimeStats), OrchestratorError> {
         self.orchestrator
             .track_realtime(kind, model, pid_gains, trajectory, duration_s, seed, skip_s)
-            .map_err(other)
     }
 }
 
@@ -172,15 +165,12 @@ impl Runner for IpcRunner {
     ) -> Result<Excitation, StudyError> {
         let seed = Self::seed_of(configs, plant)?;
         let Some(selector) = excitation_selector(configs, data) else {
-            return Err(StudyError::Other(
-                "the IPC transport excites with study.toml's data1 or data2 only".into(),
-            ));
+            return Err(OrchestratorError::ExcitationNotInStudy.into());
         };
         let signal = Multisine::design(&data.signal)?;
         let log = self
             .orchestrator
-            .excite(model, selector, PRECHARGE_S, data.duration_s, seed)
-            .map_err(other)?;
+            .excite(model, selector, PRECHARGE_S, data.duration_s, seed)?;
         Ok(Excitation { signal, log })
     }
 
@@ -190,10 +180,7 @@ impl Runner for IpcRunner {
         plant: &PlantConfig,
     ) -> Result<RelayTuning, StudyError> {
         let seed = Self::seed_of(configs, plant)?;
-        let (result, log) = self
-            .orchestrator
-            .relay(&configs.control.relay, seed)
-            .map_err(other)?;
+        let (result, log) = self.orchestrator.relay(&configs.control.relay, seed)?;
         Ok(RelayTuning::from_result(result, configs, log))
     }
 
@@ -219,18 +206,17 @@ impl Runner for IpcRunner {
                     seed,
                     configs.study.comparison.skip_s,
                 )
-                .map(|(run, _)| run);
+                .map(|(run, _)| run)
+                .map_err(StudyError::from);
         }
-        self.orchestrator
-            .track(
-                kind,
-                model,
-                tuning.gains_for(trajectory),
-                trajectory,
-                duration_s,
-                seed,
-                configs.study.comparison.skip_s,
-            )
-            .map_err(other)
+        Ok(self.orchestrator.track(
+            kind,
+            model,
+            tuning.gains_for(trajectory),
+            trajectory,
+            duration_s,
+            seed,
+            configs.study.comparison.skip_s,
+        )?)
     }
 }

@@ -20,6 +20,57 @@ use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
 use frsba_wire::{ControllerCode, EpisodeKind, EpisodeSample};
 
+/// Why a run could not be rebuilt from a recording, or its configuration not recovered.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("episode {episode}: trajectory `{name}` is not in the configuration")]
+    UnknownTrajectory { episode: u64, name: String },
+    #[error("episode {episode}: unknown controller code {code}")]
+    UnknownController { episode: u64, code: u8 },
+    #[error("episode {episode}: no complete sample in the recording")]
+    NoCompleteSample { episode: u64 },
+    #[error("a recording holds study.toml's data1 or data2 only")]
+    ExcitationNotInStudy,
+    #[error("{}: no complete Data {record} excitation record", path.display())]
+    NoExcitation { path: PathBuf, record: u8 },
+    #[error("a recorded identification does not rerun the relay experiment")]
+    NoRelay,
+    #[error("a recording cannot run a new tracking experiment")]
+    NoTracking,
+    #[error(
+        "{}: the recording has no attached {} (pass --config DIR)",
+        path.display(),
+        missing.join(", ")
+    )]
+    MissingAttachments {
+        path: PathBuf,
+        missing: Vec<&'static str>,
+    },
+    /// The attached files could not be unpacked into a scratch directory.
+    #[error("{}: cannot unpack the attached configuration", path.display())]
+    Unpack {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("the configuration attached to {}", recording.display())]
+    AttachedConfig {
+        recording: PathBuf,
+        #[source]
+        source: frsba_config::ConfigError,
+    },
+    /// The configuration given instead of the attached one.
+    #[error(transparent)]
+    Config(#[from] frsba_config::ConfigError),
+}
+
+/// A recorded run fails the study's `Runner` with the replay's error.
+impl From<ReplayError> for StudyError {
+    fn from(e: ReplayError) -> Self {
+        Self::Recording(Box::new(e))
+    }
+}
+
 /// The controller an episode names.
 pub fn controller_kind(e: &EpisodeSample) -> Option<ControllerKind> {
     match e.controller {
@@ -48,19 +99,19 @@ pub fn tracking_run(
     topics: &Topics,
     e: &EpisodeSample,
     configs: &ConfigSet,
-) -> Result<ReplayedRun, StudyError> {
+) -> Result<ReplayedRun, ReplayError> {
     let name = e.trajectory_name();
-    let trajectory: &Trajectory = configs.trajectories.get(name).ok_or_else(|| {
-        StudyError::Other(format!(
-            "episode {}: trajectory `{name}` is not in the configuration",
-            e.header.episode
-        ))
-    })?;
-    let kind = controller_kind(e).ok_or_else(|| {
-        StudyError::Other(format!(
-            "episode {}: unknown controller code {}",
-            e.header.episode, e.controller
-        ))
+    let trajectory: &Trajectory =
+        configs
+            .trajectories
+            .get(name)
+            .ok_or_else(|| ReplayError::UnknownTrajectory {
+                episode: e.header.episode,
+                name: name.to_string(),
+            })?;
+    let kind = controller_kind(e).ok_or(ReplayError::UnknownController {
+        episode: e.header.episode,
+        code: e.controller,
     })?;
     let s = samples_of(topics, e.header.episode);
     let mut indexes = IndexAccumulator::new(configs.study.comparison.skip_s);
@@ -77,10 +128,9 @@ pub fn tracking_run(
     }
     let missing = e.n_samples.saturating_sub(log.len() as u64);
     if log.is_empty() {
-        return Err(StudyError::Other(format!(
-            "episode {}: no complete sample in the recording",
-            e.header.episode
-        )));
+        return Err(ReplayError::NoCompleteSample {
+            episode: e.header.episode,
+        });
     }
     Ok(ReplayedRun {
         episode: *e,
@@ -149,10 +199,8 @@ impl Runner for RecordedRunner<'_> {
         _model: &ControllerModel,
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError> {
-        let selector =
-            frsba_orchestrator::runner::excitation_selector(configs, data).ok_or_else(|| {
-                StudyError::Other("a recording holds study.toml's data1 or data2 only".into())
-            })?;
+        let selector = frsba_orchestrator::runner::excitation_selector(configs, data)
+            .ok_or(ReplayError::ExcitationNotInStudy)?;
         // The last complete record of that signal (an episode re-sent under a new id leaves an
         // empty first attempt).
         let log = episodes(self.topics)
@@ -160,11 +208,9 @@ impl Runner for RecordedRunner<'_> {
             .rev()
             .filter(|e| e.kind == EpisodeKind::Excitation as u8 && e.signal == selector)
             .find_map(|e| excitation_log(self.topics, e, configs.study.timing.sample_hz))
-            .ok_or_else(|| {
-                StudyError::Other(format!(
-                    "{}: no complete Data {selector} excitation record",
-                    self.source.display()
-                ))
+            .ok_or_else(|| ReplayError::NoExcitation {
+                path: self.source.clone(),
+                record: selector,
             })?;
         Ok(Excitation {
             signal: Multisine::design(&data.signal)?,
@@ -173,9 +219,7 @@ impl Runner for RecordedRunner<'_> {
     }
 
     fn relay(&mut self, _: &ConfigSet, _: &PlantConfig) -> Result<RelayTuning, StudyError> {
-        Err(StudyError::Other(
-            "a recorded identification does not rerun the relay experiment".into(),
-        ))
+        Err(ReplayError::NoRelay.into())
     }
 
     fn track(
@@ -188,47 +232,47 @@ impl Runner for RecordedRunner<'_> {
         _: &Trajectory,
         _: f64,
     ) -> Result<TrackingRun, StudyError> {
-        Err(StudyError::Other(
-            "a recording cannot run a new tracking experiment".into(),
-        ))
+        Err(ReplayError::NoTracking.into())
     }
 }
 
 /// The configuration a recording was made with (its attachments), or the files of
 /// `override_dir` when given.
-pub fn configs_of(recording: &Recording, override_dir: Option<&Path>) -> Result<ConfigSet, String> {
+pub fn configs_of(
+    recording: &Recording,
+    override_dir: Option<&Path>,
+) -> Result<ConfigSet, ReplayError> {
     if let Some(dir) = override_dir {
-        return ConfigSet::load(dir, None).map_err(|e| e.to_string());
+        return Ok(ConfigSet::load(dir, None)?);
     }
-    let missing: Vec<&str> = CONFIG_FILES
+    let missing: Vec<&'static str> = CONFIG_FILES
         .iter()
         .filter(|n| !recording.attachments.contains_key(**n))
         .copied()
         .collect();
     if !missing.is_empty() {
-        return Err(format!(
-            "{}: the recording has no attached {} (pass --config DIR)",
-            recording.path.display(),
-            missing.join(", ")
-        ));
+        return Err(ReplayError::MissingAttachments {
+            path: recording.path.clone(),
+            missing,
+        });
     }
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.subsec_nanos());
     let dir = std::env::temp_dir().join(format!("frsba-config-{}-{nanos}", std::process::id()));
     let result = (|| {
-        frsba_config::private::create_dir_all(&dir)
-            .map_err(|e| format!("{}: {e}", dir.display()))?;
+        let unpack = |path: PathBuf| move |source| ReplayError::Unpack { path, source };
+        frsba_config::private::create_dir_all(&dir).map_err(unpack(dir.clone()))?;
         for name in CONFIG_FILES {
-            frsba_config::private::write(&dir.join(name), &recording.attachments[name])
-                .map_err(|e| format!("{}: {e}", dir.join(name).display()))?;
+            let path = dir.join(name);
+            frsba_config::private::write(&path, &recording.attachments[name])
+                .map_err(unpack(path.clone()))?;
         }
-        let mut configs = ConfigSet::load(&dir, None).map_err(|e| {
-            format!(
-                "the configuration attached to {}: {e}",
-                recording.path.display()
-            )
-        })?;
+        let mut configs =
+            ConfigSet::load(&dir, None).map_err(|source| ReplayError::AttachedConfig {
+                recording: recording.path.clone(),
+                source,
+            })?;
         // Name the file by where it came from, not by the scratch directory.
         configs.plant_path = PathBuf::from(format!("{}#plant.toml", recording.path.display()));
         Ok(configs)

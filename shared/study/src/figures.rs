@@ -19,8 +19,22 @@ const FONT_PATHS: [&str; 2] = [
 pub enum FigureError {
     #[error("no DejaVuSans.ttf font found (looked in {}): run tools/setup", FONT_PATHS.join(", "))]
     NoFont,
-    #[error("{}: cannot draw figure: {message}", path.display())]
-    Draw { path: PathBuf, message: String },
+    #[error("{}: cannot draw figure", path.display())]
+    Draw {
+        path: PathBuf,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+/// The error of one drawing step at `path` (plotters' errors differ by step).
+fn draw_error<E: std::error::Error + Send + Sync + 'static>(
+    path: &Path,
+) -> impl FnOnce(E) -> FigureError + '_ {
+    move |e| FigureError::Draw {
+        path: path.to_path_buf(),
+        source: Box::new(e),
+    }
 }
 
 fn register_font() -> Result<(), FigureError> {
@@ -119,18 +133,14 @@ pub fn draw(
     panels: &[Panel],
 ) -> Result<(), FigureError> {
     register_font()?;
-    let err = |e: &dyn std::fmt::Display| FigureError::Draw {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
     let size = (560 * cols as u32, 380 * rows as u32 + 40);
     // Made owner-only first: plotters' encoder truncates it and keeps the mode.
-    frsba_config::private::create_file(path).map_err(|e| err(&e))?;
+    frsba_config::private::create_file(path).map_err(draw_error(path))?;
     let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
+    root.fill(&WHITE).map_err(draw_error(path))?;
     let root = root
         .titled(title, ("sans-serif", 24))
-        .map_err(|e| err(&e))?;
+        .map_err(draw_error(path))?;
     let areas = root.split_evenly((rows, cols));
     for (area, panel) in areas.iter().zip(panels) {
         let ((x0, x1), (y0, y1)) = range(panel);
@@ -140,7 +150,7 @@ pub fn draw(
             .x_label_area_size(34)
             .y_label_area_size(56)
             .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| err(&e))?;
+            .map_err(draw_error(path))?;
         chart
             .configure_mesh()
             .x_desc(panel.x_label.as_str())
@@ -148,7 +158,7 @@ pub fn draw(
             .label_style(("sans-serif", 13))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
-            .map_err(|e| err(&e))?;
+            .map_err(draw_error(path))?;
         for series in &panel.series {
             let color = series.color;
             chart
@@ -156,7 +166,7 @@ pub fn draw(
                     series.points.iter().copied(),
                     color.stroke_width(1),
                 ))
-                .map_err(|e| err(&e))?
+                .map_err(draw_error(path))?
                 .label(series.label.as_str())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
@@ -170,9 +180,9 @@ pub fn draw(
                 .label_font(("sans-serif", 12))
                 .position(SeriesLabelPosition::UpperRight)
                 .draw()
-                .map_err(|e| err(&e))?;
+                .map_err(draw_error(path))?;
         }
     }
-    root.present().map_err(|e| err(&e))?;
+    root.present().map_err(draw_error(path))?;
     Ok(())
 }

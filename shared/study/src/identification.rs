@@ -385,7 +385,7 @@ pub fn identify_plant_with(
         bounds.include_model(&w.model);
     }
     let ranges = DataRanges::from_records(&u1, &y1)
-        .ok_or_else(|| StudyError::Other("Data 1 holds a non-finite sample".into()))?;
+        .ok_or(StudyError::NonFiniteSample { record: "Data 1" })?;
     let gas = GasNominal {
         volume_m3: study.prior.volume_ml * 1e-6,
         temperature_k: study.prior.temperature_k,

@@ -39,32 +39,63 @@ pub enum StudyError {
     Config(#[from] frsba_config::ConfigError),
     #[error(transparent)]
     Stage(#[from] frsba_stages::StageError),
-    #[error("plant: {0}")]
-    Plant(#[from] frsba_plant::PlantError),
-    #[error("sensor: {0}")]
-    Sensor(#[from] frsba_sensor::SensorError),
-    #[error("PWM: {0}")]
-    Pwm(#[from] frsba_valve::PwmError),
-    #[error("controller: {0}")]
-    Control(#[from] frsba_control::ControlError),
-    #[error("signal: {0}")]
-    Signal(#[from] frsba_signal::SignalError),
-    #[error("identification ({stage}): {source}")]
+    #[error("identification ({stage})")]
     Ident {
         stage: &'static str,
         #[source]
         source: frsba_ident::IdentError,
     },
-    #[error("relay tuning: {0}")]
-    Relay(String),
-    #[error("{}: {source}", path.display())]
+    #[error("relay tuning: the relay stage holds no tuner")]
+    RelayNoTuner,
+    #[error(
+        "relay tuning: no sustained oscillation within relay.timeout_s = {timeout_s} s \
+         ({cycles} cycles completed)"
+    )]
+    RelayTimeout { timeout_s: f64, cycles: u32 },
+    #[error("{record} holds a non-finite sample")]
+    NonFiniteSample { record: &'static str },
+    #[error("the study ran no seed")]
+    NoSeed,
+    #[error("a study worker thread panicked")]
+    WorkerPanicked,
+    #[error("{}", path.display())]
     Io {
         path: std::path::PathBuf,
         #[source]
         source: std::io::Error,
     },
+    #[error("{}: cannot serialize to JSON", path.display())]
+    Json {
+        path: std::path::PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error(transparent)]
     Figure(#[from] figures::FigureError),
-    #[error("{0}")]
-    Other(String),
+    /// An experiment on the pipeline failed: the IPC runner's `frsba_orchestrator`
+    /// error (boxed: that crate depends on this one).
+    #[error(transparent)]
+    Pipeline(Box<dyn std::error::Error + Send + Sync>),
+    /// A run rebuilt from a recording failed: `frsba_replay`'s error (boxed: that crate
+    /// depends on this one).
+    #[error(transparent)]
+    Recording(Box<dyn std::error::Error + Send + Sync>),
 }
+
+/// The cores' errors a study step meets directly take the same path as through a stage
+/// ([`frsba_stages::StageError`]), so each has one variant and one message.
+macro_rules! through_stage {
+    ($($core:ty),*) => {$(
+        impl From<$core> for StudyError {
+            fn from(e: $core) -> Self {
+                Self::Stage(e.into())
+            }
+        }
+    )*};
+}
+through_stage!(
+    frsba_plant::PlantError,
+    frsba_valve::PwmError,
+    frsba_control::ControlError,
+    frsba_signal::SignalError
+);

@@ -141,10 +141,7 @@ fn min(x: impl Iterator<Item = f64>) -> f64 {
 
 impl StudyJson {
     pub fn new(r: &StudyResult) -> Result<Self, StudyError> {
-        let first = r
-            .seeds
-            .first()
-            .ok_or_else(|| StudyError::Other("the study ran no seed".into()))?;
+        let first = r.seeds.first().ok_or(StudyError::NoSeed)?;
         let id = &first.identification.estimate;
         let comp = &r.bench.compensation;
         let fits1 = || {
@@ -477,7 +474,10 @@ pub fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), StudyError
 
 /// Write a JSON value, pretty.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), StudyError> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| StudyError::Other(e.to_string()))?;
+    let text = serde_json::to_string_pretty(value).map_err(|source| StudyError::Json {
+        path: path.to_path_buf(),
+        source,
+    })?;
     frsba_config::private::write(path, text + "\n").map_err(|source| StudyError::Io {
         path: path.to_path_buf(),
         source,

@@ -272,15 +272,13 @@ pub fn run_study_with(
             .flat_map(|h| h.join().unwrap_or_default())
             .collect()
     });
-    if let Some(pos) = results.iter().position(|(_, r)| r.is_err()) {
-        return Err(results
-            .swap_remove(pos)
-            .1
-            .err()
-            .unwrap_or_else(|| StudyError::Other("a seed failed".into())));
+    if let Some(pos) = results.iter().position(|(_, r)| r.is_err())
+        && let (_, Err(e)) = results.swap_remove(pos)
+    {
+        return Err(e);
     }
     if results.len() != seed_list.len() {
-        return Err(StudyError::Other("a study worker thread panicked".into()));
+        return Err(StudyError::WorkerPanicked);
     }
     results.sort_by_key(|(i, _)| *i);
     let seeds: Vec<SeedResult> = results

@@ -53,17 +53,16 @@ pub fn relay_tuning(configs: &ConfigSet, plant: &PlantConfig) -> Result<RelayTun
         let p = rig.period(&mut stage);
         log.push(LogRow::of(&p, relay.setpoint_deg));
         let Some(tuner) = stage.relay_tuner() else {
-            return Err(StudyError::Relay("the relay stage holds no tuner".into()));
+            return Err(StudyError::RelayNoTuner);
         };
         if let Some(result) = tuner.result() {
             break result;
         }
         if tuner.timed_out() {
-            return Err(StudyError::Relay(format!(
-                "no sustained oscillation within relay.timeout_s = {} s ({} cycles completed)",
-                relay.timeout_s,
-                tuner.cycles_completed()
-            )));
+            return Err(StudyError::RelayTimeout {
+                timeout_s: relay.timeout_s,
+                cycles: tuner.cycles_completed(),
+            });
         }
     };
     Ok(RelayTuning::from_result(result, configs, log))

@@ -392,7 +392,16 @@ fn run(input: &[u8]) -> Result<String, String> {
             .fold(0u64, |h, f| h.rotate_left(7) ^ fnv64(&rec.attachments[*f]));
         let cached = CONFIGS.lock().ok().and_then(|c| c.get(&key).cloned());
         let result = cached.unwrap_or_else(|| {
-            let r = frsba_replay::configs_of(&rec, None).map(drop);
+            // The whole chain, as the CLI prints it (`{:#}`).
+            let r = frsba_replay::configs_of(&rec, None).map(drop).map_err(|e| {
+                let mut text = e.to_string();
+                let mut source = std::error::Error::source(&e);
+                while let Some(s) = source {
+                    text = format!("{text}: {s}");
+                    source = s.source();
+                }
+                text
+            });
             if let Ok(mut c) = CONFIGS.lock()
                 && c.len() < 4096
             {
