@@ -25,7 +25,7 @@ pub enum IdentError {
     #[error("sample time {ts_s} s must be a finite number > 0")]
     InvalidSampleTime { ts_s: f64 },
     /// The options failed validation.
-    #[error("invalid options: {0}")]
+    #[error("invalid options")]
     Options(#[from] frsba_config::Invalid),
     /// A regression had no unique solution (input not exciting, constant output, ...).
     #[error("{stage}: regression is singular (the data do not excite all parameters)")]
@@ -53,10 +53,10 @@ pub enum IdentError {
     #[error(transparent)]
     Config(#[from] frsba_config::ConfigError),
     /// A model file could not be serialized.
-    #[error("model file: cannot serialize: {0}")]
+    #[error("model file: cannot serialize")]
     Serialize(#[from] toml::ser::Error),
     /// A model file could not be written.
-    #[error("{}: cannot write: {source}", path.display())]
+    #[error("{}: cannot write", path.display())]
     Write {
         path: PathBuf,
         #[source]

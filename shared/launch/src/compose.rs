@@ -515,7 +515,7 @@ impl SourceMap {
 /// Why a process-compose file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ComposeError {
-    #[error("{}: cannot read: {source}", path.display())]
+    #[error("{}: cannot read", path.display())]
     Io {
         path: PathBuf,
         #[source]

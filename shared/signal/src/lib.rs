@@ -33,7 +33,7 @@ use frsba_config::{ConfigError, Invalid};
 #[derive(Debug, thiserror::Error)]
 pub enum SignalError {
     /// A specification or trajectory config failed validation; the field is named.
-    #[error("{0}")]
+    #[error(transparent)]
     Invalid(#[from] Invalid),
     /// A trajectory file could not be read, parsed or validated.
     #[error(transparent)]

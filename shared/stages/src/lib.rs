@@ -36,15 +36,15 @@ pub use sensor::SensorStage;
 /// What a stage cannot be built from.
 #[derive(Debug, thiserror::Error)]
 pub enum StageError {
-    #[error("plant: {0}")]
+    #[error("plant")]
     Plant(#[from] frsba_plant::PlantError),
-    #[error("sensor: {0}")]
+    #[error("sensor")]
     Sensor(#[from] frsba_sensor::SensorError),
-    #[error("PWM: {0}")]
+    #[error("PWM")]
     Pwm(#[from] frsba_valve::PwmError),
-    #[error("controller: {0}")]
+    #[error("controller")]
     Control(#[from] frsba_control::ControlError),
-    #[error("signal: {0}")]
+    #[error("signal")]
     Signal(#[from] frsba_signal::SignalError),
     #[error("unknown trajectory `{0}`")]
     UnknownTrajectory(String),

@@ -16,7 +16,7 @@ pub struct BenchLog {
 
 #[derive(Debug, thiserror::Error)]
 pub enum BenchLogError {
-    #[error("{}: cannot read: {source}", path.display())]
+    #[error("{}: cannot read", path.display())]
     Io {
         path: PathBuf,
         #[source]

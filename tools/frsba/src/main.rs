@@ -33,7 +33,7 @@ fn main() -> ExitCode {
         return match up(a) {
             Ok(code) => code,
             Err(e) => {
-                eprintln!("frsba: error: {}", error_text(&e));
+                eprintln!("frsba: error: {e:#}");
                 ExitCode::FAILURE
             }
         };
@@ -56,7 +56,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("frsba: error: {}", error_text(&e));
+            eprintln!("frsba: error: {e:#}");
             ExitCode::FAILURE
         }
     }

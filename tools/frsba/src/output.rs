@@ -1,4 +1,4 @@
-//! Output helpers: JSON files, the error text, a tee of two writers.
+//! Output helpers: JSON files, a tee of two writers.
 
 use anyhow::{Context as _, Result, bail};
 use frsba_study::report::{self};
@@ -42,17 +42,4 @@ pub(crate) fn add_to_json_file(path: &Path, key: &str, item: serde_json::Value) 
     };
     map.insert(key.into(), item);
     write_json_file(path, &value)
-}
-
-/// Library errors often repeat their source in their own message; each cause once.
-pub(crate) fn error_text(e: &anyhow::Error) -> String {
-    let mut message = e.to_string();
-    for cause in e.chain().skip(1) {
-        let text = cause.to_string();
-        if !message.contains(&text) {
-            message.push_str(": ");
-            message.push_str(&text);
-        }
-    }
-    message
 }
