@@ -10,7 +10,8 @@ fn main() -> ExitCode {
     // Owner-only files and directories, whatever the caller's umask (docs/security.md).
     frsba_config::private::restrict_umask();
     let args = Args::parse();
-    let mut log = frsba_wire::logging::init("viewer");
+    // Its files are written without a footer on purpose (rerun-io/rerun#12623, README).
+    let mut log = frsba_wire::logging::init_with("viewer", "re_log_encoding::rrd::file_sink=error");
     let result = (|| -> anyhow::Result<()> {
         let config = args.config()?;
         // A sink yields to the control chain (before Rerun starts its threads, so they inherit).

@@ -59,13 +59,27 @@ pub struct LogGuard {
 /// Install the subscriber of process `process` (see the module docs). A second call in the
 /// same process (tests) keeps the first subscriber; its guard still works.
 pub fn init(process: &'static str) -> LogGuard {
+    init_with(process, "")
+}
+
+/// [`init`] with more default directives (`target=level,…`) where `RUST_LOG` is not set: a
+/// process quiets a library's message it has decided on (the viewer, Rerun's note that its
+/// files have no footer).
+pub fn init_with(process: &'static str, defaults: &str) -> LogGuard {
+    use std::io::IsTerminal as _;
     let (queue, receiver) = std::sync::mpsc::sync_channel(QUEUE);
     let dropped = Arc::new(AtomicU64::new(0));
-    let filter = EnvFilter::builder()
-        .with_default_directive(tracing::level_filters::LevelFilter::INFO.into())
-        .from_env_lossy();
+    let filter = match std::env::var_os(EnvFilter::DEFAULT_ENV) {
+        Some(_) => EnvFilter::builder()
+            .with_default_directive(tracing::level_filters::LevelFilter::INFO.into())
+            .from_env_lossy(),
+        None => EnvFilter::builder()
+            .with_default_directive(tracing::level_filters::LevelFilter::INFO.into())
+            .parse_lossy(defaults),
+    };
     let stderr = tracing_subscriber::fmt::layer()
         .event_format(Lines { process })
+        .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
         // A failed write would be reported with `eprintln!`, which panics on a closed stderr.
         .log_internal_errors(false);
@@ -311,6 +325,48 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The stderr format: the process, the spans' fields, the level word (none for info), the
+    /// message and its fields; debug lines only when the filter lets them through.
+    #[test]
+    fn lines_name_the_process_the_span_and_the_level() {
+        #[derive(Clone, Default)]
+        struct Buffer(Arc<Mutex<Vec<u8>>>);
+        impl std::io::Write for Buffer {
+            fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let buffer = Buffer::default();
+        let writer = buffer.clone();
+        let subscriber = tracing_subscriber::registry()
+            .with(EnvFilter::new("info"))
+            .with(
+                tracing_subscriber::fmt::layer()
+                    .event_format(Lines { process: "sensor" })
+                    .with_ansi(false)
+                    .with_writer(move || writer.clone()),
+            );
+        tracing::subscriber::with_default(subscriber, || {
+            tracing::info!("stopped");
+            let span = tracing::info_span!("episode", episode = 3_u64);
+            let _e = span.enter();
+            tracing::warn!(k = 5, "chamber reading stale");
+            tracing::debug!("not shown at info");
+            tracing::error!("cannot send");
+        });
+        let text = String::from_utf8(buffer.0.lock().unwrap().clone()).unwrap();
+        assert_eq!(
+            text,
+            "sensor: stopped\n\
+             sensor episode=3: warning: chamber reading stale k=5\n\
+             sensor episode=3: error: cannot send\n"
+        );
+    }
 
     /// A warning logged inside an episode span reaches the bus topic with its level, process,
     /// episode and text; an info line does not.
