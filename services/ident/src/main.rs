@@ -4,19 +4,14 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context as _, bail};
-use clap::Parser;
+use anyhow::bail;
 use frsba_pipeline::args::{Clock, Controller};
+use frsba_pipeline::{Role, Started};
 use frsba_stages::ControllerKind;
 
-#[derive(Debug, Parser)]
-#[command(
-    name = "frsba-ident",
-    about = "Identify the plant through the pipeline, then track a trajectory"
-)]
-struct Args {
-    #[command(flatten)]
-    service: frsba_pipeline::ServiceArgs,
+/// The job's own arguments, beside the common service ones.
+#[derive(Debug, clap::Args)]
+struct JobArgs {
     /// Controller of the tracking run.
     #[arg(long, env = "FRSBA_CONTROLLER", value_enum, default_value = "arc")]
     controller: Controller,
@@ -44,48 +39,26 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    // Owner-only files and directories, whatever the caller's umask (docs/security.md).
-    frsba_config::private::restrict_umask();
-    let args = Args::parse();
-    let mut log = frsba_wire::logging::init("ident");
-    let result = (|| -> anyhow::Result<()> {
+    frsba_pipeline::start("ident", Role::Job, |s: Started<'_, JobArgs>| {
+        let args = s.own;
         if let Some(d) = args.duration_s
             && !(d.is_finite() && d > 0.0)
         {
             bail!("--duration-s {d}: must be a positive number of seconds");
         }
-        let s = &args.service;
-        let fault = s.injector("ident");
-        let configs = frsba_stages::ConfigSet::load(&s.config, s.plant.as_deref())?;
-        if let Some(cpu) = s.cpu {
-            frsba_pipeline::pin_to_cpu(cpu)?;
-        }
-        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(&s.domain, "ident")
-            .context("cannot join the domain")?;
-        log.publish_to::<iceoryx2::service::ipc::Service>(&s.domain);
-        // A killed launcher takes the job with it (SIGTERM, whose default action ends it).
-        frsba_wire::bus::stop_with_parent()
-            .context("cannot ask for SIGTERM when the parent dies")?;
         frsba_wire::say_stdout!("ready");
         let job = service_ident::job::Job {
             controller: ControllerKind::from(args.controller),
             trajectory: args.trajectory.clone(),
             duration_s: args.duration_s,
-            seed: args.seed.unwrap_or(configs.study.comparison.first_seed),
+            seed: args.seed.unwrap_or(s.configs.study.comparison.first_seed),
             out: args.out.clone(),
             json: args.json.clone(),
             realtime: args.clock == Clock::Realtime,
             progress: args.progress,
-            fault,
+            fault: s.faults,
         };
-        service_ident::job::run(&bus, &configs, &job)?;
+        service_ident::job::run(s.bus, s.configs, &job)?;
         Ok(())
-    })();
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    })
 }

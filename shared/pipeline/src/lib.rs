@@ -174,7 +174,7 @@ struct ServiceCli<A: clap::Args> {
     own: A,
 }
 
-/// [`service_main`] of a service with arguments of its own (`A`, e.g. the controller's
+/// [`service_main`] of a chain service with arguments of its own (`A`, e.g. the controller's
 /// `--kind`).
 pub fn service_main_with<A: clap::Args>(
     name: &'static str,
@@ -185,6 +185,57 @@ pub fn service_main_with<A: clap::Args>(
         &A,
     ) -> Result<(), PipelineError>,
 ) -> std::process::ExitCode {
+    start(name, Role::Chain, |mut s: Started<'_, A>| {
+        let result = run(s.bus, s.configs, &mut s.faults, s.own);
+        match result {
+            // A stop request that came while a send waited at a full queue ends that wait
+            // with an error (EINTR): the service was stopping anyway.
+            Err(e) if s.bus.termination_requested() => {
+                tracing::info!("stop request while sending ({:#})", anyhow::Error::from(e));
+                Ok(())
+            }
+            other => {
+                other?;
+                tracing::info!("stopped");
+                Ok(())
+            }
+        }
+    })
+}
+
+/// How a process takes part in a run: its priority, and how it joins the domain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// A stage of the control chain: stops on SIGINT/SIGTERM ([`frsba_wire::Bus::for_service`]).
+    Chain,
+    /// A sink (recorder, viewer): yields the CPU to the chain ([`yield_to_the_chain`]) and joins
+    /// after its dead predecessor's history ([`frsba_wire::Bus::for_sink`]).
+    Sink,
+    /// A job that ends by itself (ident): keeps the default signal actions (Ctrl-C ends it) and
+    /// ends with its launcher.
+    Job,
+}
+
+/// What a process has once it started: its bus, configuration, fault injector, arguments.
+#[derive(Debug)]
+pub struct Started<'a, A> {
+    pub bus: &'a frsba_wire::Bus<iceoryx2::service::ipc::Service>,
+    pub configs: &'a frsba_stages::ConfigSet,
+    pub faults: fault::Injector,
+    pub service: &'a ServiceArgs,
+    pub own: &'a A,
+}
+
+/// The start-up every frsba process shares: the umask, the command line (`frsba-<name>`, the
+/// common [`ServiceArgs`] and its own `A`), logging, the CPU, the configuration (a bad file
+/// fails here, by name), the fault injector, the domain; then `run`, and its error printed
+/// once.
+pub fn start<A: clap::Args>(
+    name: &'static str,
+    role: Role,
+    run: impl FnOnce(Started<'_, A>) -> anyhow::Result<()>,
+) -> std::process::ExitCode {
+    use anyhow::Context as _;
     use clap::{CommandFactory as _, FromArgMatches as _};
     // Owner-only files and directories, whatever the caller's umask (docs/security.md).
     frsba_config::private::restrict_umask();
@@ -193,7 +244,7 @@ pub fn service_main_with<A: clap::Args>(
     let matches = ServiceCli::<A>::command()
         .name(binary)
         .bin_name(binary)
-        .about(format!("The {name} service of the frsba pipeline"))
+        .about(format!("The {name} process of the frsba pipeline"))
         .get_matches();
     let cli = match ServiceCli::<A>::from_arg_matches(&matches) {
         Ok(cli) => cli,
@@ -202,30 +253,37 @@ pub fn service_main_with<A: clap::Args>(
     let args = &cli.service;
     let mut log = frsba_wire::logging::init(name);
     let result = (|| -> anyhow::Result<()> {
-        use anyhow::Context as _;
+        let faults = args.injector(name);
+        let configs = frsba_stages::ConfigSet::load(&args.config, args.plant.as_deref())?;
+        if role == Role::Sink {
+            // Before any thread starts (a sink's writer threads inherit it).
+            yield_to_the_chain()?;
+        }
         if let Some(cpu) = args.cpu {
             pin_to_cpu(cpu)?;
         }
-        let configs = frsba_stages::ConfigSet::load(&args.config, args.plant.as_deref())?;
-        let mut faults = args.injector(name);
-        let bus =
-            frsba_wire::Bus::for_service(&args.domain, name).context("cannot join the domain")?;
-        log.publish_to::<iceoryx2::service::ipc::Service>(&args.domain);
-        match run(&bus, &configs, &mut faults, &cli.own) {
-            // A stop request that came while a send waited at a full queue ends that wait
-            // with an error (EINTR): the service was stopping anyway.
-            Err(e) if bus.termination_requested() => {
-                tracing::info!("stop request while sending ({:#})", anyhow::Error::from(e));
-                Ok(())
-            }
-            other => Ok(other?),
+        let bus = match role {
+            Role::Chain => frsba_wire::Bus::for_service(&args.domain, name),
+            Role::Sink => frsba_wire::Bus::for_sink(&args.domain, name),
+            Role::Job => frsba_wire::Bus::new(&args.domain, name),
         }
+        .with_context(|| format!("cannot join domain {}", args.domain))?;
+        if role == Role::Job {
+            // A killed launcher takes the job with it (SIGTERM, whose default action ends it).
+            frsba_wire::bus::stop_with_parent()
+                .context("cannot ask for SIGTERM when the parent dies")?;
+        }
+        log.publish_to::<iceoryx2::service::ipc::Service>(&args.domain);
+        run(Started {
+            bus: &bus,
+            configs: &configs,
+            faults,
+            service: args,
+            own: &cli.own,
+        })
     })();
     match result {
-        Ok(()) => {
-            tracing::info!("stopped");
-            std::process::ExitCode::SUCCESS
-        }
+        Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("{e:#}");
             std::process::ExitCode::FAILURE
