@@ -1,7 +1,9 @@
 //! The recorder and the tools on its files, end to end: `frsba up` (lockstep) records every
 //! sample of every topic; an independent reader (Python `mcap` + `mcap-ros2-support`) lists the
 //! channels with their schemas and decodes the fields; `frsba report` on the recording gives the
-//! live run's indexes exactly; a copy cut at an arbitrary byte still reports and exports.
+//! live run's indexes exactly; a copy cut at an arbitrary byte still reports and exports; a
+//! process's warning is in the log channel (ROS 2 `rcl_interfaces/msg/Log`) and the viewer's
+//! text log.
 #![allow(clippy::unwrap_used)] // Tests panic on failure by design.
 
 use std::collections::BTreeMap;
@@ -11,6 +13,7 @@ use std::time::Duration;
 
 use frsba_pipeline::names::{ALL_SERVICES, SINKS};
 use frsba_record::replay;
+use frsba_record::schema::CHANNELS;
 use frsba_record::{End, Recording};
 use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir, pyenv_bin};
 use frsba_wire::{EpisodeKind, WireSample, topic};
@@ -46,22 +49,27 @@ fn frsba(tag: &str, args: &[&str]) -> (bool, String, String) {
 
 /// The main job, lockstep, ARC on T1 for `duration_s`, into a fresh run directory.
 fn up(tag: &str, duration_s: f64) -> PathBuf {
+    up_with(tag, duration_s, &[])
+}
+
+/// [`up`] with more arguments (`--fault …`).
+fn up_with(tag: &str, duration_s: f64, more: &[&str]) -> PathBuf {
     let out = scratch(tag);
     let d = duration_s.to_string();
-    let (ok, stdout, stderr) = frsba(
-        tag,
-        &[
-            "up",
-            "--config",
-            config_dir().to_str().unwrap(),
-            "--trajectory",
-            "T1",
-            "--duration-s",
-            &d,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let config = config_dir();
+    let mut args = vec![
+        "up",
+        "--config",
+        config.to_str().unwrap(),
+        "--trajectory",
+        "T1",
+        "--duration-s",
+        &d,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(more);
+    let (ok, stdout, stderr) = frsba(tag, &args);
     assert!(ok, "frsba up failed:\n{stdout}\n{stderr}");
     assert!(
         !stdout.contains("s simulated ("),
@@ -222,21 +230,27 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
     );
     let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
     let schemas = BTreeMap::from([
-        (topic::EPISODE, "EpisodeSample"),
-        (topic::RAW, "RawSample"),
-        (topic::TRUTH, "TruthSample"),
-        (topic::MEASUREMENT, "MeasurementSample"),
-        (topic::COMMAND, "CommandSample"),
-        (topic::COILS, "CoilSample"),
-        (topic::FIT, "FitSample"),
+        (topic::EPISODE, "frsba_msgs/msg/EpisodeSample"),
+        (topic::RAW, "frsba_msgs/msg/RawSample"),
+        (topic::TRUTH, "frsba_msgs/msg/TruthSample"),
+        (topic::MEASUREMENT, "frsba_msgs/msg/MeasurementSample"),
+        (topic::COMMAND, "frsba_msgs/msg/CommandSample"),
+        (topic::COILS, "frsba_msgs/msg/CoilSample"),
+        (topic::FIT, "frsba_msgs/msg/FitSample"),
+        (topic::LOG, "rcl_interfaces/msg/Log"),
     ]);
     for (name, schema) in schemas {
         let c = &v["channels"][name];
-        assert_eq!(c["schema"], format!("frsba_msgs/msg/{schema}"), "{name}");
+        assert_eq!(c["schema"], schema, "{name}");
         assert_eq!(c["schema_encoding"], "ros2msg");
         assert_eq!(c["message_encoding"], "cdr");
         assert_eq!(c["count"], t.count(name) as u64, "{name}");
-        assert_eq!(v["decoded"][name], t.count(name) as u64, "{name}");
+        // A channel without messages (a run without warnings) is not among the decoded ones.
+        assert_eq!(
+            v["decoded"][name].as_u64().unwrap_or(0),
+            t.count(name) as u64,
+            "{name}"
+        );
     }
     let first_cmd = &v["first"][topic::COMMAND];
     let c = t.commands[0];
@@ -302,9 +316,13 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
         .chars()
         .filter(|c| *c == '\n' || !c.is_whitespace())
         .collect();
-    let total: usize = topic::ALL.iter().map(|n| t.count(n)).sum();
+    // Every message of every channel, the log's included (an entity per channel that has
+    // messages: a run without warnings has no log entity).
+    let total = rec.message_count();
+    let entities = CHANNELS.iter().filter(|n| t.count(n) > 0).count();
     assert!(
-        text.contains(&format!("num_rows={total}\n")) && text.contains("num_entity_paths=7\n"),
+        text.contains(&format!("num_rows={total}\n"))
+            && text.contains(&format!("num_entity_paths={entities}\n")),
         "rerun's import of the recording: {text}"
     );
     let _ = std::fs::remove_dir_all(&out);
@@ -403,12 +421,202 @@ fn a_copy_cut_at_any_byte_still_reports_and_exports_with_a_warning() {
         );
         assert!(ok, "export of a copy cut at {cut}:\n{stdout}\n{stderr}");
         assert!(stderr.contains("is truncated"), "no warning: {stderr}");
-        for name in topic::ALL {
+        for name in CHANNELS {
             let file = csv_dir.join(format!("{}.csv", name.replace('/', "_")));
             let rows = std::fs::read_to_string(&file).unwrap().lines().count() - 1;
             assert_eq!(rows, rec.topics.count(name), "{}", file.display());
         }
     }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The recorder, as a process, writes a warning published on `frsba/log` into its log channel,
+/// and Python's ROS 2 decoder reads it back from the schema alone (`rcl_interfaces/msg/Log`).
+/// The test publishes the line itself, as `frsba_wire::logging`'s thread does for a process,
+/// so this holds whatever the services log.
+#[test]
+fn a_warning_on_the_bus_is_in_the_log_channel_for_python() {
+    use std::io::BufRead as _;
+    let out = scratch("reclog-bus");
+    let domain = frsba_pipeline::local::OwnedDomain::new("reclog_bus");
+    let bus =
+        frsba_wire::Bus::<iceoryx2::service::ipc::Service>::new(domain.name(), "test").unwrap();
+    let logs = bus
+        .outbox::<frsba_wire::LogSample>(topic::LOG, &[])
+        .unwrap();
+    let mut recorder = Command::new(bin_dir().join("frsba-recorder"))
+        .args(["--config", config_dir().to_str().unwrap()])
+        .args(["--domain", domain.name()])
+        .args(["--out", out.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = recorder.stdout.take().unwrap();
+    let recorder = KillOnDrop(recorder);
+    let _watchdog = Watchdog::new("reclog-bus", Duration::from_secs(60), vec![recorder.0.id()]);
+    let mut line = String::new();
+    std::io::BufReader::new(stdout)
+        .read_line(&mut line)
+        .unwrap();
+    assert_eq!(line.trim(), "ready");
+    let mut warning = frsba_wire::LogSample {
+        header: frsba_wire::Header {
+            episode: 3,
+            stamp_ns: frsba_wire::monotonic_ns(),
+            ..frsba_wire::Header::default()
+        },
+        wall_ns: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64,
+        level: frsba_wire::log_level::WARN,
+        ..frsba_wire::LogSample::default()
+    };
+    warning.set_name("controller");
+    warning.set_msg("chamber reading stale k=12 — 3 samples");
+    logs.send(warning).unwrap();
+    let mut error = warning;
+    error.level = frsba_wire::log_level::ERROR;
+    error.set_msg("valve driver gone");
+    logs.send(error).unwrap();
+    // Past one flush, then SIGTERM: the recorder drains, finishes the file and exits.
+    std::thread::sleep(frsba_record::writer::FLUSH_EVERY * 2);
+    let mut recorder = recorder;
+    let term = Command::new("kill")
+        .args(["-TERM", &recorder.0.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(term.success());
+    assert!(recorder.0.wait().unwrap().success());
+    drop(logs);
+    drop(bus);
+
+    let path = out.join("recording.mcap");
+    let rec = Recording::open(&path).unwrap();
+    assert_eq!(rec.end, End::Complete);
+    assert_eq!(rec.recorder_stats().unwrap()["received.frsba/log"], "2");
+    let py = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("py/read_log.py"))
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(v["channel"]["schema"], "rcl_interfaces/msg/Log");
+    assert_eq!(v["channel"]["schema_encoding"], "ros2msg");
+    assert_eq!(v["channel"]["message_encoding"], "cdr");
+    let lines = v["lines"].as_array().unwrap();
+    assert_eq!(lines.len(), 2, "{lines:?}");
+    for (l, sent) in lines.iter().zip([&warning, &error]) {
+        assert_eq!(l["level"], u64::from(sent.level));
+        assert_eq!(l["name"], "controller");
+        assert_eq!(l["msg"], sent.msg());
+        assert_eq!(l["stamp_ns"], sent.wall_ns);
+        assert_eq!(l["publish_time"], sent.header.stamp_ns);
+        assert_eq!(
+            (&l["file"], &l["function"], &l["line"]),
+            (&"".into(), &"".into(), &0.into())
+        );
+    }
+    assert_eq!(
+        (&lines[0]["sequence"], &lines[1]["sequence"]),
+        (&0.into(), &1.into())
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// A restarted controller makes `ident` (its orchestrator) warn; the warning goes through the
+/// bus into the recording's log channel, where Python's ROS 2 decoder reads it from the schema
+/// alone (`rcl_interfaces/msg/Log`: level 30, the process's name, the text) and Rerun's MCAP
+/// import takes it too; and into the viewer's text log (`…/log/ident`).
+#[test]
+fn a_restart_warning_is_in_the_log_channel_and_the_viewer() {
+    let out = up_with("reclog", 3.0, &["--fault", "controller=kill@100"]);
+    let path = out.join("recording.mcap");
+    let rec = Recording::open(&out).unwrap();
+    assert_eq!(rec.end, End::Complete);
+    let logs = &rec.topics.logs;
+    let is_restart = |level: u64, name: &str, msg: &str| {
+        level == 30 && name == "ident" && msg.contains("controller")
+    };
+    let warning = logs
+        .iter()
+        .find(|l| is_restart(u64::from(l.level), l.name(), l.msg()))
+        .unwrap_or_else(|| {
+            let all: Vec<_> = logs.iter().map(|l| (l.level, l.name(), l.msg())).collect();
+            panic!("no restart warning of ident in the log channel: {all:?}")
+        });
+
+    // Python's reader, from the schema alone.
+    let py = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("py/read_log.py"))
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(v["channel"]["schema"], "rcl_interfaces/msg/Log");
+    assert_eq!(v["channel"]["schema_encoding"], "ros2msg");
+    assert_eq!(v["channel"]["message_encoding"], "cdr");
+    let lines = v["lines"].as_array().unwrap();
+    assert_eq!(lines.len(), logs.len(), "{lines:?}");
+    let found = lines
+        .iter()
+        .find(|l| {
+            is_restart(
+                l["level"].as_u64().unwrap(),
+                l["name"].as_str().unwrap(),
+                l["msg"].as_str().unwrap(),
+            )
+        })
+        .unwrap_or_else(|| panic!("Python finds no restart warning of ident: {lines:?}"));
+    assert_eq!(found["msg"], warning.msg());
+    assert_eq!(found["stamp_ns"], warning.wall_ns);
+    assert_eq!(found["publish_time"], warning.header.stamp_ns);
+    assert_eq!(found["sequence"], warning.header.pub_seq);
+    assert_eq!(found["file"], "");
+    assert_eq!(found["function"], "");
+    assert_eq!(found["line"], 0);
+    eprintln!("log channel: {lines:?}");
+
+    // Rerun's MCAP import decodes the log channel too: a row per message of the file.
+    let rrd = out.join("imported.rrd");
+    let rerun = python().with_file_name("rerun");
+    let convert = Command::new(&rerun)
+        .env("RERUN_ANALYTICS", "0")
+        .args(["mcap", "convert", "-d", "ros2_reflection"])
+        .arg("--disable-raw-fallback")
+        .arg(&path)
+        .arg("-o")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        convert.status.success(),
+        "{}",
+        String::from_utf8_lossy(&convert.stderr)
+    );
+    let print = frsba_system_tests::rerun(&["rrd", "print"], &rrd);
+    assert!(print.contains(" - /frsba/log - "), "{print}");
+
+    // The viewer shows it as a text log of ident (in its episode's subtree or under log/).
+    let print = frsba_system_tests::rerun(&["rrd", "print"], &out.join("viewer.rrd"));
+    assert!(
+        print
+            .lines()
+            .any(|l| l.contains("/log/ident - ") && l.contains("TextLog:text")),
+        "no text log of ident in the viewer's recording:\n{print}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -1,7 +1,8 @@
 //! The viewer (Rerun sink) beside a lockstep pipeline: its .rrd passes `rerun rrd verify` of the
 //! PyPI `rerun-sdk` of the same version as the Rust SDK (without a footer: the viewer writes
 //! none, whose manifest would grow its memory with the run), and `rerun rrd print` finds every
-//! documented entity path with one row per sample of the run — nothing lost, nothing doubled.
+//! documented entity path with one row per sample of the run — nothing lost, nothing doubled —
+//! and the processes' warnings as text logs where they belong.
 #![allow(clippy::unwrap_used)] // Tests panic on failure by design.
 
 use std::collections::BTreeMap;
@@ -17,7 +18,7 @@ use frsba_system_tests::{
     LocalPipeline, OwnedDomain, Watchdog, bin_dir, config_dir, domain_is_clean, rerun,
     unique_domain,
 };
-use frsba_wire::{Bus, FitSample, Outbox, SourceId, topic};
+use frsba_wire::{Bus, EpisodeKind, EpisodeSample, FitSample, LogSample, Outbox, SourceId, topic};
 use iceoryx2::service::ipc;
 
 /// Whether the viewer finished the file: the summary it logs at the close is in it (a file it
@@ -30,12 +31,21 @@ fn finished(print: &str) -> bool {
 /// Rows of scalar data per entity path, summed over the chunks `rerun rrd print` lists
 /// (`Chunk(…) with N rows (…) - /path - data columns: […Scalars:scalars…]`).
 fn scalar_rows(print: &str) -> BTreeMap<String, u64> {
+    rows_of(print, "Scalars:scalars")
+}
+
+/// Rows of text log per entity path (`…TextLog:text…`).
+fn text_log_rows(print: &str) -> BTreeMap<String, u64> {
+    rows_of(print, "TextLog:text")
+}
+
+fn rows_of(print: &str, component: &str) -> BTreeMap<String, u64> {
     let mut rows = BTreeMap::new();
     for line in print.lines() {
         let Some(rest) = line.trim().strip_prefix("Chunk(") else {
             continue;
         };
-        if !line.contains("Scalars:scalars") {
+        if !line.contains(component) {
             continue;
         }
         let n: u64 = rest
@@ -131,6 +141,10 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
     let stats_path = dir.join("viewer-stats.json");
     let owned = OwnedDomain::new("viewer");
     let domain = owned.name();
+    // A process's log publisher, as `frsba_wire::logging`'s thread has one (made first: the
+    // topic takes a few publishers only).
+    let log_bus = Bus::<ipc::Service>::new(domain, "tester").unwrap();
+    let log_out = log_bus.outbox::<LogSample>(topic::LOG, &[]).unwrap();
     let (n, fit_counts, wall_without, wall_with) = {
         let mut pipeline =
             LocalPipeline::spawn(&bin_dir(), &config_dir(), None, domain, None).unwrap();
@@ -141,6 +155,8 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
         let _chain_watchdog = Watchdog::new("viewer (chain)", Duration::from_secs(300), chain);
         let bus = Bus::<ipc::Service>::new(domain, "orchestrator").unwrap();
         let mut orchestrator = Orchestrator::new(&bus, study.timing.sample_hz).unwrap();
+        // Which episode the viewer watches (the last tracking one), for its log line.
+        let episodes = bus.sink_inbox::<EpisodeSample>(topic::EPISODE).unwrap();
         let track = |o: &mut Orchestrator<ipc::Service>| {
             let started = Instant::now();
             let run = o
@@ -181,10 +197,39 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
         let fit_out = bus.outbox::<FitSample>(topic::FIT, &[]).unwrap();
         let (watched, wall_with) = track(&mut orchestrator);
         assert_eq!(alone.indexes, watched.indexes);
+        let mut watched_episode = None;
+        while let Some(e) = episodes.receive().unwrap() {
+            if e.kind == EpisodeKind::Tracking as u8 {
+                watched_episode = Some(e.header.episode);
+            }
+        }
+        // Two warnings: one of no episode (→ `log/tester`), one of the watched episode, after
+        // its last sample (→ its subtree, at that sample).
+        for (episode, text) in [
+            (0, "a warning of no episode"),
+            (watched_episode.unwrap(), "a warning of the tracking run"),
+        ] {
+            let mut line = LogSample {
+                header: frsba_wire::Header {
+                    episode,
+                    stamp_ns: frsba_wire::monotonic_ns(),
+                    ..frsba_wire::Header::default()
+                },
+                wall_ns: 1_760_000_000_000_000_000,
+                level: frsba_wire::log_level::WARN,
+                ..LogSample::default()
+            };
+            line.set_name("tester");
+            line.set_msg(text);
+            log_out.send(line).unwrap();
+        }
         let fit_counts = publish_fit(&fit_out, &id, study.timing.sample_hz);
         // SIGTERM: the viewer drains its inboxes, finishes the .rrd and exits.
         pipeline.stop_one("viewer");
         drop(fit_out);
+        drop(episodes);
+        drop(log_out);
+        drop(log_bus);
         (
             watched.log.len() as u64,
             fit_counts,
@@ -248,6 +293,18 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
     }
     // Exactly these entities: no loss series (nothing was lost), no other subtree.
     assert_eq!(rows, expected, "scalar rows per entity in the .rrd");
+    // The warnings as text logs, each where it belongs (the services may log their own too).
+    let texts = text_log_rows(&print);
+    for path in ["log/tester", "tracking/T1_ARC_seed3_run2/log/tester"] {
+        assert_eq!(
+            texts.get(path),
+            Some(&1),
+            "text log rows of {path}: {texts:?}"
+        );
+        assert_eq!(viewer["entities"][path], 1, "{path}");
+    }
+    assert!(viewer["topics"]["log"]["received"].as_u64().unwrap() >= 2);
+    assert_eq!(viewer["topics"]["log"]["lost"], 0);
 
     // The viewer's own account agrees, and it lost nothing.
     for topic in ["raw", "truth", "measurement", "command"] {

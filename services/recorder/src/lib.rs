@@ -1,6 +1,11 @@
 //! The recorder service: subscribes to every topic, writes every sample it gets into the run's
 //! current segment, and counts what it did not get.
 //!
+//! Every topic is every data topic ([`topic::ALL`]) and the processes' log ([`topic::LOG`]:
+//! their warnings and errors, written as ROS 2 `rcl_interfaces/msg/Log` on channel
+//! `frsba/log`). The log is counted like the data: each process's log publisher numbers its
+//! lines (`pub_seq`), so a line a full queue lost shows as a gap of `frsba/log`.
+//!
 //! It is a sink: no doorbell, nobody waits on it for a wake-up; it polls its inboxes every
 //! [`POLL`] and drains them. Whether it can lose samples is the publishers' decision
 //! ([`frsba_wire::Delivery`]): in lockstep they wait for a full queue, so nothing is lost and the
@@ -21,12 +26,13 @@ use std::time::{Duration, Instant};
 use frsba_wire::fault::Injector;
 use frsba_wire::loss::LossCounter;
 use frsba_wire::{
-    Bus, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample, RawSample,
-    TruthSample, WireSample, topic,
+    Bus, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, LogSample, MeasurementSample,
+    RawSample, TruthSample, topic,
 };
 use iceoryx2::service::Service;
 
 use frsba_record::RecordError;
+use frsba_record::codec::Recordable;
 use frsba_record::writer::{
     FLUSH_EVERY, FLUSH_MESSAGES, SegmentInfo, SegmentWriter, next_segment, segment_name,
 };
@@ -119,10 +125,11 @@ struct Inboxes<S: Service> {
     commands: Inbox<S, CommandSample>,
     coils: Inbox<S, CoilSample>,
     fits: Inbox<S, FitSample>,
+    logs: Inbox<S, LogSample>,
 }
 
 /// Write at most `budget` samples of `inbox` (fewer if it empties).
-fn drain<S: Service, T: WireSample>(
+fn drain<S: Service, T: Recordable>(
     inbox: &Inbox<S, T>,
     name: &str,
     writer: &mut SegmentWriter,
@@ -155,6 +162,7 @@ impl<S: Service> Inboxes<S> {
             commands: bus.sink_inbox(topic::COMMAND)?,
             coils: bus.sink_inbox(topic::COILS)?,
             fits: bus.sink_inbox(topic::FIT)?,
+            logs: bus.sink_inbox(topic::LOG)?,
         })
     }
 
@@ -182,6 +190,7 @@ impl<S: Service> Inboxes<S> {
         n += drain(&self.commands, topic::COMMAND, w, gaps, budget - n, |_| {})?;
         n += drain(&self.coils, topic::COILS, w, gaps, budget - n, |_| {})?;
         n += drain(&self.fits, topic::FIT, w, gaps, budget - n, |_| {})?;
+        n += drain(&self.logs, topic::LOG, w, gaps, budget - n, |_| {})?;
         Ok(n)
     }
 }
@@ -303,6 +312,82 @@ pub fn record<S: Service>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    type Local = iceoryx2::service::local::Service;
+
+    /// The loop on iceoryx2's local transport: a process's warning and error on `frsba/log`,
+    /// beside a measurement, are in the segment as `rcl_interfaces/msg/Log` and counted.
+    #[test]
+    fn log_lines_are_recorded_in_their_channel_and_counted() {
+        let domain = frsba_wire::domain::OwnedDomain::new("recorder_log");
+        let dir = std::env::temp_dir().join(format!("frsba-recorder-log-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let options = RecorderOptions {
+            out_dir: dir.clone(),
+            attach: Vec::new(),
+            fault: Injector::default(),
+        };
+        let test_bus = Bus::<Local>::new(domain.name(), "test").unwrap();
+        let logs = test_bus.outbox::<LogSample>(topic::LOG, &[]).unwrap();
+        let measurements = test_bus
+            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[])
+            .unwrap();
+        let report = std::thread::scope(|scope| {
+            let (ready_tx, ready) = std::sync::mpsc::channel();
+            let recorder = scope.spawn(|| {
+                let bus = Bus::<Local>::new(domain.name(), "recorder").unwrap();
+                let stop = bus.stop_handle();
+                record(&bus, &options, move |_| {
+                    let _ = ready_tx.send(stop);
+                })
+            });
+            let stop = ready.recv().unwrap();
+            for (level, text) in [
+                (frsba_wire::log_level::WARN, "chamber reading stale k=12"),
+                (frsba_wire::log_level::ERROR, "valve driver gone"),
+            ] {
+                let mut line = LogSample {
+                    header: frsba_wire::Header {
+                        episode: 2,
+                        stamp_ns: frsba_wire::monotonic_ns(),
+                        ..frsba_wire::Header::default()
+                    },
+                    wall_ns: 1_760_000_000_000_000_000,
+                    level,
+                    ..LogSample::default()
+                };
+                line.set_name("sensor");
+                line.set_msg(text);
+                logs.send(line).unwrap();
+            }
+            measurements.send(MeasurementSample::default()).unwrap();
+            std::thread::sleep(FLUSH_EVERY + POLL * 5);
+            stop.stop();
+            recorder.join().unwrap()
+        })
+        .unwrap();
+        assert_eq!(report.gaps.received(topic::LOG), 2);
+        assert_eq!(report.gaps.lost(topic::LOG), 0);
+        assert_eq!(report.messages, 3);
+        let rec = frsba_record::Recording::open(&dir).unwrap();
+        let got: Vec<(u8, &str, &str)> = rec
+            .topics
+            .logs
+            .iter()
+            .map(|l| (l.level, l.name(), l.msg()))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                (30, "sensor", "chamber reading stale k=12"),
+                (40, "sensor", "valve driver gone")
+            ]
+        );
+        assert_eq!(rec.topics.logs[1].header.pub_seq, 1);
+        assert_eq!(rec.topics.measurements.len(), 1);
+        assert_eq!(rec.recorder_stats().unwrap()["received.frsba/log"], "2");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn gaps_count_jumps_per_publisher_and_not_a_late_start() {

@@ -6,6 +6,13 @@ use frsba_wire::{
     TruthSample,
 };
 
+/// Where the processes' warnings and errors go (topic `frsba/log`, a Rerun text log):
+/// `<ep>/log/<process>` for a line of an episode the viewer shows, else `log/<process>`.
+pub const LOG_ROOT: &str = "log";
+/// The log topic's name in the stats file and the summary (it is not one of [`Topic::ALL`],
+/// the data topics).
+pub const LOG_SHORT: &str = "log";
+
 /// The topics, in `frsba_wire::topic::ALL` order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Topic {

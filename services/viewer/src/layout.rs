@@ -24,27 +24,52 @@ pub struct Subtree {
     pub title: String,
 }
 
+/// What a view shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum View {
+    /// Time series.
+    Plot,
+    /// A markdown document.
+    Document,
+    /// Text log lines (the processes' warnings and errors).
+    Log,
+}
+
 /// One view of a subtree's tab: a title and the entity queries (relative to the subtree).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Panel {
     pub title: &'static str,
     pub queries: &'static [&'static str],
-    /// A text view instead of a time series.
-    pub text: bool,
+    pub view: View,
 }
 
 const fn plot(title: &'static str, queries: &'static [&'static str]) -> Panel {
     Panel {
         title,
         queries,
-        text: false,
+        view: View::Plot,
     }
 }
 
 const INFO: Panel = Panel {
     title: "episode",
     queries: &["info"],
-    text: true,
+    view: View::Document,
+};
+
+/// The episode's warnings and errors (`<ep>/log/<process>`, [`crate::entities::LOG_ROOT`]).
+const LOG: Panel = Panel {
+    title: "warnings and errors",
+    queries: &["log/**"],
+    view: View::Log,
+};
+
+/// The tab of every process's warnings and errors (all text logs of the recording, whatever
+/// their subtree; the queries are absolute).
+pub const LOG_TAB: Panel = Panel {
+    title: "log: warnings and errors",
+    queries: &["/**"],
+    view: View::Log,
 };
 
 /// The views of a subtree of `kind`, in layout order. γ̂ views come from [`gamma_panels`].
@@ -56,6 +81,7 @@ pub fn panels(kind: SubtreeKind) -> &'static [Panel] {
         plot("duties u1, u2", &["duty/**"]),
         plot("working mode", &["mode"]),
         plot("valve safety, losses", &["valve/**", "lost/**"]),
+        LOG,
         INFO,
     ];
     const EXCITATION: &[Panel] = &[
@@ -64,6 +90,7 @@ pub fn panels(kind: SubtreeKind) -> &'static [Panel] {
         plot("duties u1, u2", &["duty/**"]),
         plot("working mode", &["mode"]),
         plot("valve safety, losses", &["valve/**", "lost/**"]),
+        LOG,
         INFO,
     ];
     const FIT: &[Panel] = &[

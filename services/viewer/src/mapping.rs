@@ -14,10 +14,15 @@
 //! before the episode sample that announces it (published earlier, read later). Such samples
 //! wait in a small per-episode buffer until their episode arrives; if it never does (the viewer
 //! started mid-run and no history was delivered) they are shown under `unknown/episode<id>`.
+//!
+//! The processes' warnings and errors (topic `frsba/log`, [`Mapper::push_log`]) become text log
+//! rows ([`LogRow`]): a line of an episode the viewer shows goes to `<ep>/log/<process>` at the
+//! place in the episode where it was logged, any other to `log/<process>`; every line also
+//! carries its own wall-clock time.
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
 
-use frsba_wire::{ControllerCode, EpisodeKind, EpisodeSample, FitSample, Header};
+use frsba_wire::{ControllerCode, EpisodeKind, EpisodeSample, FitSample, Header, LogSample};
 
 use crate::entities::N_SLOTS;
 pub use crate::entities::{Incoming, Signal, Topic};
@@ -44,10 +49,28 @@ pub struct Style {
     pub color: [u8; 3],
 }
 
+/// One warning or error for Rerun's text log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogRow {
+    /// `<subtree>/log/<process>` for a line of an episode the viewer shows, else
+    /// `log/<process>`.
+    pub path: String,
+    /// ROS 2 numbers (`frsba_wire::log_level`): 10 debug, 20 info, 30 warn, 40 error.
+    pub level: u8,
+    pub text: String,
+    /// CLOCK_REALTIME when it was logged, ns since the epoch (the `wall_time` timeline).
+    pub wall_ns: i64,
+    /// Its place in its episode (the `time` and `k` timelines): the sample time and k of the
+    /// episode's newest measurement published before it; None for a line of no episode.
+    pub at: Option<(i64, i64)>,
+}
+
 /// What the shell must send to Rerun.
 #[derive(Debug, Default)]
 pub struct Batch {
     pub columns: Vec<Column>,
+    /// Text log rows, in the order they were placed.
+    pub logs: Vec<LogRow>,
     pub styles: Vec<Style>,
     /// Static markdown documents (entity path, text).
     pub texts: Vec<(String, String)>,
@@ -135,6 +158,122 @@ struct EpisodeState {
     /// The tracking error pairs Measurement(k) with Command(k), whichever is read first.
     error: ErrorJoin,
     lost: [u64; 7],
+    /// Where the episode's log lines go.
+    logs: LogPlace,
+}
+
+impl EpisodeState {
+    fn new(subtree: usize, kind: SubtreeKind) -> Self {
+        Self {
+            subtree,
+            kind,
+            n_samples: u64::MAX,
+            gamma_bounds: None,
+            bounds_rows: 0,
+            last_command: None,
+            error: ErrorJoin::default(),
+            lost: [0; 7],
+            logs: LogPlace::default(),
+        }
+    }
+}
+
+/// Measurements an episode remembers to place its log lines (≈ 20 s of real time, 30 ms of a
+/// lockstep chain: more than a line's way to the viewer).
+const RECENT: usize = frsba_wire::bus::SUBSCRIBER_BUFFER;
+
+/// Where an episode's log lines go: at the newest measurement published before the line
+/// (`stamp_ns` of both, CLOCK_MONOTONIC). A line the viewer gets before any measurement published
+/// after it waits ([`WaitingLog`]): for such a measurement, or one flush period
+/// ([`Mapper::drain`]) after it came (by then the measurements published before it have been
+/// read: the viewer drains every inbox on each poll, and the line was published after them); at
+/// the end, at once.
+#[derive(Debug, Default)]
+struct LogPlace {
+    /// (stamp_ns, sample time, k) of the last [`RECENT`] measurements, oldest first.
+    recent: VecDeque<(u64, i64, i64)>,
+    waiting: Vec<WaitingLog>,
+    /// Drains without a measurement: from the second on, the episode is taken for over and its
+    /// `recent` shrinks to the newest.
+    quiet_drains: u8,
+}
+
+#[derive(Debug)]
+struct WaitingLog {
+    line: LogSample,
+    /// Drains since it came.
+    drains: u8,
+}
+
+/// Lines placed: (line, (sample time, k)).
+type Placed = Vec<(LogSample, (i64, i64))>;
+
+impl LogPlace {
+    /// The place of a line logged at `stamp_ns`: the newest remembered measurement published
+    /// before it; the oldest remembered one if none was (sample 0 if there is none).
+    fn locate(&self, stamp_ns: u64) -> (i64, i64) {
+        let i = self.recent.partition_point(|m| m.0 <= stamp_ns);
+        let m = if i > 0 {
+            self.recent.get(i - 1)
+        } else {
+            self.recent.front()
+        };
+        m.map_or((0, 0), |&(_, t, k)| (t, k))
+    }
+
+    /// A measurement of the episode; returns the lines it places.
+    fn measurement(&mut self, stamp_ns: u64, time_ns: i64, k: i64) -> Placed {
+        if self.recent.len() >= RECENT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((stamp_ns, time_ns, k));
+        self.quiet_drains = 0;
+        if self.waiting.is_empty() {
+            return Vec::new();
+        }
+        let (now, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.waiting)
+            .into_iter()
+            .partition(|w| w.line.header.stamp_ns < stamp_ns);
+        self.waiting = later;
+        now.into_iter()
+            .map(|w| (w.line, self.locate(w.line.header.stamp_ns)))
+            .collect()
+    }
+
+    /// A line of the episode: its place if a measurement published after it was seen, else it
+    /// waits (None).
+    fn line(&mut self, line: &LogSample) -> Option<(i64, i64)> {
+        let stamp = line.header.stamp_ns;
+        if self.recent.back().is_some_and(|m| m.0 > stamp) {
+            return Some(self.locate(stamp));
+        }
+        self.waiting.push(WaitingLog {
+            line: *line,
+            drains: 0,
+        });
+        None
+    }
+
+    /// At a drain: the lines that waited one already (every line when `all`), placed.
+    fn drain(&mut self, all: bool) -> Placed {
+        self.quiet_drains = self.quiet_drains.saturating_add(1);
+        let (now, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.waiting)
+            .into_iter()
+            .partition(|w| all || w.drains >= 1);
+        self.waiting = later;
+        for w in &mut self.waiting {
+            w.drains = w.drains.saturating_add(1);
+        }
+        let placed = now
+            .into_iter()
+            .map(|w| (w.line, self.locate(w.line.header.stamp_ns)))
+            .collect();
+        if self.quiet_drains >= 2 && self.waiting.is_empty() && self.recent.len() > 1 {
+            let newest = self.recent.back().copied();
+            self.recent = newest.into_iter().collect();
+        }
+        placed
+    }
 }
 
 #[derive(Debug)]
@@ -170,6 +309,10 @@ pub struct Mapper {
     fits: BTreeMap<u8, FitStream>,
     loss: [LossCounter; 7],
     ignored: [u64; 7],
+    /// Topic `frsba/log`: its count, the rows placed since the last drain, rows per path.
+    log_loss: LossCounter,
+    logs: Vec<LogRow>,
+    log_rows: BTreeMap<String, u64>,
     texts: Vec<(String, String)>,
     new_styles: Vec<Style>,
     layout_changed: bool,
@@ -291,7 +434,7 @@ impl Mapper {
 
     /// Per-topic counts, keyed by the topic's short name.
     pub fn topic_stats(&self) -> BTreeMap<&'static str, TopicStats> {
-        Topic::ALL
+        let mut stats: BTreeMap<_, _> = Topic::ALL
             .iter()
             .map(|t| {
                 (
@@ -302,16 +445,27 @@ impl Mapper {
                     },
                 )
             })
-            .collect()
+            .collect();
+        stats.insert(
+            crate::entities::LOG_SHORT,
+            TopicStats {
+                count: self.log_loss.count(),
+                ignored: 0,
+            },
+        );
+        stats
     }
 
-    /// Rows pushed so far per entity path.
+    /// Rows pushed so far per entity path (text log rows once placed).
     pub fn entity_rows(&self) -> BTreeMap<String, u64> {
-        self.columns
+        let mut rows: BTreeMap<String, u64> = self
+            .columns
             .iter()
             .zip(&self.rows_total)
             .map(|(c, n)| (c.path.clone(), *n))
-            .collect()
+            .collect();
+        rows.extend(self.log_rows.iter().map(|(p, n)| (p.clone(), *n)));
+        rows
     }
 
     /// Account for and map one sample from publisher port `publisher`.
@@ -355,15 +509,10 @@ impl Mapper {
                 self.texts
                     .push((format!("{path}/info"), info_markdown(e, &path)));
                 EpisodeEntry::Active(Box::new(EpisodeState {
-                    subtree,
-                    kind,
                     n_samples: e.n_samples,
                     gamma_bounds: (kind == SubtreeKind::Tracking)
                         .then_some((e.model.gamma_min, e.model.gamma_max)),
-                    bounds_rows: 0,
-                    last_command: None,
-                    error: ErrorJoin::default(),
-                    lost: [0; 7],
+                    ..EpisodeState::new(subtree, kind)
                 }))
             }
         };
@@ -384,16 +533,7 @@ impl Mapper {
         );
         self.episodes.insert(
             id,
-            EpisodeEntry::Active(Box::new(EpisodeState {
-                subtree,
-                kind: SubtreeKind::Unknown,
-                n_samples: u64::MAX,
-                gamma_bounds: None,
-                bounds_rows: 0,
-                last_command: None,
-                error: ErrorJoin::default(),
-                lost: [0; 7],
-            })),
+            EpisodeEntry::Active(Box::new(EpisodeState::new(subtree, SubtreeKind::Unknown))),
         );
         if let Some(waiting) = self.pending.remove(&id) {
             for (msg, gap) in waiting {
@@ -460,6 +600,7 @@ impl Mapper {
         let h = *msg.header();
         // Rows to add, gathered first so the episode state and the columns are borrowed apart.
         let mut rows: Vec<(Signal, f64)> = Vec::with_capacity(16);
+        let mut placed = Placed::new();
         if gap > 0 {
             state.lost[topic.index()] += gap;
             rows.push((Signal::Lost(topic), state.lost[topic.index()] as f64));
@@ -472,6 +613,11 @@ impl Mapper {
                 rows.push((Signal::PressureTrue, t.pressure_kpa));
             }
             Incoming::Measurement(m) => {
+                let here = (
+                    i64::try_from(h.sample_time_ns).unwrap_or(i64::MAX),
+                    i64::try_from(h.seq).unwrap_or(i64::MAX),
+                );
+                placed = state.logs.measurement(h.stamp_ns, here.0, here.1);
                 rows.push((Signal::AngleMeasured, m.angle_deg));
                 rows.push((Signal::PressureChamber, m.chamber_kpa));
                 rows.push((Signal::PressureSupply, m.supply_kpa));
@@ -520,6 +666,73 @@ impl Mapper {
         for (signal, value) in rows {
             self.row(subtree, signal, &h, value);
         }
+        for (line, at) in placed {
+            self.place_log(Some(subtree), &line, Some(at));
+        }
+    }
+
+    /// Account for one log line from publisher port `publisher`: a line of an episode the
+    /// viewer shows waits for its place in it ([`WaitingLog`]), any other is placed at once
+    /// under `log/<process>`.
+    pub fn push_log(&mut self, publisher: u128, line: &LogSample) {
+        self.log_loss.observe(publisher, line.header.pub_seq);
+        // Counted from here until a drain takes its row.
+        self.buffered += 1;
+        let id = line.header.episode;
+        if id != 0
+            && let Some(EpisodeEntry::Active(state)) = self.episodes.get_mut(&id)
+        {
+            let subtree = state.subtree;
+            if let Some(at) = state.logs.line(line) {
+                self.place_log(Some(subtree), line, Some(at));
+            }
+            return;
+        }
+        self.place_log(None, line, None);
+    }
+
+    /// A text log row of `line`, in `subtree` at `at`, or under `log/` when `subtree` is None.
+    fn place_log(&mut self, subtree: Option<usize>, line: &LogSample, at: Option<(i64, i64)>) {
+        let process = sanitize(line.name());
+        let path = match subtree {
+            Some(s) => format!(
+                "{}/{}/{process}",
+                self.subtrees[s].path,
+                crate::entities::LOG_ROOT
+            ),
+            None => format!("{}/{process}", crate::entities::LOG_ROOT),
+        };
+        *self.log_rows.entry(path.clone()).or_insert(0) += 1;
+        self.logs.push(LogRow {
+            path,
+            level: line.level,
+            text: line.msg().to_string(),
+            wall_ns: i64::try_from(line.wall_ns).unwrap_or(i64::MAX),
+            at,
+        });
+    }
+
+    /// Place the waiting log lines that have waited a drain (all of them when `all`).
+    fn place_waiting_logs(&mut self, all: bool) {
+        let mut placed = Vec::new();
+        for entry in self.episodes.values_mut() {
+            let EpisodeEntry::Active(state) = entry else {
+                continue;
+            };
+            let subtree = state.subtree;
+            placed.extend(
+                state
+                    .logs
+                    .drain(all)
+                    .into_iter()
+                    .map(|(line, at)| (subtree, line, at)),
+            );
+        }
+        // In the order they were logged, whatever the order of the episodes.
+        placed.sort_by_key(|(_, line, _)| line.header.stamp_ns);
+        for (subtree, line, at) in placed {
+            self.place_log(Some(subtree), &line, Some(at));
+        }
     }
 
     fn on_fit(&mut self, publisher: u128, f: &FitSample, gap: u64) {
@@ -560,8 +773,23 @@ impl Mapper {
         self.row(subtree, Signal::FitPct, &h, f.fit_pct);
     }
 
-    /// Everything gathered since the last drain.
+    /// Everything gathered since the last drain (with the log lines that have waited a drain
+    /// for their place).
     pub fn drain(&mut self) -> Batch {
+        self.place_waiting_logs(false);
+        self.take_batch()
+    }
+
+    fn take_batch(&mut self) -> Batch {
+        // Lines still waiting for their place stay counted.
+        let waiting: usize = self
+            .episodes
+            .values()
+            .map(|e| match e {
+                EpisodeEntry::Active(s) => s.logs.waiting.len(),
+                EpisodeEntry::Idle => 0,
+            })
+            .sum();
         let columns = self
             .columns
             .iter_mut()
@@ -573,10 +801,11 @@ impl Mapper {
                 value: std::mem::take(&mut c.value),
             })
             .collect();
-        self.buffered = 0;
+        self.buffered = waiting;
         let layout = std::mem::take(&mut self.layout_changed).then(|| self.subtrees.clone());
         Batch {
             columns,
+            logs: std::mem::take(&mut self.logs),
             styles: std::mem::take(&mut self.new_styles),
             texts: std::mem::take(&mut self.texts),
             layout,
@@ -618,7 +847,8 @@ impl Mapper {
                 s.bounds_rows = 2;
             }
         }
-        self.drain()
+        self.place_waiting_logs(true);
+        self.take_batch()
     }
 
     /// A markdown table of what was received and lost (logged at `viewer/summary`).
@@ -1068,6 +1298,132 @@ mod tests {
         slots.dedup();
         assert_eq!(slots.len(), tracking.len());
         assert!(Signal::FitPct.slot() < N_SLOTS);
+    }
+
+    fn log_line(episode: u64, stamp_ns: u64, pub_seq: u64, level: u8, text: &str) -> LogSample {
+        let mut l = LogSample {
+            header: Header {
+                episode,
+                stamp_ns,
+                pub_seq,
+                ..Header::default()
+            },
+            wall_ns: 1_760_000_000_000_000_000 + stamp_ns,
+            level,
+            ..LogSample::default()
+        };
+        l.set_name("controller");
+        l.set_msg(text);
+        l
+    }
+
+    /// Measurement k of episode `ep` published at `stamp_ns`.
+    fn measured(k: u64, ep: u64, stamp_ns: u64) -> Incoming {
+        let mut m = measurement(k, ep, 1.0);
+        if let Incoming::Measurement(s) = &mut m {
+            s.header.stamp_ns = stamp_ns;
+        }
+        m
+    }
+
+    /// (path, text, place) of each log row.
+    type Rows<'a> = Vec<(&'a str, &'a str, Option<(i64, i64)>)>;
+
+    fn placed(b: &Batch) -> Rows<'_> {
+        b.logs
+            .iter()
+            .map(|l| (l.path.as_str(), l.text.as_str(), l.at))
+            .collect()
+    }
+
+    #[test]
+    fn a_log_line_goes_to_its_episode_at_the_measurement_published_before_it() {
+        use frsba_wire::log_level::{ERROR, WARN};
+        let mut m = Mapper::new();
+        // Of no episode: under log/, at once, on its wall time only.
+        m.push_log(7, &log_line(0, 5, 0, WARN, "supply below 300 kPa"));
+        assert_eq!(m.buffered_rows(), 1);
+        m.push(9, Incoming::Episode(tracking(1, 100, 0)));
+        for k in 0..3 {
+            m.push(3, measured(k, 1, 1000 + 10 * k));
+        }
+        // Logged between k = 1 and k = 2, read after both: at k = 1 at once.
+        m.push_log(7, &log_line(1, 1015, 1, WARN, "late"));
+        // Logged after k = 2 and read before anything later: it waits…
+        m.push_log(7, &log_line(1, 1025, 2, ERROR, "waits"));
+        // …for k = 3, published after it: at k = 2.
+        m.push(3, measured(3, 1, 1030));
+        // Another one waits for a measurement that never comes…
+        m.push_log(7, &log_line(1, 1035, 3, WARN, "last"));
+        let b = m.drain();
+        let ep = "tracking/T1_ARC_seed0/log/controller";
+        assert_eq!(
+            placed(&b),
+            [
+                ("log/controller", "supply below 300 kPa", None),
+                (ep, "late", Some((5_000_000, 1))),
+                (ep, "waits", Some((10_000_000, 2))),
+            ]
+        );
+        assert_eq!(b.logs[0].level, WARN);
+        assert_eq!(b.logs[2].level, ERROR);
+        assert_eq!(b.logs[0].wall_ns, 1_760_000_000_000_000_005);
+        // …and is placed one drain later, at the newest measurement.
+        assert_eq!(m.buffered_rows(), 1);
+        let b = m.drain();
+        assert_eq!(placed(&b), [(ep, "last", Some((15_000_000, 3)))]);
+        assert_eq!(m.buffered_rows(), 0);
+        assert_eq!(m.entity_rows()[ep], 3);
+        assert_eq!(m.entity_rows()["log/controller"], 1);
+        let stats = m.topic_stats();
+        assert_eq!(stats["log"].count.received, 4);
+        assert_eq!(stats["log"].count.lost, 0);
+        assert!(m.summary_markdown().contains("| log | 4 | 0 |"));
+    }
+
+    #[test]
+    fn log_lines_still_waiting_are_placed_at_the_end_and_lost_ones_counted() {
+        let mut m = Mapper::new();
+        m.push(9, Incoming::Episode(tracking(1, 100, 0)));
+        // A line before any measurement of its episode, then a gap of two lines.
+        m.push_log(7, &log_line(1, 10, 0, 30, "early"));
+        m.push_log(7, &log_line(1, 20, 3, 40, "after a gap"));
+        m.push(3, measured(0, 1, 500));
+        // An episode never announced: its lines go under log/ at once.
+        m.push_log(8, &log_line(42, 30, 0, 30, "unknown episode"));
+        let b = m.finish();
+        let ep = "tracking/T1_ARC_seed0/log/controller";
+        assert_eq!(
+            placed(&b),
+            [
+                (ep, "early", Some((0, 0))),
+                (ep, "after a gap", Some((0, 0))),
+                ("log/controller", "unknown episode", None),
+            ]
+        );
+        assert_eq!(m.topic_stats()["log"].count.lost, 2);
+        assert_eq!(m.finish().logs.len(), 0);
+    }
+
+    #[test]
+    fn an_episode_over_keeps_only_its_newest_measurement_for_late_lines() {
+        let mut p = LogPlace::default();
+        for k in 0..10 {
+            assert!(p.measurement(100 + k, k as i64 * 5, k as i64).is_empty());
+        }
+        assert_eq!(p.locate(104), (20, 4));
+        assert_eq!(p.locate(5), (0, 0));
+        assert!(p.drain(false).is_empty());
+        assert_eq!(p.recent.len(), 10);
+        assert!(p.drain(false).is_empty());
+        assert_eq!(p.recent.len(), 1);
+        // A late line: at the episode's end, at once.
+        assert_eq!(p.line(&log_line(1, 104, 0, 30, "late")), Some((45, 9)));
+        // One logged after the last measurement waits, and the end places it there.
+        assert_eq!(p.line(&log_line(1, 200, 1, 30, "after")), None);
+        let placed = p.drain(true);
+        assert_eq!(placed.len(), 1);
+        assert_eq!(placed[0].1, (45, 9));
     }
 
     #[test]

@@ -7,14 +7,17 @@
 //! makes a publisher wait is the publisher's decision (`frsba_wire::Delivery`): lockstep waits,
 //! so the viewer gets every sample; real time drops the new sample, and the viewer counts it
 //! from the jump in `pub_seq`.
+//!
+//! Besides the data topics it reads the processes' log (`frsba/log`, their warnings and
+//! errors), polled last, so a line comes after the samples published before it.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use frsba_wire::fault::Injector;
 use frsba_wire::{
-    Bus, BusError, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, MeasurementSample,
-    RawSample, TruthSample,
+    Bus, BusError, CoilSample, CommandSample, EpisodeSample, FitSample, Inbox, LogSample,
+    MeasurementSample, RawSample, TruthSample,
 };
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::service::Service;
@@ -107,6 +110,22 @@ impl<S: Service, T: core::fmt::Debug + Copy + ZeroCopySend + 'static> Poll for T
     }
 }
 
+/// The log topic's subscriber.
+struct Log<S: Service> {
+    inbox: Inbox<S, LogSample>,
+}
+
+impl<S: Service> Poll for Log<S> {
+    fn poll(&self, mapper: &mut Mapper, _: &mut Injector) -> Result<usize, BusError> {
+        let mut n = 0;
+        while let Some((publisher, line)) = self.inbox.receive_with_origin()? {
+            mapper.push_log(publisher, &line);
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
 fn subscribe<S: Service + 'static, T: core::fmt::Debug + Copy + ZeroCopySend + 'static>(
     bus: &Bus<S>,
     topic: Topic,
@@ -119,9 +138,10 @@ fn subscribe<S: Service + 'static, T: core::fmt::Debug + Copy + ZeroCopySend + '
 }
 
 /// The inboxes of every topic, in `frsba_wire::topic::ALL` order (the episode first, so a poll
-/// learns an episode before the data that follows it).
+/// learns an episode before the data that follows it), then the log (last: a line is read after
+/// the measurements published before it, which place it in its episode).
 fn subscribe_all<S: Service + 'static>(bus: &Bus<S>) -> Result<Vec<Box<dyn Poll>>, BusError> {
-    let inboxes = Topic::ALL
+    let mut inboxes = Topic::ALL
         .iter()
         .map(|&t| match t {
             Topic::Episode => subscribe::<S, EpisodeSample>(bus, t, Incoming::Episode),
@@ -133,6 +153,9 @@ fn subscribe_all<S: Service + 'static>(bus: &Bus<S>) -> Result<Vec<Box<dyn Poll>
             Topic::Fit => subscribe::<S, FitSample>(bus, t, Incoming::Fit),
         })
         .collect::<Result<Vec<_>, _>>()?;
+    inboxes.push(Box::new(Log {
+        inbox: bus.sink_inbox::<LogSample>(frsba_wire::topic::LOG)?,
+    }));
     debug_assert!(
         Topic::ALL
             .iter()

@@ -6,24 +6,31 @@
 //! on the episodes, which the viewer learns only while it runs, so the blueprint is rebuilt and
 //! sent again, active and default, whenever a subtree appears: one tab per subtree (each a grid
 //! of views whose contents are queries relative to that subtree, so episodes never share a
-//! plot), plus a `viewer` tab with the loss summary. A viewer that opens the file applies the
-//! last one.
+//! plot), plus a `log` tab with every process's warnings and errors and a `viewer` tab with
+//! the loss summary. A viewer that opens the file applies the last one.
+//!
+//! Timelines: `time` (the sample time) and `k` for the data; a log line also carries
+//! `wall_time`, when it was logged (only that one for a line of no episode: switch to
+//! `wall_time` to read the whole run's log in order).
 
 use std::path::PathBuf;
 
 use rerun::blueprint::{
-    Blueprint, BlueprintActivation, ContainerLike, Grid, Tabs, TextDocumentView, TimeSeriesView,
-    Vertical,
+    Blueprint, BlueprintActivation, ContainerLike, Grid, Tabs, TextDocumentView, TextLogView,
+    TimeSeriesView, Vertical,
 };
 use rerun::sink::{FileSink, FileSinkOptions, GrpcSink, LogSink};
 use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
 
-use crate::mapping::{Batch, Subtree, SubtreeKind, gamma_panels, panels};
+use crate::layout::{LOG_TAB, View};
+use crate::mapping::{Batch, LogRow, Subtree, SubtreeKind, gamma_panels, panels};
 
 /// Timeline of the sample time (`header.sample_time_ns`, a duration).
 pub const TIME: &str = "time";
 /// Timeline of the control index (`header.seq`).
 pub const SEQ: &str = "k";
+/// Timeline of a log line's own clock (CLOCK_REALTIME when it was logged, a timestamp).
+pub const WALL: &str = "wall_time";
 /// Where the loss summary goes.
 pub const SUMMARY: &str = "viewer/summary";
 /// The Rerun application id of every frsba recording.
@@ -206,6 +213,7 @@ impl RerunSink {
                 .map_err(|e| log_err(&column.path, &e))?;
             self.rows_sent += n;
         }
+        self.write_logs(&batch.logs)?;
         if let Some(layout) = batch.layout {
             // Rerun 0.36's `Blueprint::send` leaks what it builds the blueprint with (a
             // recording stream and its two threads, held in a reference cycle through its
@@ -241,7 +249,60 @@ impl RerunSink {
     }
 }
 
+/// Rerun's level of a ROS 2 level number (`frsba_wire::log_level`; 50 is ROS's FATAL).
+pub fn text_log_level(level: u8) -> rerun::TextLogLevel {
+    let name = match level {
+        50.. => rerun::TextLogLevel::CRITICAL,
+        40.. => rerun::TextLogLevel::ERROR,
+        30.. => rerun::TextLogLevel::WARN,
+        20.. => rerun::TextLogLevel::INFO,
+        10.. => rerun::TextLogLevel::DEBUG,
+        _ => rerun::TextLogLevel::TRACE,
+    };
+    rerun::TextLogLevel::from(name)
+}
+
 impl RerunSink {
+    /// Send text log rows: one chunk per entity (and per set of timelines), `TextLog` with
+    /// its level, on `wall_time` and, for a line placed in its episode, `time` and `k`.
+    fn write_logs(&mut self, logs: &[LogRow]) -> Result<(), SinkError> {
+        let mut groups: Vec<((&str, bool), Vec<&LogRow>)> = Vec::new();
+        for row in logs {
+            let key = (row.path.as_str(), row.at.is_some());
+            match groups.iter_mut().find(|(k, _)| *k == key) {
+                Some((_, rows)) => rows.push(row),
+                None => groups.push((key, vec![row])),
+            }
+        }
+        for ((path, placed), rows) in groups {
+            let log_err = |e: &dyn std::fmt::Display| SinkError::Log {
+                entity: path.to_string(),
+                message: e.to_string(),
+            };
+            let mut times = vec![TimeColumn::new_timestamp_nanos_since_epoch(
+                WALL,
+                rows.iter().map(|r| r.wall_ns),
+            )];
+            if placed {
+                let at = |r: &LogRow| r.at.unwrap_or_default();
+                times.push(TimeColumn::new_duration_nanos(
+                    TIME,
+                    rows.iter().map(|r| at(r).0),
+                ));
+                times.push(TimeColumn::new_sequence(SEQ, rows.iter().map(|r| at(r).1)));
+            }
+            let columns = rerun::TextLog::update_fields()
+                .with_many_text(rows.iter().map(|r| r.text.as_str()))
+                .with_many_level(rows.iter().map(|r| text_log_level(r.level)))
+                .columns_of_unit_batches()
+                .map_err(|e| log_err(&e))?;
+            self.rec
+                .send_columns(path, times, columns)
+                .map_err(|e| log_err(&e))?;
+        }
+        Ok(())
+    }
+
     /// Send the layout not yet sent, if any, as the active and default blueprint.
     fn send_layout(&mut self) -> Result<(), SinkError> {
         let Some(layout) = self.layout.take() else {
@@ -259,6 +320,13 @@ impl RerunSink {
     }
 }
 
+fn text_log(title: &str, origin: &str, queries: &[&str]) -> ContainerLike {
+    TextLogView::new(title)
+        .with_origin(format!("/{origin}"))
+        .with_contents(queries.iter().map(|q| format!("+ $origin/{q}")))
+        .into()
+}
+
 fn time_series(title: &str, origin: &str, queries: &[&str]) -> ContainerLike {
     TimeSeriesView::new(title)
         .with_origin(format!("/{origin}"))
@@ -270,15 +338,13 @@ fn time_series(title: &str, origin: &str, queries: &[&str]) -> ContainerLike {
 fn subtree_tab(s: &Subtree) -> ContainerLike {
     let mut views: Vec<ContainerLike> = panels(s.kind)
         .iter()
-        .map(|p| {
-            if p.text {
-                TextDocumentView::new(p.title)
-                    .with_origin(format!("/{}", s.path))
-                    .with_contents(p.queries.iter().map(|q| format!("+ $origin/{q}")))
-                    .into()
-            } else {
-                time_series(p.title, &s.path, p.queries)
-            }
+        .map(|p| match p.view {
+            View::Document => TextDocumentView::new(p.title)
+                .with_origin(format!("/{}", s.path))
+                .with_contents(p.queries.iter().map(|q| format!("+ $origin/{q}")))
+                .into(),
+            View::Log => text_log(p.title, &s.path, p.queries),
+            View::Plot => time_series(p.title, &s.path, p.queries),
         })
         .collect();
     if gamma_panels(s.kind) {
@@ -291,8 +357,12 @@ fn subtree_tab(s: &Subtree) -> ContainerLike {
                 )
             })
             .collect();
-        // The γ̂ views after the tracking plots, as one column of five.
-        let at = views.len().saturating_sub(1);
+        // The γ̂ views after the tracking plots (before the log and the info), as one column
+        // of five.
+        let at = panels(s.kind)
+            .iter()
+            .position(|p| p.view != View::Plot)
+            .unwrap_or(views.len());
         views.insert(at, Vertical::new(gammas).with_name("γ̂ with bounds").into());
     }
     let columns = if s.kind == SubtreeKind::Fit { 1 } else { 2 };
@@ -302,7 +372,8 @@ fn subtree_tab(s: &Subtree) -> ContainerLike {
         .into()
 }
 
-/// One tab per subtree (identification records last, in one tab), then the viewer's summary.
+/// One tab per subtree (identification records last, in one tab), then the log of every
+/// process, then the viewer's summary.
 pub fn blueprint(subtrees: &[Subtree]) -> Blueprint {
     let mut tabs: Vec<ContainerLike> = subtrees
         .iter()
@@ -322,6 +393,12 @@ pub fn blueprint(subtrees: &[Subtree]) -> Blueprint {
                 .into(),
         );
     }
+    tabs.push(
+        TextLogView::new(LOG_TAB.title)
+            .with_origin("/")
+            .with_contents(LOG_TAB.queries.iter().map(|q| format!("+ {q}")))
+            .into(),
+    );
     tabs.push(
         TextDocumentView::new("viewer: received / lost")
             .with_origin(format!("/{SUMMARY}"))

@@ -23,10 +23,10 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use frsba_wire::{
-    CoilSample, CommandSample, EpisodeSample, FitSample, MeasurementSample, RawSample, TruthSample,
-    topic,
+    CoilSample, CommandSample, EpisodeSample, FitSample, LogSample, MeasurementSample, RawSample,
+    TruthSample, topic,
 };
-use mcap::records::{Record, op};
+use mcap::records::{MessageHeader, Record, op};
 use mcap::sans_io::LinearReadEvent;
 
 use frame::RECORD_HEAD_BYTES;
@@ -59,10 +59,15 @@ pub struct Topics {
     pub commands: Vec<CommandSample>,
     pub coils: Vec<CoilSample>,
     pub fits: Vec<FitSample>,
+    /// The processes' warnings and errors (channel [`topic::LOG`], `rcl_interfaces/msg/Log`),
+    /// in file order. What that message carries: `wall_ns`, `level`, `name`, `msg`; the header
+    /// holds `stamp_ns` and `pub_seq` from the MCAP message (publish time, sequence); its
+    /// `episode` and `seq` are 0 (not recorded: [`crate::codec::encode_log_into`]).
+    pub logs: Vec<LogSample>,
 }
 
 impl Topics {
-    /// Messages of `name`.
+    /// Messages of `name` (a data topic or [`topic::LOG`]).
     pub fn count(&self, name: &str) -> usize {
         match name {
             topic::EPISODE => self.episodes.len(),
@@ -72,6 +77,7 @@ impl Topics {
             topic::COMMAND => self.commands.len(),
             topic::COILS => self.coils.len(),
             topic::FIT => self.fits.len(),
+            topic::LOG => self.logs.len(),
             _ => 0,
         }
     }
@@ -87,6 +93,7 @@ impl Topics {
         extend_new(&mut self.commands, other.commands);
         extend_new(&mut self.coils, other.coils);
         extend_new(&mut self.fits, other.fits);
+        extend_new(&mut self.logs, other.logs);
     }
 }
 
@@ -186,8 +193,12 @@ impl Recording {
         (!lines.is_empty()).then(|| lines.join("\n"))
     }
 
+    /// Messages of every channel, the log's included.
     pub fn message_count(&self) -> usize {
-        topic::ALL.iter().map(|t| self.topics.count(t)).sum()
+        crate::schema::CHANNELS
+            .iter()
+            .map(|t| self.topics.count(t))
+            .sum()
     }
 
     /// Where the data ends, in the run's own terms (episode, sample).
@@ -449,7 +460,7 @@ impl Decoder<'_> {
             }
             Record::Message { header, data } => match self.topic_of(batch, header.channel_id) {
                 Some(name) => {
-                    if let Err(e) = decode_into(&mut batch.topics, &name, &data) {
+                    if let Err(e) = decode_into(&mut batch.topics, &name, &header, &data) {
                         let entry = batch.undecodable.entry(name).or_insert((0, at, e));
                         entry.0 += 1;
                     }
@@ -647,7 +658,12 @@ pub fn read_bytes(buf: &[u8], path: &Path) -> Result<Recording, RecordError> {
 }
 
 /// Decode one message of `topic_name` into `topics` (another writer's topic is skipped).
-fn decode_into(topics: &mut Topics, topic_name: &str, data: &[u8]) -> Result<(), String> {
+fn decode_into(
+    topics: &mut Topics,
+    topic_name: &str,
+    header: &MessageHeader,
+    data: &[u8],
+) -> Result<(), String> {
     use crate::codec::decode;
     let err = |e: cdr::Error| e.to_string();
     match topic_name {
@@ -658,6 +674,9 @@ fn decode_into(topics: &mut Topics, topic_name: &str, data: &[u8]) -> Result<(),
         topic::COMMAND => topics.commands.push(decode(data).map_err(err)?),
         topic::COILS => topics.coils.push(decode(data).map_err(err)?),
         topic::FIT => topics.fits.push(decode(data).map_err(err)?),
+        topic::LOG => topics.logs.push(
+            crate::codec::decode_log(data, header.publish_time, header.sequence).map_err(err)?,
+        ),
         // Another writer's topic: not ours to interpret.
         _ => {}
     }
@@ -773,6 +792,79 @@ mod tests {
         let rec = Recording::open(&dir).unwrap();
         assert_eq!(rec.topics.measurements.len(), 5001);
         assert_eq!(rec.topics.measurements[5000], again);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    fn log_line(i: u64) -> LogSample {
+        let mut line = LogSample {
+            header: Header {
+                seq: i,
+                episode: 5,
+                stamp_ns: 1_000_000 + i,
+                pub_seq: i,
+                ..Header::default()
+            },
+            wall_ns: 1_760_000_000_000_000_000 + i * 1_000,
+            level: if i == 2 {
+                frsba_wire::log_level::ERROR
+            } else {
+                frsba_wire::log_level::WARN
+            },
+            ..LogSample::default()
+        };
+        line.set_name("sensor");
+        line.set_msg(&format!("line {i}"));
+        line
+    }
+
+    /// A segment of measurements with a log line after every fourth.
+    fn write_with_logs(dir: &Path, index: usize, lines: &[LogSample]) {
+        let info = SegmentInfo {
+            segment: index,
+            domain: "test".into(),
+            attachments: vec![],
+        };
+        let path = dir.join(crate::writer::segment_name(index));
+        let mut w = SegmentWriter::create(&path, &info).unwrap();
+        for (i, line) in lines.iter().enumerate() {
+            for k in 0..4 {
+                let m = sample((4 * i + k) as u64);
+                w.write(topic::MEASUREMENT, &m, 0).unwrap();
+            }
+            w.write(topic::LOG, line, 0).unwrap();
+        }
+        w.flush().unwrap();
+        w.finish(BTreeMap::new()).unwrap();
+    }
+
+    #[test]
+    fn the_log_channel_reads_back_beside_the_data_and_merges_without_repeats() {
+        let dir = scratch("log");
+        std::fs::create_dir_all(&dir).unwrap();
+        let lines: Vec<_> = (0..4).map(log_line).collect();
+        write_with_logs(&dir, 0, &lines[..3]);
+        let rec = Recording::open(&dir.join("recording.mcap")).unwrap();
+        assert_eq!(rec.end, End::Complete);
+        assert!(rec.damage.is_empty(), "{:?}", rec.damage);
+        assert_eq!(rec.topics.measurements.len(), 12);
+        assert_eq!(rec.topics.count(topic::LOG), 3);
+        assert_eq!(rec.message_count(), 15);
+        for (got, want) in rec.topics.logs.iter().zip(&lines) {
+            assert_eq!(got.name(), "sensor");
+            assert_eq!(got.msg(), want.msg());
+            assert_eq!(got.level, want.level);
+            assert_eq!(got.wall_ns, want.wall_ns);
+            assert_eq!(got.header.stamp_ns, want.header.stamp_ns);
+            assert_eq!(got.header.pub_seq, want.header.pub_seq);
+            // Not in rcl_interfaces/msg/Log.
+            assert_eq!((got.header.episode, got.header.seq), (0, 0));
+        }
+        assert_eq!(rec.topics.logs[2].level, 40);
+        // A successor's segment begins with the history: lines 1 and 2 again, then line 3.
+        write_with_logs(&dir, 1, &lines[1..]);
+        let rec = Recording::open(&dir).unwrap();
+        let msgs: Vec<&str> = rec.topics.logs.iter().map(LogSample::msg).collect();
+        assert_eq!(msgs, ["line 0", "line 1", "line 2", "line 3"]);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -9,8 +9,47 @@
 //! serialized fields in declaration order. A 2-D array (a coil schedule's edges, `[[f64; 8]; 2]`)
 //! is a `float64[16]` in the schema: CDR writes fixed arrays without a length, so the bytes are
 //! the same (valve 0's eight edges, then valve 1's).
+//!
+//! The log channel ([`topic::LOG`]) is not a frsba type: its schema is ROS 2's own
+//! `rcl_interfaces/msg/Log` ([`LOG_SCHEMA_NAME`]), which Foxglove's Log panel, `ros2 bag` and
+//! the ROS 2 tools show as a log, whatever the topic is called.
 
 use frsba_wire::topic;
+
+/// Every channel of a segment: the data topics ([`topic::ALL`]) and the processes' log.
+pub const CHANNELS: [&str; 8] = [
+    topic::EPISODE,
+    topic::RAW,
+    topic::TRUTH,
+    topic::MEASUREMENT,
+    topic::COMMAND,
+    topic::COILS,
+    topic::FIT,
+    topic::LOG,
+];
+
+/// The schema of the log channel.
+pub const LOG_SCHEMA_NAME: &str = "rcl_interfaces/msg/Log";
+
+const LOG: &str = "\
+# A warning or an error a frsba process logged: ROS 2's rcl_interfaces/msg/Log.
+byte DEBUG=10
+byte INFO=20
+byte WARN=30
+byte ERROR=40
+byte FATAL=50
+builtin_interfaces/Time stamp  # CLOCK_REALTIME when it was logged
+uint8 level
+string name                    # the process: plant-sim, sensor, controller, ident, ...
+string msg                     # the message with its fields (text key=value ...)
+string file                    # empty
+string function                # empty
+uint32 line                    # 0
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+";
 
 /// The ROS package the message types are named in.
 pub const PACKAGE: &str = "frsba_msgs";
@@ -74,9 +113,14 @@ fn schema(topic: &'static str, type_name: &str, body: &str, with_model: bool) ->
     }
 }
 
-/// The schema of `topic` (one of [`topic::ALL`]).
+/// The schema of `topic` (one of [`CHANNELS`]).
 pub fn for_topic(name: &str) -> Option<TopicSchema> {
     let s = match name {
+        topic::LOG => TopicSchema {
+            topic: topic::LOG,
+            name: LOG_SCHEMA_NAME.to_string(),
+            text: LOG.to_string(),
+        },
         topic::RAW => schema(
             topic::RAW,
             "RawSample",
@@ -277,6 +321,54 @@ mod tests {
             );
         }
         assert!(for_topic("frsba/nope").is_none());
+    }
+
+    /// The log's schema lists the fields [`crate::codec::encode_log_into`] writes, in its
+    /// order, with the ROS 2 level constants the wire uses.
+    #[test]
+    fn the_log_schema_is_rcl_interfaces_log() {
+        let s = for_topic(topic::LOG).unwrap();
+        assert_eq!(s.name, "rcl_interfaces/msg/Log");
+        let (body, nested) = s.text.split_once(&"=".repeat(80)).unwrap();
+        let fields: Vec<(&str, &str)> = body
+            .lines()
+            .map(|l| l.split('#').next().unwrap().trim())
+            .filter(|l| !l.is_empty())
+            .map(|l| l.split_once(' ').unwrap())
+            .collect();
+        use frsba_wire::log_level;
+        assert_eq!(
+            [
+                log_level::DEBUG,
+                log_level::INFO,
+                log_level::WARN,
+                log_level::ERROR
+            ],
+            [10, 20, 30, 40]
+        );
+        assert_eq!(
+            fields,
+            [
+                ("byte", "DEBUG=10"),
+                ("byte", "INFO=20"),
+                ("byte", "WARN=30"),
+                ("byte", "ERROR=40"),
+                ("byte", "FATAL=50"),
+                ("builtin_interfaces/Time", "stamp"),
+                ("uint8", "level"),
+                ("string", "name"),
+                ("string", "msg"),
+                ("string", "file"),
+                ("string", "function"),
+                ("uint32", "line"),
+            ]
+        );
+        assert_eq!(
+            nested,
+            "\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+        );
+        assert_eq!(CHANNELS[..7], topic::ALL);
+        assert!(CHANNELS.iter().all(|c| for_topic(c).is_some()));
     }
 
     #[test]

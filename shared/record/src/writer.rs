@@ -1,6 +1,6 @@
 //! Writing one recording segment: an MCAP file, chunked and zstd-compressed, with one channel
-//! per topic, the run's configuration files as attachments, and the recorder's own counts as
-//! metadata at the end.
+//! per topic (the data topics and the processes' log, [`schema::CHANNELS`]), the run's
+//! configuration files as attachments, and the recorder's own counts as metadata at the end.
 //!
 //! Crash safety comes from chunking: [`SegmentWriter::flush`] closes the open chunk and hands it
 //! to the OS, so a recorder killed at any moment leaves a file whose complete chunks all decode
@@ -19,10 +19,10 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use frsba_wire::WireSample;
 use mcap::records::MessageHeader;
 
 use crate::RecordError;
+use crate::codec::Recordable;
 use crate::schema;
 
 /// The longest a message waits in memory before it is in the file.
@@ -99,7 +99,7 @@ impl std::fmt::Debug for SegmentWriter {
 }
 
 impl SegmentWriter {
-    /// Create `path` with a channel for every topic of [`frsba_wire::topic::ALL`].
+    /// Create `path` with a channel for every topic of [`schema::CHANNELS`].
     pub fn create(path: &Path, info: &SegmentInfo) -> Result<Self, RecordError> {
         let file = frsba_config::private::create_file(path).map_err(|e| RecordError::Io {
             path: path.to_path_buf(),
@@ -115,7 +115,7 @@ impl SegmentWriter {
             .create(BufWriter::new(file))
             .map_err(&err)?;
         let mut channels = BTreeMap::new();
-        for topic in frsba_wire::topic::ALL {
+        for topic in schema::CHANNELS {
             let s = schema::for_topic(topic).ok_or_else(|| RecordError::Write {
                 path: path.to_path_buf(),
                 message: format!("no schema for topic {topic}"),
@@ -171,8 +171,9 @@ impl SegmentWriter {
 
     /// Append `sample` of `topic`, received at `log_time_ns` (CLOCK_MONOTONIC). The MCAP
     /// sequence is the publisher's `pub_seq`, the publish time its stamp; the sample's own `seq`
-    /// and sample time stay in the message.
-    pub fn write<T: WireSample>(
+    /// and sample time stay in the message (a log line's message is ROS 2's, which has no
+    /// place for them: [`crate::codec::encode_log_into`]).
+    pub fn write<T: Recordable>(
         &mut self,
         topic: &str,
         sample: &T,
@@ -184,10 +185,12 @@ impl SegmentWriter {
                 message: format!("no channel for topic {topic}"),
             });
         };
-        crate::codec::encode_into(sample, &mut self.buf).map_err(|e| RecordError::Write {
-            path: self.path.clone(),
-            message: format!("{topic}: CDR: {e}"),
-        })?;
+        sample
+            .encode_message(&mut self.buf)
+            .map_err(|e| RecordError::Write {
+                path: self.path.clone(),
+                message: format!("{topic}: CDR: {e}"),
+            })?;
         let h = sample.header();
         self.writer
             .write_to_known_channel(

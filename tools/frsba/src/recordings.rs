@@ -1,6 +1,6 @@
 //! What a researcher does with a recording afterwards: `frsba report` (the six indexes and the
 //! figures of every tracking episode, computed as the live run computed them), `frsba export`
-//! (one CSV per topic) and `frsba identify --input REC.mcap` (the live identification repeated
+//! (one CSV per topic, the processes' log included) and `frsba identify --input REC.mcap` (the live identification repeated
 //! on the recorded excitation records). All three read a recording cut short by a crash: every
 //! complete chunk, with a warning saying where the data ends.
 
@@ -105,7 +105,7 @@ pub fn report(
         let j = ReportJson {
             recording: input.display().to_string(),
             warning: rec.warning(),
-            messages: topic::ALL
+            messages: frsba_record::schema::CHANNELS
                 .iter()
                 .map(|t| (t.to_string(), rec.topics.count(t)))
                 .collect(),
@@ -180,6 +180,46 @@ fn write_topic<T: WireSample + Default>(dir: &Path, name: &str, samples: &[T]) -
     Ok(path)
 }
 
+/// One line of `frsba_log.csv`: what the log channel holds (`rcl_interfaces/msg/Log` carries
+/// no episode).
+#[derive(Debug, Serialize)]
+struct LogRow<'a> {
+    /// CLOCK_REALTIME when it was logged, ns since the Unix epoch.
+    wall_ns: u64,
+    /// CLOCK_MONOTONIC when it was logged (the MCAP publish time), ns: the clock of every
+    /// sample's `header.stamp_ns`.
+    stamp_ns: u64,
+    /// The publisher's count of lines (the MCAP sequence).
+    pub_seq: u64,
+    /// ROS 2 numbers: 10 debug, 20 info, 30 warn, 40 error.
+    level: u8,
+    process: &'a str,
+    msg: &'a str,
+}
+
+fn write_logs(dir: &Path, lines: &[frsba_wire::LogSample]) -> Result<PathBuf> {
+    let path = dir.join(format!("{}.csv", topic::LOG.replace('/', "_")));
+    let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(
+        frsba_config::private::create_file(&path)
+            .with_context(|| format!("cannot create {}", path.display()))?,
+    );
+    // The columns also when there is no line.
+    w.write_record(["wall_ns", "stamp_ns", "pub_seq", "level", "process", "msg"])?;
+    for l in lines {
+        w.serialize(LogRow {
+            wall_ns: l.wall_ns,
+            stamp_ns: l.header.stamp_ns,
+            pub_seq: l.header.pub_seq,
+            level: l.level,
+            process: l.name(),
+            msg: l.msg(),
+        })?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(path)
+}
+
 /// `frsba export REC --csv DIR`.
 pub fn export(input: &Path, dir: &Path) -> Result<()> {
     let rec = open(input)?;
@@ -202,6 +242,7 @@ pub fn export(input: &Path, dir: &Path) -> Result<()> {
         ),
         (topic::COILS, write_topic(dir, topic::COILS, &t.coils)?),
         (topic::FIT, write_topic(dir, topic::FIT, &t.fits)?),
+        (topic::LOG, write_logs(dir, &t.logs)?),
     ];
     for (name, path) in written {
         println!("{name}: {} rows -> {}", t.count(name), path.display());
