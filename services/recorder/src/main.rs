@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use frsba_pipeline::{Role, Started};
 use frsba_record::replay::CONFIG_FILES;
+use frsba_service::{Joined, Role};
 use service_recorder::{RecorderOptions, record};
 
 /// The recorder's own arguments, beside the common service ones.
@@ -17,15 +17,15 @@ struct RecorderArgs {
 }
 
 fn main() -> ExitCode {
-    frsba_pipeline::start("recorder", Role::Sink, |s: Started<'_, RecorderArgs>| {
-        // The configuration files the run used travel in the recording.
+    frsba_service::start("recorder", Role::Sink, |s: Joined<'_, RecorderArgs>| {
+        // The configuration files the run used travel in the recording (the services that run
+        // from them validate them; the recorder stores them as they are).
         let attach = CONFIG_FILES
             .iter()
             .map(|name| {
-                let path = if *name == "plant.toml" {
-                    s.configs.plant_path.clone()
-                } else {
-                    s.service.config.join(name)
+                let path = match (&s.service.plant, *name) {
+                    (Some(plant), "plant.toml") => plant.clone(),
+                    _ => s.service.config.join(name),
                 };
                 (name.to_string(), path)
             })
