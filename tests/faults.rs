@@ -74,7 +74,7 @@ impl Outcome {
         for rec in self.segments() {
             let Some(e) = frsba_record::replay::episodes(&rec.topics)
                 .into_iter()
-                .find(|e| e.kind == EpisodeKind::Tracking as u8)
+                .find(|e| e.is(EpisodeKind::Tracking))
             else {
                 continue;
             };

@@ -141,10 +141,10 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
     assert_eq!(
         kinds,
         [
-            EpisodeKind::Excitation as u8,
-            EpisodeKind::Excitation as u8,
-            EpisodeKind::Relay as u8,
-            EpisodeKind::Tracking as u8
+            u8::from(EpisodeKind::Excitation),
+            u8::from(EpisodeKind::Excitation),
+            u8::from(EpisodeKind::Relay),
+            u8::from(EpisodeKind::Tracking)
         ],
         "ident's episodes: Data 1, Data 2, relay, tracking"
     );
@@ -161,7 +161,7 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
             (topic::COILS, seqs(&t.coils, id)),
         ];
         for (name, s) in &per_topic {
-            let n = if e.kind == EpisodeKind::Relay as u8 {
+            let n = if e.is(EpisodeKind::Relay) {
                 // The relay ends when the tuner has its result: a prefix of its budget.
                 assert!(s.len() > 100 && (s.len() as u64) < e.n_samples, "{name}");
                 s.len() as u64
@@ -175,10 +175,10 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
                 e.kind
             );
         }
-        if e.kind == EpisodeKind::Tracking as u8 {
+        if e.is(EpisodeKind::Tracking) {
             assert_eq!(e.n_samples, 24_000, "120 s at 200 Hz");
         }
-        if e.kind == EpisodeKind::Excitation as u8 {
+        if e.is(EpisodeKind::Excitation) {
             fit_expected += e.n_samples - e.precharge_samples - lag;
         }
     }
@@ -380,7 +380,7 @@ fn a_copy_cut_at_any_byte_still_reports_and_exports_with_a_warning() {
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         let tracking = replay::episodes(&rec.topics)
             .into_iter()
-            .find(|e| e.kind == EpisodeKind::Tracking as u8)
+            .find(|e| e.is(EpisodeKind::Tracking))
             .unwrap();
         // The recorder drains topic by topic, so a cut leaves them at slightly different
         // samples: a sample is complete with its truth, measurement and command.

@@ -199,7 +199,7 @@ fn viewer_rrd_holds_every_documented_entity_with_one_row_per_sample() {
         assert_eq!(alone.indexes, watched.indexes);
         let mut watched_episode = None;
         while let Some(e) = episodes.receive().unwrap() {
-            if e.kind == EpisodeKind::Tracking as u8 {
+            if e.is(EpisodeKind::Tracking) {
                 watched_episode = Some(e.header.episode);
             }
         }

@@ -35,8 +35,8 @@ fn main() {
     let mut e = EpisodeSample {
         header: h(0),
         n_samples: periods,
-        kind: EpisodeKind::Tracking as u8,
-        controller: ControllerCode::Arc as u8,
+        kind: EpisodeKind::Tracking.into(),
+        controller: ControllerCode::Arc.into(),
         ..EpisodeSample::default()
     };
     e.set_trajectory_name("T1");

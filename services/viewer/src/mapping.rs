@@ -335,11 +335,11 @@ fn sanitize(name: &str) -> String {
 }
 
 fn controller_name(code: u8) -> String {
-    match code {
-        c if c == ControllerCode::Arc as u8 => "ARC".into(),
-        c if c == ControllerCode::Smc as u8 => "SMC".into(),
-        c if c == ControllerCode::Pid as u8 => "PID".into(),
-        other => format!("controller{other}"),
+    match ControllerCode::try_from(code) {
+        Ok(ControllerCode::Arc) => "ARC".into(),
+        Ok(ControllerCode::Smc) => "SMC".into(),
+        Ok(ControllerCode::Pid) => "PID".into(),
+        Err(_) => format!("controller{code}"),
     }
 }
 
@@ -350,8 +350,8 @@ pub fn subtree_base(e: &EpisodeSample) -> Option<(String, SubtreeKind, String)> 
         return None;
     }
     let seed = e.seed;
-    match e.kind {
-        k if k == EpisodeKind::Tracking as u8 => {
+    match e.episode_kind() {
+        Ok(EpisodeKind::Tracking) => {
             let traj = sanitize(e.trajectory_name());
             let ctrl = controller_name(e.controller);
             Some((
@@ -360,12 +360,12 @@ pub fn subtree_base(e: &EpisodeSample) -> Option<(String, SubtreeKind, String)> 
                 format!("{} {ctrl} seed {seed}", e.trajectory_name()),
             ))
         }
-        k if k == EpisodeKind::Excitation as u8 => Some((
+        Ok(EpisodeKind::Excitation) => Some((
             format!("excitation/data{}_seed{seed}", e.signal),
             SubtreeKind::Excitation,
             format!("Data {} seed {seed}", e.signal),
         )),
-        k if k == EpisodeKind::Relay as u8 => Some((
+        Ok(EpisodeKind::Relay) => Some((
             format!("relay/seed{seed}"),
             SubtreeKind::Relay,
             format!("relay seed {seed}"),
@@ -375,13 +375,13 @@ pub fn subtree_base(e: &EpisodeSample) -> Option<(String, SubtreeKind, String)> 
 }
 
 fn info_markdown(e: &EpisodeSample, path: &str) -> String {
-    let kind = match e.kind {
-        k if k == EpisodeKind::Tracking as u8 => "tracking",
-        k if k == EpisodeKind::Excitation as u8 => "excitation",
-        k if k == EpisodeKind::Relay as u8 => "relay",
+    let kind = match e.episode_kind() {
+        Ok(EpisodeKind::Tracking) => "tracking",
+        Ok(EpisodeKind::Excitation) => "excitation",
+        Ok(EpisodeKind::Relay) => "relay",
         _ => "other",
     };
-    let clock = if e.clock == frsba_wire::CLOCK_REALTIME {
+    let clock = if e.is_realtime() {
         "real time"
     } else {
         "lockstep"
@@ -391,7 +391,7 @@ fn info_markdown(e: &EpisodeSample, path: &str) -> String {
          | seed | {} |\n| samples | {} |\n| clock | {clock} |\n",
         e.header.episode, e.seed, e.n_samples
     );
-    if e.kind == EpisodeKind::Tracking as u8 {
+    if e.is(EpisodeKind::Tracking) {
         s += &format!(
             "| controller | {} |\n| trajectory | {} |\n| PID gains (kp, ki, kd) | {:?} |\n",
             controller_name(e.controller),
@@ -408,7 +408,7 @@ fn info_markdown(e: &EpisodeSample, path: &str) -> String {
             );
         }
     }
-    if e.kind == EpisodeKind::Excitation as u8 {
+    if e.is(EpisodeKind::Excitation) {
         s += &format!(
             "| signal | Data {} |\n| precharge samples | {} |\n",
             e.signal, e.precharge_samples
@@ -891,8 +891,8 @@ mod tests {
             header: header(0, id, 0),
             seed,
             n_samples: n,
-            kind: EpisodeKind::Tracking as u8,
-            controller: ControllerCode::Arc as u8,
+            kind: EpisodeKind::Tracking.into(),
+            controller: ControllerCode::Arc.into(),
             model: ModelWire {
                 gamma_min: [1.0, 2.0, 3.0, 4.0, 5.0],
                 gamma_max: [10.0, 20.0, 30.0, 40.0, 50.0],
@@ -1053,7 +1053,7 @@ mod tests {
         run_periods(&mut m, 1, 2, 0);
         let idle = EpisodeSample {
             header: header(0, 2, 1),
-            kind: EpisodeKind::Idle as u8,
+            kind: EpisodeKind::Idle.into(),
             ..EpisodeSample::default()
         };
         m.push(9, Incoming::Episode(idle));
@@ -1185,7 +1185,7 @@ mod tests {
             header: header(0, 4, 0),
             seed: 2,
             n_samples: 2,
-            kind: EpisodeKind::Excitation as u8,
+            kind: EpisodeKind::Excitation.into(),
             signal: 2,
             ..EpisodeSample::default()
         };
@@ -1435,7 +1435,7 @@ mod tests {
         e.set_trajectory_name("sine 0.5Hz");
         let (path, _, _) = subtree_base(&e).unwrap();
         assert_eq!(path, "tracking/sine_0_5Hz_ARC_seed0");
-        e.kind = EpisodeKind::Idle as u8;
+        e.set_kind(EpisodeKind::Idle);
         assert!(subtree_base(&e).is_none());
     }
 }

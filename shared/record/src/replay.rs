@@ -17,7 +17,7 @@ pub fn episodes(topics: &Topics) -> Vec<EpisodeSample> {
     topics
         .episodes
         .iter()
-        .filter(|e| e.kind != EpisodeKind::Idle as u8 && e.n_samples > 0)
+        .filter(|e| !e.is(EpisodeKind::Idle) && e.n_samples > 0)
         .filter(|e| seen.insert(e.header.episode))
         .copied()
         .collect()
@@ -154,7 +154,7 @@ pub fn coverage(dir: &Path) -> Result<Coverage, RecordError> {
     // run (one orchestrator).
     if let Some(p) = previous {
         for e in known.range(p.header.episode..).map(|(_, e)| e) {
-            if e.clock == frsba_wire::CLOCK_REALTIME || e.kind == EpisodeKind::Relay as u8 {
+            if e.is_realtime() || e.is(EpisodeKind::Relay) {
                 continue;
             }
             let from = if e.header.episode == p.header.episode {

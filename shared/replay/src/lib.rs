@@ -73,11 +73,10 @@ impl From<ReplayError> for StudyError {
 
 /// The controller an episode names.
 pub fn controller_kind(e: &EpisodeSample) -> Option<ControllerKind> {
-    match e.controller {
-        c if c == ControllerCode::Pid as u8 => Some(ControllerKind::Pid),
-        c if c == ControllerCode::Smc as u8 => Some(ControllerKind::Smc),
-        c if c == ControllerCode::Arc as u8 => Some(ControllerKind::Arc),
-        _ => None,
+    match e.controller_code().ok()? {
+        ControllerCode::Pid => Some(ControllerKind::Pid),
+        ControllerCode::Smc => Some(ControllerKind::Smc),
+        ControllerCode::Arc => Some(ControllerKind::Arc),
     }
 }
 
@@ -206,7 +205,7 @@ impl Runner for RecordedRunner<'_> {
         let log = episodes(self.topics)
             .iter()
             .rev()
-            .filter(|e| e.kind == EpisodeKind::Excitation as u8 && e.signal == selector)
+            .filter(|e| e.is(EpisodeKind::Excitation) && e.signal == selector)
             .find_map(|e| excitation_log(self.topics, e, configs.study.timing.sample_hz))
             .ok_or_else(|| ReplayError::NoExcitation {
                 path: self.source.clone(),

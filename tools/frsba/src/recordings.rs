@@ -55,12 +55,12 @@ pub fn report(
     config: Option<&Path>,
 ) -> Result<()> {
     let rec = open(input)?;
-    let configs = frsba_replay::configs_of(&rec, config).map_err(anyhow::Error::msg)?;
+    let configs = frsba_replay::configs_of(&rec, config)?;
     let out = out.map_or_else(|| default_report_dir(input), Path::to_path_buf);
     let mut runs = Vec::new();
     for e in replay::episodes(&rec.topics)
         .iter()
-        .filter(|e| e.kind == EpisodeKind::Tracking as u8)
+        .filter(|e| e.is(EpisodeKind::Tracking))
     {
         let r = match frsba_replay::tracking_run(&rec.topics, e, &configs) {
             Ok(r) => r,
@@ -259,13 +259,13 @@ pub fn identify(
     model: Option<&Path>,
 ) -> Result<()> {
     let rec = open(input)?;
-    let configs: ConfigSet = frsba_replay::configs_of(&rec, config).map_err(anyhow::Error::msg)?;
+    let configs: ConfigSet = frsba_replay::configs_of(&rec, config)?;
     let study = &configs.study;
     // The plant of the recorded excitations (its noise seed travels in the episode; the sensor
     // latencies the fit aligns come from the plant configuration).
     let seed = replay::episodes(&rec.topics)
         .iter()
-        .find(|e| e.kind == EpisodeKind::Excitation as u8)
+        .find(|e| e.is(EpisodeKind::Excitation))
         .map(|e| e.seed)
         .with_context(|| format!("{}: no excitation episode recorded", input.display()))?;
     let plant = plant_with_seed(&configs.plant, seed);

@@ -88,8 +88,8 @@ pub fn recording(dir: &Path, samples: u64, flush_every: u64) -> Result<Vec<u8>, 
     let mut episode = EpisodeSample {
         header: header(0, 1),
         n_samples: samples,
-        kind: EpisodeKind::Tracking as u8,
-        controller: ControllerCode::Arc as u8,
+        kind: u8::from(EpisodeKind::Tracking),
+        controller: u8::from(ControllerCode::Arc),
         ..EpisodeSample::default()
     };
     episode.set_trajectory_name("T1");
