@@ -191,8 +191,8 @@ pub fn run<S: Service + 'static>(
     bus.remove_dead_nodes();
     let mut sink = RerunSink::open(&config.outputs, &config.recording_name)?;
     frsba_wire::say_stdout!("ready");
-    frsba_wire::say!(
-        "viewer: subscribed to {} topics in domain `{}`, recording to {}",
+    tracing::info!(
+        "subscribed to {} topics in domain `{}`, recording to {}",
         inboxes.len(),
         bus.domain(),
         config.outputs.describe()
@@ -240,7 +240,7 @@ pub fn run<S: Service + 'static>(
     match sink.close(&mapper.summary_markdown()) {
         // The file is complete: a live viewer that went away is worth a warning, not a failure.
         Err(e @ SinkError::Flush(_)) if config.outputs.save.is_some() => {
-            frsba_wire::say!("viewer: warning: {e}; the .rrd file is complete");
+            tracing::warn!("{e}; the .rrd file is complete");
         }
         other => other?,
     }
@@ -279,11 +279,11 @@ pub fn run<S: Service + 'static>(
     Ok(stats)
 }
 
-/// The exit report on stderr.
+/// The exit report (stderr, through tracing).
 fn report(stats: &ViewerStats) {
     for (topic, t) in &stats.topics {
-        frsba_wire::say!(
-            "viewer: {topic:<12} received {:>9}  lost {:>6}  (before first {}, publishers {}, ignored {})",
+        tracing::info!(
+            "{topic:<12} received {:>9}  lost {:>6}  (before first {}, publishers {}, ignored {})",
             t.count.received,
             t.count.lost,
             t.count.before_first,
@@ -291,8 +291,8 @@ fn report(stats: &ViewerStats) {
             t.ignored
         );
     }
-    frsba_wire::say!(
-        "viewer: {} samples → {} rows in {} subtrees; busy {:.3} s of {:.3} s, closing {:.3} s ({:.0} samples/s, {:.0} rows/s while busy){}",
+    tracing::info!(
+        "{} samples → {} rows in {} subtrees; busy {:.3} s of {:.3} s, closing {:.3} s ({:.0} samples/s, {:.0} rows/s while busy){}",
         stats.samples,
         stats.rows,
         stats.subtrees.len(),
