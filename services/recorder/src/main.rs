@@ -51,6 +51,7 @@ fn main() -> ExitCode {
                 .join(", "),
             frsba_wire::topic::ALL
                 .iter()
+                .chain([&frsba_wire::topic::LOG])
                 .filter(|t| report.gaps.lost(t) > 0)
                 .map(|t| format!(" ({t}: {})", report.gaps.lost(t)))
                 .collect::<String>()

@@ -69,14 +69,10 @@ pub fn init_with(process: &'static str, defaults: &str) -> LogGuard {
     use std::io::IsTerminal as _;
     let (queue, receiver) = std::sync::mpsc::sync_channel(QUEUE);
     let dropped = Arc::new(AtomicU64::new(0));
-    let filter = match std::env::var_os(EnvFilter::DEFAULT_ENV) {
-        Some(_) => EnvFilter::builder()
-            .with_default_directive(tracing::level_filters::LevelFilter::INFO.into())
-            .from_env_lossy(),
-        None => EnvFilter::builder()
-            .with_default_directive(tracing::level_filters::LevelFilter::INFO.into())
-            .parse_lossy(defaults),
-    };
+    let filter = filter(
+        std::env::var(EnvFilter::DEFAULT_ENV).ok().as_deref(),
+        defaults,
+    );
     let stderr = tracing_subscriber::fmt::layer()
         .event_format(Lines { process })
         .with_ansi(std::io::stderr().is_terminal())
@@ -135,6 +131,17 @@ impl Drop for LogGuard {
         if self.queue.send(Queued::Stop(tx)).is_ok() && rx.recv_timeout(FLUSH_WAIT).is_ok() {
             let _ = publisher.join();
         }
+    }
+}
+
+/// The filter: `RUST_LOG` when set (invalid directives ignored), else `info` and `defaults`.
+fn filter(rust_log: Option<&str>, defaults: &str) -> EnvFilter {
+    match rust_log {
+        Some(directives) => EnvFilter::builder()
+            .with_default_directive(tracing::level_filters::LevelFilter::INFO.into())
+            .parse_lossy(directives),
+        // `info` first: a directive given replaces the builder's default level.
+        None => EnvFilter::builder().parse_lossy(format!("info,{defaults}")),
     }
 }
 
@@ -292,13 +299,18 @@ where
         }
         let mut text = Text::default();
         event.record(&mut text);
-        let episode = ctx
-            .event_scope(event)
-            .and_then(|scope| {
-                scope
-                    .from_root()
-                    .filter_map(|s| s.extensions().get::<EpisodeOf>().map(|e| e.0))
-                    .last()
+        // The event's own `episode` field, else the innermost episode span's.
+        let mut own = EpisodeVisitor(None);
+        event.record(&mut own);
+        let episode = own
+            .0
+            .or_else(|| {
+                ctx.event_scope(event).and_then(|scope| {
+                    scope
+                        .from_root()
+                        .filter_map(|s| s.extensions().get::<EpisodeOf>().map(|e| e.0))
+                        .last()
+                })
             })
             .unwrap_or(0);
         let mut line = LogSample {
@@ -325,6 +337,24 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Without RUST_LOG, a process's own default directives quiet one target and keep `info`
+    /// for the rest (the viewer printed nothing at all); RUST_LOG decides alone when set.
+    #[test]
+    fn defaults_keep_info_and_rust_log_overrides_them() {
+        use tracing::level_filters::LevelFilter;
+        let hint = |f: EnvFilter| f.max_level_hint();
+        assert_eq!(hint(filter(None, "")), Some(LevelFilter::INFO));
+        assert_eq!(
+            hint(filter(None, "re_log_encoding=error")),
+            Some(LevelFilter::INFO)
+        );
+        assert_eq!(
+            hint(filter(Some("debug"), "x=error")),
+            Some(LevelFilter::DEBUG)
+        );
+        assert_eq!(hint(filter(Some("warn"), "")), Some(LevelFilter::WARN));
+    }
 
     /// The stderr format: the process, the spans' fields, the level word (none for info), the
     /// message and its fields; debug lines only when the filter lets them through.
@@ -384,6 +414,7 @@ mod tests {
             tracing::info!("not for the bus");
             tracing::warn!(k = 12, "chamber reading stale");
         }
+        tracing::error!(episode = 9_u64, "restarted");
         let mut got = None;
         for _ in 0..500 {
             if let Some(s) = inbox.receive().unwrap() {
@@ -397,6 +428,14 @@ mod tests {
         assert_eq!(s.name(), "tester");
         assert_eq!(s.header.episode, 7);
         assert_eq!(s.msg(), "chamber reading stale k=12");
+        // An event that names its episode itself, outside any span.
+        let s = (0..500)
+            .find_map(|_| {
+                std::thread::sleep(Duration::from_millis(10));
+                inbox.receive().unwrap()
+            })
+            .expect("no second line");
+        assert_eq!((s.level, s.header.episode), (log_level::ERROR, 9));
         std::thread::sleep(Duration::from_millis(50));
         assert!(inbox.receive().unwrap().is_none(), "an info line went out");
         drop(guard);
