@@ -106,6 +106,7 @@ impl Injector {
     pub fn at_start(&self, service: &str) {
         if self.fault == Some(Fault::ExitAtStart) {
             tracing::warn!(service, "injected fault exit-at-start");
+            crate::logging::flush();
             std::process::exit(i32::from(FAULT_EXIT_CODE));
         }
     }
@@ -132,6 +133,8 @@ impl Injector {
         }
         self.fired = true;
         tracing::warn!(service, episode, k, "injected fault {fault}");
+        // The process ends abruptly now: the line first reaches the recording.
+        crate::logging::flush();
         match fault {
             Fault::ExitAt(_) => std::process::exit(i32::from(FAULT_EXIT_CODE)),
             Fault::KillAt(_) => signal_self(rustix::process::Signal::KILL),

@@ -41,6 +41,8 @@ const FLUSH_WAIT: Duration = Duration::from_millis(500);
 #[allow(clippy::large_enum_variant)]
 enum Queued {
     Line(LogSample),
+    /// Everything before it has been sent when the reply comes.
+    Flush(SyncSender<()>),
     /// Send everything before it, leave the domain (the thread's node and port are released),
     /// then reply.
     Stop(SyncSender<()>),
@@ -54,6 +56,21 @@ pub struct LogGuard {
     receiver: Mutex<Option<Receiver<Queued>>>,
     dropped: Arc<AtomicU64>,
     publisher: Option<std::thread::JoinHandle<()>>,
+}
+
+/// The queue of this process's publisher, once one publishes: what [`flush`] waits on.
+static PUBLISHING: std::sync::OnceLock<SyncSender<Queued>> = std::sync::OnceLock::new();
+
+/// Wait (at most [`FLUSH_WAIT`]) until every warning and error logged so far is on the bus: for
+/// a process about to end abruptly (an injected fault), whose guard will not be dropped.
+pub fn flush() {
+    let Some(queue) = PUBLISHING.get() else {
+        return;
+    };
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    if queue.try_send(Queued::Flush(tx)).is_ok() {
+        let _ = rx.recv_timeout(FLUSH_WAIT);
+    }
 }
 
 /// Install the subscriber of process `process` (see the module docs). A second call in the
@@ -112,6 +129,9 @@ impl LogGuard {
             .name("log-publisher".into())
             .spawn(move || publish::<S>(&domain, &node, &receiver))
             .ok();
+        if self.publisher.is_some() {
+            let _ = PUBLISHING.set(self.queue.clone());
+        }
     }
 
     /// Lines lost because the queue was full.
@@ -160,6 +180,9 @@ fn publish<S: iceoryx2::service::Service>(domain: &str, node: &str, queue: &Rece
             Queued::Line(line) => {
                 // A sink that is gone or full loses the line; the log never stops a process.
                 let _ = outbox.0.send(line);
+            }
+            Queued::Flush(done) => {
+                let _ = done.send(());
             }
             Queued::Stop(done) => {
                 drop(outbox);
