@@ -275,6 +275,29 @@ mod tests {
     };
     use frsba_wire::{CLOCK_REALTIME, EpisodeKind, OwnedDomain};
 
+    /// The driver's neighbours on a test bus: the orchestrator's episodes, the sensor's
+    /// measurements, the controller's commands, and plant-sim's coil inbox.
+    struct Neighbours {
+        _bus: frsba_wire::Bus<frsba_pipeline::testing::Local>,
+        episodes: frsba_wire::Outbox<frsba_pipeline::testing::Local, EpisodeSample>,
+        m_out: frsba_wire::Outbox<frsba_pipeline::testing::Local, MeasurementSample>,
+        c_out: frsba_wire::Outbox<frsba_pipeline::testing::Local, CommandSample>,
+        coils: frsba_wire::Inbox<frsba_pipeline::testing::Local, CoilSample>,
+    }
+
+    impl Neighbours {
+        fn new(domain: &str) -> Self {
+            let bus = test_bus(domain);
+            Self {
+                episodes: bus.outbox(topic::EPISODE, &[VALVE_DRIVER]).unwrap(),
+                m_out: bus.outbox(topic::MEASUREMENT, &[VALVE_DRIVER]).unwrap(),
+                c_out: bus.outbox(topic::COMMAND, &[VALVE_DRIVER]).unwrap(),
+                coils: bus.inbox(topic::COILS).unwrap(),
+                _bus: bus,
+            }
+        }
+    }
+
     /// The driver's view of sample `k`: the chamber at `chamber_kpa`.
     fn measurement(k: u64, hz: f64, chamber_kpa: f64) -> MeasurementSample {
         let m = frsba_sensor::Measurement {
@@ -327,17 +350,13 @@ mod tests {
         let timing = &configs.study.timing;
         let hz = timing.sample_hz;
         let domain = OwnedDomain::new("driver-loop");
-        let bus = test_bus(domain.name());
-        let episodes = bus
-            .outbox::<EpisodeSample>(topic::EPISODE, &[VALVE_DRIVER])
-            .unwrap();
-        let m_out = bus
-            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[VALVE_DRIVER])
-            .unwrap();
-        let c_out = bus
-            .outbox::<CommandSample>(topic::COMMAND, &[VALVE_DRIVER])
-            .unwrap();
-        let coils = bus.inbox::<CoilSample>(topic::COILS).unwrap();
+        let Neighbours {
+            _bus,
+            episodes,
+            m_out,
+            c_out,
+            coils,
+        } = Neighbours::new(domain.name());
         let mut stage = DriverStage::new(timing, &configs.study.valve_safety).unwrap();
         let over = configs.study.valve_safety.pressure_limit_kpa + 5.0;
         let chamber = |k: u64| if k == 30 { over } else { 40.0 };
@@ -417,17 +436,13 @@ mod tests {
         let configs = repository_configs();
         let hz = configs.study.timing.sample_hz;
         let domain = OwnedDomain::new("driver-watchdog");
-        let bus = test_bus(domain.name());
-        let episodes = bus
-            .outbox::<EpisodeSample>(topic::EPISODE, &[VALVE_DRIVER])
-            .unwrap();
-        let m_out = bus
-            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[VALVE_DRIVER])
-            .unwrap();
-        let c_out = bus
-            .outbox::<CommandSample>(topic::COMMAND, &[VALVE_DRIVER])
-            .unwrap();
-        let coils = bus.inbox::<CoilSample>(topic::COILS).unwrap();
+        let Neighbours {
+            _bus,
+            episodes,
+            m_out,
+            c_out,
+            coils,
+        } = Neighbours::new(domain.name());
         let (windows, result) = with_loop(
             domain.name(),
             VALVE_DRIVER,
