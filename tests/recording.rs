@@ -497,20 +497,7 @@ fn a_warning_on_the_bus_is_in_the_log_channel_for_python() {
     let rec = Recording::open(&path).unwrap();
     assert_eq!(rec.end, End::Complete);
     assert_eq!(rec.recorder_stats().unwrap()["received.frsba/log"], "2");
-    let py = Command::new(python())
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("py/read_log.py"))
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        py.status.success(),
-        "{}",
-        String::from_utf8_lossy(&py.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
-    assert_eq!(v["channel"]["schema"], "rcl_interfaces/msg/Log");
-    assert_eq!(v["channel"]["schema_encoding"], "ros2msg");
-    assert_eq!(v["channel"]["message_encoding"], "cdr");
+    let v = python_log_channel(&path);
     let lines = v["lines"].as_array().unwrap();
     assert_eq!(lines.len(), 2, "{lines:?}");
     for (l, sent) in lines.iter().zip([&warning, &error]) {
@@ -554,20 +541,7 @@ fn a_restart_warning_is_in_the_log_channel_and_the_viewer() {
         });
 
     // Python's reader, from the schema alone.
-    let py = Command::new(python())
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("py/read_log.py"))
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        py.status.success(),
-        "{}",
-        String::from_utf8_lossy(&py.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
-    assert_eq!(v["channel"]["schema"], "rcl_interfaces/msg/Log");
-    assert_eq!(v["channel"]["schema_encoding"], "ros2msg");
-    assert_eq!(v["channel"]["message_encoding"], "cdr");
+    let v = python_log_channel(&path);
     let lines = v["lines"].as_array().unwrap();
     assert_eq!(lines.len(), logs.len(), "{lines:?}");
     let found = lines
@@ -761,4 +735,24 @@ fn services_whose_output_is_gone_still_stop_cleanly() {
     if matches!(std::fs::exists(&out), Ok(true)) {
         std::fs::remove_dir_all(&out).unwrap();
     }
+}
+
+/// The log channel of `path` as Python's `mcap` reader with its ROS 2 decoder sees it
+/// (`py/read_log.py`), after checking the channel's standard schema and encodings.
+fn python_log_channel(path: &Path) -> serde_json::Value {
+    let py = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("py/read_log.py"))
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    assert_eq!(v["channel"]["schema"], "rcl_interfaces/msg/Log");
+    assert_eq!(v["channel"]["schema_encoding"], "ros2msg");
+    assert_eq!(v["channel"]["message_encoding"], "cdr");
+    v
 }
