@@ -21,8 +21,12 @@
 //! uida, φc4,5, h2, u = clamp(uida + uids1 + uids2, 0, 1), minimum-pulse rule, to the active
 //! valve, 0 to the other; Hold → both 0 → τ4,5 → projected update of γ̂, frozen in Hold.
 //!
+//! The update is the projected gradient with the drift remedies of `[arc.drift]`
+//! ([`crate::adaptation`]): Δγ̂ = Ts·Γ·κ·τ − min(1, Ts·leak)·(γ̂ − γ0), κ from the dead zone on
+//! |S| = √(S1² + w2·S2²) and the excitation gate, leak = σ + σe·|S|; all off gives Ts·Γ·τ.
+//!
 //! Choices documented here:
-//! - dγ̂1..3 in Ṗvdc is the rate of the discrete projected update, (project(γ̂, Ts·Γ·τ) − γ̂)/Ts,
+//! - dγ̂1..3 in Ṗvdc is the rate of the discrete projected update, (project(γ̂, Δγ̂) − γ̂)/Ts,
 //!   i.e. the rate γ̂ will really move with if the sample is not a Hold. The mode is chosen from
 //!   Ṗvdc, so that rate cannot know yet whether the sample will freeze adaptation.
 //! - The output reports the γ̂ this sample's law used (before the update).
@@ -32,6 +36,7 @@
 use frsba_config::{Invalid, Validate, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
+use crate::adaptation::{AdaptationGain, DriftConfig, ExcitationMonitor, adaptation_step};
 use crate::mode::{ModeConfig, ModeInput, ModeSelector};
 use crate::model::ControllerModel;
 use crate::projection::project;
@@ -66,6 +71,10 @@ pub struct ArcConfig {
     pub min_pulse: bool,
     /// Working-mode selection.
     pub mode: ModeConfig,
+    /// What keeps γ̂ from drifting besides the projection (`[arc.drift]`, all off by default:
+    /// the plain projected gradient of SPEC §7.4). Irrelevant for SMC (Γ = 0).
+    #[serde(default)]
+    pub drift: DriftConfig,
 }
 
 impl Default for ArcConfig {
@@ -85,6 +94,7 @@ impl Default for ArcConfig {
             f_min_kg_s: 1e-7,
             min_pulse: true,
             mode: ModeConfig::default(),
+            drift: DriftConfig::default(),
         }
     }
 }
@@ -126,6 +136,7 @@ impl Validate for ArcConfig {
             non_negative(&format!("adaptation_rate[{j}]"), g)?;
         }
         positive("f_min_kg_s", self.f_min_kg_s)?;
+        self.drift.validate().map_err(|e| e.within("drift"))?;
         self.mode.validate().map_err(|e| e.within("mode"))
     }
 }
@@ -288,6 +299,8 @@ pub struct ArcTrace {
     pub law: Option<DutyLaw>,
     /// τ used for the update (zeros in Hold).
     pub tau: [f64; 5],
+    /// The share of the gradient step and the leak of this sample (`[arc.drift]`).
+    pub adaptation: AdaptationGain,
 }
 
 /// ARC (Γ > 0) or SMC (Γ = 0): the two-step backstepping law with projection-based adaptation.
@@ -298,6 +311,7 @@ pub struct Arc {
     sample_time_s: f64,
     gamma_hat: [f64; 5],
     selector: ModeSelector,
+    excitation: ExcitationMonitor,
     name: &'static str,
 }
 
@@ -314,6 +328,7 @@ impl Arc {
         let name = if cfg.is_smc() { "SMC" } else { "ARC" };
         Ok(Self {
             selector: ModeSelector::new(cfg.mode),
+            excitation: ExcitationMonitor::new(cfg.drift.excitation_window_s, sample_time_s),
             gamma_hat: model.gamma_nominal,
             cfg,
             model,
@@ -355,6 +370,7 @@ impl Arc {
     pub fn reset(&mut self) {
         self.gamma_hat = self.model.gamma_nominal;
         self.selector.reset();
+        self.excitation.reset();
     }
 
     fn safe_output(&mut self) -> ControlOutput {
@@ -408,10 +424,19 @@ impl Arc {
         for j in 0..3 {
             tau[j] = phi_b[j] * dp.s1 + cfg.w2 * phi_c123[j] * s2;
         }
-        let mut step123 = [0.0; 5];
-        for j in 0..3 {
-            step123[j] = ts * cfg.adaptation_rate[j] * tau[j];
-        }
+        // The drift remedies of [arc.drift]: dead zone on |S|, leak toward γ0, excitation gate.
+        let excitation = if finite {
+            self.excitation.step(&phi_b)
+        } else {
+            self.excitation.value()
+        };
+        let s_norm = (dp.s1 * dp.s1 + cfg.w2 * s2 * s2).sqrt();
+        let adaptation = cfg.drift.gain(s_norm, excitation);
+        let gamma0 = &self.model.gamma_nominal;
+        let mut rate123 = cfg.adaptation_rate;
+        rate123[3] = 0.0;
+        rate123[4] = 0.0;
+        let step123 = adaptation_step(&g, gamma0, &tau, &rate123, &adaptation, ts);
         let next123 = project(&g, &step123, gmin, gmax);
         // Ṗvdc with the model's velocity derivative x̂̇2.
         let x2_hat_dot = -g[0] * x1m - g[1] * x2 + g[2] * pv;
@@ -429,6 +454,7 @@ impl Arc {
             flow_kg_s: 0.0,
             law: None,
             tau: [0.0; 5],
+            adaptation,
         };
         if !finite {
             return (self.safe_output(), trace);
@@ -477,10 +503,7 @@ impl Arc {
         // τ4,5 and the projected update.
         tau[3] = cfg.w2 * law.phi_c[3] * s2;
         tau[4] = cfg.w2 * law.phi_c[4] * s2;
-        let mut step = [0.0; 5];
-        for j in 0..5 {
-            step[j] = ts * cfg.adaptation_rate[j] * tau[j];
-        }
+        let step = adaptation_step(&g, gamma0, &tau, &cfg.adaptation_rate, &adaptation, ts);
         self.gamma_hat = project(&g, &step, gmin, gmax);
         trace.flow_kg_s = f;
         trace.law = Some(law);
@@ -773,6 +796,121 @@ mod tests {
             smc.step(&input(30.0 + k as f64, 5.0, 30.0, still(40.0)));
         }
         assert_eq!(smc.gamma_hat(), m.gamma_nominal);
+    }
+
+    /// A wandering angle around a still reference: the valves work, the error is never 0.
+    fn wandering(k: usize) -> ControlInput {
+        let t = k as f64 * 0.005;
+        let angle = 40.0 + 8.0 * (1.3 * t).sin();
+        // About the static pressure of that angle (γ1/γ3·x1), with a slower wobble.
+        let pressure = 400.0 / 360.0 * angle + 1.5 * (0.7 * t).sin();
+        input(angle, 10.4 * (1.3 * t).cos(), pressure, still(40.0))
+    }
+
+    fn with_drift(drift: DriftConfig) -> Arc {
+        let cfg = ArcConfig {
+            adaptation_rate: [1e-3, 1e-4, 1e-3, 0.0, 0.0],
+            drift,
+            ..ArcConfig::default()
+        };
+        Arc::new(cfg, a_priori_model(), 0.005).unwrap()
+    }
+
+    #[test]
+    fn a_gradient_shut_by_dead_zone_or_gate_is_exactly_smc() {
+        // A dead zone wider than every |S|, or an excitation bar no regressor reaches: γ̂ never
+        // moves, and every output equals SMC's with the same gains, bit for bit.
+        let m = a_priori_model();
+        let shut = [
+            DriftConfig {
+                dead_zone_dps: 1e12,
+                ..DriftConfig::default()
+            },
+            DriftConfig {
+                excitation_window_s: 1.0,
+                excitation_min: 1.0,
+                ..DriftConfig::default()
+            },
+        ];
+        for drift in shut {
+            let mut arc = with_drift(drift);
+            let mut smc = Arc::smc(arc.config().clone(), m.clone(), 0.005).unwrap();
+            let mut moved = 0;
+            for k in 0..2000 {
+                let (a, trace) = arc.step_traced(&wandering(k));
+                let s = smc.step(&wandering(k));
+                assert_eq!(a, s, "sample {k}, {drift:?}");
+                assert_eq!(trace.adaptation.gain, 0.0);
+                assert!((0.0..=1.0).contains(&trace.adaptation.excitation));
+                moved += usize::from(a.mode != Mode::Hold);
+            }
+            assert!(
+                moved > 500,
+                "the loop must work for the test to mean something"
+            );
+            assert_eq!(arc.gamma_hat(), m.gamma_nominal);
+        }
+    }
+
+    #[test]
+    fn the_dead_zone_adapts_only_outside_it() {
+        let mut arc = with_drift(DriftConfig {
+            dead_zone_dps: 90.0,
+            ..DriftConfig::default()
+        });
+        let (mut inside, mut outside, mut moved) = (0, 0, 0);
+        for k in 0..2000 {
+            let before = arc.gamma_hat();
+            let (out, trace) = arc.step_traced(&wandering(k));
+            if trace.adaptation.s_norm_dps <= 90.0 {
+                assert_eq!(trace.adaptation.gain, 0.0);
+                assert_eq!(
+                    arc.gamma_hat(),
+                    before,
+                    "sample {k}: |S| within the dead zone"
+                );
+                inside += 1;
+            } else if out.mode != Mode::Hold {
+                assert!(trace.adaptation.gain > 0.0 && trace.adaptation.gain < 1.0);
+                outside += 1;
+                moved += usize::from(arc.gamma_hat() != before);
+            }
+        }
+        assert!(inside > 100 && outside > 100, "{inside} / {outside}");
+        assert!(moved > outside / 2, "{moved} of {outside}");
+    }
+
+    #[test]
+    fn sigma_modification_keeps_gamma_near_nominal_and_in_bounds() {
+        let m = a_priori_model();
+        let deviation = |arc: &Arc| {
+            let g = arc.gamma_hat();
+            (0..3)
+                .map(|j| ((g[j] - m.gamma_nominal[j]) / m.gamma_range()[j]).abs())
+                .fold(0.0, f64::max)
+        };
+        let mut plain = with_drift(DriftConfig::default());
+        let mut leaky = with_drift(DriftConfig {
+            sigma_per_s: 1.0,
+            ..DriftConfig::default()
+        });
+        let (mut worst_plain, mut worst_leaky) = (0.0f64, 0.0f64);
+        for k in 0..4000 {
+            plain.step(&wandering(k));
+            let (_, trace) = leaky.step_traced(&wandering(k));
+            assert_eq!(trace.adaptation.leak_per_s, 1.0);
+            let g = leaky.gamma_hat();
+            for j in 0..5 {
+                assert!(g[j] >= m.gamma_min[j] && g[j] <= m.gamma_max[j]);
+            }
+            worst_plain = worst_plain.max(deviation(&plain));
+            worst_leaky = worst_leaky.max(deviation(&leaky));
+        }
+        assert!(
+            worst_leaky < 0.2 * worst_plain,
+            "σ-modification: {worst_leaky} of Ωγ's width, plain {worst_plain}"
+        );
+        assert_eq!(leaky.gamma_hat()[3..], m.gamma_nominal[3..]);
     }
 
     #[test]

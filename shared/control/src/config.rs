@@ -90,6 +90,10 @@ mod tests {
         }
         assert_eq!(cfg.smc.adaptation_rate, [0.0; 5]);
         cfg.arc.adaptation_rate = spec.arc.adaptation_rate;
+        // [arc.drift]: the remedies against parameter drift, chosen by measurement
+        // (docs/tuning.md §4); SPEC has none. [smc] does not adapt, so it has none either.
+        assert_eq!(cfg.smc.drift, spec.smc.drift);
+        cfg.arc.drift = spec.arc.drift;
         assert_eq!(cfg, spec);
     }
 
@@ -160,6 +164,50 @@ mod tests {
         cfg = ControlConfig::default();
         cfg.arc.adaptation_rate[4] = -0.1;
         assert_eq!(cfg.validate().unwrap_err().field, "arc.adaptation_rate[4]");
+    }
+
+    #[test]
+    fn drift_fields_name_their_dotted_field_and_are_optional() {
+        for (from, to, field) in [
+            (
+                "sigma_per_s = ",
+                "sigma_per_s = -1.0 #",
+                "arc.drift.sigma_per_s",
+            ),
+            (
+                "dead_zone_dps = ",
+                "dead_zone_dps = nan #",
+                "arc.drift.dead_zone_dps",
+            ),
+            (
+                "excitation_min = ",
+                "excitation_min = 2.0 #",
+                "arc.drift.excitation_min",
+            ),
+        ] {
+            let err = frsba_config::from_str::<ControlConfig>(
+                &edited(from, to),
+                Path::new("control.toml"),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains(&format!("`{field}`")), "{err}");
+        }
+        let err = frsba_config::from_str::<ControlConfig>(
+            &edited("[arc.drift]\n", "[arc.drift]\nleak = 1.0\n"),
+            Path::new("control.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("leak"), "{err}");
+        // Without the table: no remedy (the plain projected gradient).
+        let text = std::fs::read_to_string(shipped()).unwrap();
+        let start = text.find("[arc.drift]").unwrap();
+        let end = start + text[start..].find("\n[smc]").unwrap();
+        let without = format!("{}{}", &text[..start], &text[end..]);
+        let cfg: ControlConfig =
+            frsba_config::from_str(&without, Path::new("control.toml")).unwrap();
+        assert_eq!(cfg.arc.drift, crate::DriftConfig::default());
     }
 
     #[test]

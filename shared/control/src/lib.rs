@@ -9,6 +9,8 @@
 //! Modules:
 //! - [`arc`] — the two-step backstepping adaptive robust controller (ARC) and its Γ = 0 variant
 //!   (SMC), with the math in pure functions so the partial derivatives can be tested;
+//! - [`adaptation`] — what keeps ARC's γ̂ from drifting besides the projection (dead zone,
+//!   σ/e-modification, excitation gate: `[arc.drift]`);
 //! - [`mode`] — working-mode selection (charge / exhaust / hold), SPEC §7.5, two rules;
 //! - [`pressure_loop`] — step 2 alone, tracking a given desired pressure (identification);
 //! - [`pid`] — the signed-duty PID of the paper's comparison (C1);
@@ -21,6 +23,7 @@
 //! Units: angle deg, rate deg/s, pressure kPa gauge, duty 0..=1, mass flow kg/s, time s.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod adaptation;
 pub mod arc;
 pub mod config;
 pub mod mode;
@@ -34,6 +37,7 @@ pub mod valve;
 #[cfg(test)]
 mod testbed;
 
+pub use adaptation::DriftConfig;
 pub use arc::{Arc, ArcConfig, DesiredPressure, DutyLaw, desired_pressure, duty_law};
 pub use config::ControlConfig;
 pub use mode::{ModeConfig, ModeInput, ModeSelector, RateRule, TableRule};
