@@ -1,9 +1,12 @@
-//! The command line, parsed once into [`crate::service::ViewerConfig`].
+//! The viewer's own command line, parsed once into [`crate::service::ViewerConfig`].
 //!
-//! The shared service options (`--config`, `--plant`, `--domain`, `--cpu`) are accepted so every
-//! launcher starts the viewer like any other service; the viewer itself reads no configuration.
+//! The shared service options (`--config`, `--plant`, `--domain`, `--cpu`, `--fault`) come
+//! from [`frsba_service::ServiceArgs`], so every launcher starts the viewer like any other
+//! service; the viewer itself reads no configuration.
 
 use std::path::PathBuf;
+
+use frsba_service::ServiceArgs;
 
 use crate::service::ViewerConfig;
 use crate::sink::Outputs;
@@ -14,16 +17,18 @@ pub const DEFAULT_CONNECT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
 /// Name of the .rrd inside `--out DIR`.
 pub const RRD_IN_OUT_DIR: &str = "viewer.rrd";
 
-#[derive(Debug, clap::Parser)]
-#[command(
-    name = "frsba-viewer",
-    about = "Rerun sink: logs every topic of the pipeline to an .rrd file or a Rerun viewer",
-    after_help = "At least one output: --save FILE.rrd, --out DIR (writes DIR/viewer.rrd), \
-                  --spawn or --connect [URL]; a file and a live viewer may be combined."
-)]
-pub struct Args {
-    #[command(flatten)]
-    pub service: frsba_pipeline::ServiceArgs,
+/// The one-line description of `frsba-viewer --help`.
+pub const ABOUT: &str =
+    "Rerun sink: logs every topic of the pipeline to an .rrd file or a Rerun viewer";
+
+/// What `frsba-viewer --help` says after the options.
+pub const AFTER_HELP: &str = "At least one output: --save FILE.rrd, --out DIR (writes \
+                              DIR/viewer.rrd), --spawn or --connect [URL]; a file and a live \
+                              viewer may be combined.";
+
+/// The viewer's arguments, beside the common service ones.
+#[derive(Debug, clap::Args)]
+pub struct ViewerArgs {
     /// Write the recording to this .rrd file (headless).
     #[arg(long, value_name = "FILE.rrd", conflicts_with = "out")]
     pub save: Option<PathBuf>,
@@ -53,9 +58,10 @@ pub enum CliError {
     OutDir { dir: PathBuf, error: std::io::Error },
 }
 
-impl Args {
-    /// The validated configuration (creates `--out DIR` if needed).
-    pub fn config(&self) -> Result<ViewerConfig, CliError> {
+impl ViewerArgs {
+    /// The validated configuration (creates `--out DIR` if needed); the recording is named
+    /// after the domain of `service` unless `--name` says otherwise.
+    pub fn config(&self, service: &ServiceArgs) -> Result<ViewerConfig, CliError> {
         let save = match (&self.save, &self.out) {
             (Some(file), _) => Some(file.clone()),
             (None, Some(dir)) => {
@@ -77,12 +83,8 @@ impl Args {
         }
         Ok(ViewerConfig {
             outputs,
-            recording_name: self
-                .name
-                .clone()
-                .unwrap_or_else(|| self.service.domain.clone()),
+            recording_name: self.name.clone().unwrap_or_else(|| service.domain.clone()),
             stats: self.stats.clone(),
-            fault: self.service.injector("viewer"),
         })
     }
 }
@@ -107,8 +109,23 @@ mod tests {
     use super::*;
     use clap::Parser;
 
-    fn parse(args: &[&str]) -> Result<Args, clap::Error> {
-        Args::try_parse_from(std::iter::once("frsba-viewer").chain(args.iter().copied()))
+    /// The command line `frsba_service::launch` parses for the viewer.
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        service: ServiceArgs,
+        #[command(flatten)]
+        own: ViewerArgs,
+    }
+
+    impl Cli {
+        fn config(&self) -> Result<ViewerConfig, CliError> {
+            self.own.config(&self.service)
+        }
+    }
+
+    fn parse(args: &[&str]) -> Result<Cli, clap::Error> {
+        Cli::try_parse_from(std::iter::once("frsba-viewer").chain(args.iter().copied()))
     }
 
     #[test]

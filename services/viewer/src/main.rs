@@ -2,40 +2,23 @@
 
 use std::process::ExitCode;
 
-use anyhow::Context as _;
-use clap::Parser;
-use service_viewer::cli::Args;
+use frsba_service::{Process, Role};
+use service_viewer::cli::{ABOUT, AFTER_HELP, ViewerArgs};
 
 fn main() -> ExitCode {
-    // Owner-only files and directories, whatever the caller's umask (docs/security.md).
-    frsba_config::private::restrict_umask();
-    let args = Args::parse();
-    // Its files are written without a footer on purpose (rerun-io/rerun#12623, README).
-    let mut log = frsba_wire::logging::init_with("viewer", "re_log_encoding::rrd::file_sink=error");
-    let result = (|| -> anyhow::Result<()> {
-        let config = args.config()?;
-        // A sink yields to the control chain (before Rerun starts its threads, so they inherit).
-        frsba_pipeline::yield_to_the_chain()?;
-        if let Some(cpu) = args.service.cpu {
-            frsba_pipeline::pin_to_cpu(cpu)?;
-        }
-        let bus = frsba_wire::Bus::<iceoryx2::service::ipc::Service>::for_sink(
-            &args.service.domain,
-            frsba_pipeline::names::VIEWER,
-        )
-        .context("cannot join the domain")?;
-        log.publish_to::<iceoryx2::service::ipc::Service>(&args.service.domain);
-        service_viewer::service::run(&bus, &config)?;
-        Ok(())
-    })();
-    match result {
-        Ok(()) => {
+    let process = Process::new("viewer", Role::Sink)
+        .about(ABOUT)
+        .after_help(AFTER_HELP)
+        // Its files are written without a footer on purpose (rerun-io/rerun#12623, README).
+        .log_defaults("re_log_encoding::rrd::file_sink=error");
+    frsba_service::launch(
+        process,
+        // A bad output fails before the viewer joins the domain.
+        |service, args: &ViewerArgs| Ok(args.config(service)?),
+        |s, config| {
+            service_viewer::service::run(s.bus, &config, s.faults)?;
             tracing::info!("stopped");
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::FAILURE
-        }
-    }
+            Ok(())
+        },
+    )
 }

@@ -40,8 +40,18 @@ pub enum ViewerError {
     Bus(#[from] BusError),
     #[error(transparent)]
     Sink(#[from] SinkError),
-    #[error("stats file {}: {message}", path.display())]
-    Stats { path: PathBuf, message: String },
+    #[error("stats file {}: cannot encode the statistics", path.display())]
+    StatsJson {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("stats file {}: cannot write it", path.display())]
+    Stats {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// What the viewer is asked to do.
@@ -52,8 +62,6 @@ pub struct ViewerConfig {
     pub recording_name: String,
     /// Where to write the stats JSON at exit.
     pub stats: Option<PathBuf>,
-    /// Fault injection (`--fault`, docs/faults.md).
-    pub fault: Injector,
 }
 
 /// What the viewer did (printed at exit, written to `--stats`).
@@ -185,6 +193,7 @@ fn poll_all(
 pub fn run<S: Service + 'static>(
     bus: &Bus<S>,
     config: &ViewerConfig,
+    mut faults: Injector,
 ) -> Result<ViewerStats, ViewerError> {
     let inboxes = subscribe_all(bus)?;
     // Subscribed: now what a dead predecessor left may go (`Bus::for_sink`).
@@ -202,7 +211,6 @@ pub fn run<S: Service + 'static>(
     let mut mapper = Mapper::new();
     let mut samples = 0u64;
     let mut last_flush = Instant::now();
-    let mut faults = config.fault.clone();
     loop {
         let stop = bus.termination_requested();
         let t0 = Instant::now();
@@ -267,13 +275,14 @@ pub fn run<S: Service + 'static>(
     };
     report(&stats);
     if let Some(path) = &config.stats {
-        let json = serde_json::to_string_pretty(&stats).map_err(|e| ViewerError::Stats {
+        let json =
+            serde_json::to_string_pretty(&stats).map_err(|source| ViewerError::StatsJson {
+                path: path.clone(),
+                source,
+            })?;
+        frsba_config::private::write(path, json + "\n").map_err(|source| ViewerError::Stats {
             path: path.clone(),
-            message: e.to_string(),
-        })?;
-        frsba_config::private::write(path, json + "\n").map_err(|e| ViewerError::Stats {
-            path: path.clone(),
-            message: e.to_string(),
+            source,
         })?;
     }
     Ok(stats)

@@ -40,14 +40,24 @@ pub const STREAM_FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_
 
 #[derive(Debug, thiserror::Error)]
 pub enum SinkError {
-    #[error("rerun: cannot open {what}: {message}")]
-    Open { what: String, message: String },
-    #[error("rerun: cannot log `{entity}`: {message}")]
-    Log { entity: String, message: String },
-    #[error("rerun: cannot send the blueprint: {0}")]
-    Blueprint(String),
-    #[error("rerun: the live viewer did not take all data: {0}")]
-    Flush(String),
+    #[error("rerun: cannot open {what}")]
+    Open {
+        what: String,
+        #[source]
+        source: Cause,
+    },
+    #[error("rerun: no output given")]
+    NoOutput,
+    #[error("rerun: cannot log `{entity}`")]
+    Log {
+        entity: String,
+        #[source]
+        source: Cause,
+    },
+    #[error("rerun: cannot send the blueprint")]
+    Blueprint(#[source] Cause),
+    #[error("rerun: the live viewer did not take all data")]
+    Flush(#[source] Cause),
 }
 
 /// Where the recording goes (any combination; at least one).
@@ -92,10 +102,13 @@ pub struct RerunSink {
     layout: Option<Vec<Subtree>>,
 }
 
-fn open_error(what: impl Into<String>, e: impl std::fmt::Display) -> SinkError {
+/// What Rerun (or the system) answered, kept whole for the chain of causes.
+pub type Cause = Box<dyn std::error::Error + Send + Sync>;
+
+fn open_error(what: impl Into<String>, e: impl Into<Cause>) -> SinkError {
     SinkError::Open {
         what: what.into(),
-        message: e.to_string(),
+        source: e.into(),
     }
 }
 
@@ -155,7 +168,7 @@ impl RerunSink {
             sinks.push(Box::new(grpc_sink(url)?));
         }
         if sinks.is_empty() {
-            return Err(open_error("the recording", "no output given"));
+            return Err(SinkError::NoOutput);
         }
         let rec = builder
             .set_sinks(sinks)
@@ -175,10 +188,12 @@ impl RerunSink {
 
     /// Send a batch: styles and texts (static), one chunk per entity, then the new blueprint.
     pub fn write(&mut self, batch: Batch) -> Result<(), SinkError> {
-        let log_err = |entity: &str, e: &dyn std::fmt::Display| SinkError::Log {
-            entity: entity.to_string(),
-            message: e.to_string(),
-        };
+        fn log_err(entity: &str, e: impl Into<Cause>) -> SinkError {
+            SinkError::Log {
+                entity: entity.to_string(),
+                source: e.into(),
+            }
+        }
         for style in &batch.styles {
             let [r, g, b] = style.color;
             let lines = rerun::SeriesLines::new()
@@ -186,7 +201,7 @@ impl RerunSink {
                 .with_colors([rerun::Color::from_rgb(r, g, b)]);
             self.rec
                 .log_static(style.path.as_str(), &lines)
-                .map_err(|e| log_err(&style.path, &e))?;
+                .map_err(|e| log_err(&style.path, e))?;
         }
         for (path, text) in &batch.texts {
             self.rec
@@ -194,13 +209,13 @@ impl RerunSink {
                     path.as_str(),
                     &rerun::TextDocument::from_markdown(text.as_str()),
                 )
-                .map_err(|e| log_err(path, &e))?;
+                .map_err(|e| log_err(path, e))?;
         }
         for column in batch.columns {
             let n = column.value.len() as u64;
             let scalars = rerun::Scalars::new(column.value)
                 .columns_of_unit_batches()
-                .map_err(|e| log_err(&column.path, &e))?;
+                .map_err(|e| log_err(&column.path, e))?;
             self.rec
                 .send_columns(
                     column.path.as_str(),
@@ -210,7 +225,7 @@ impl RerunSink {
                     ],
                     scalars,
                 )
-                .map_err(|e| log_err(&column.path, &e))?;
+                .map_err(|e| log_err(&column.path, e))?;
             self.rows_sent += n;
         }
         self.write_logs(&batch.logs)?;
@@ -239,13 +254,13 @@ impl RerunSink {
             )
             .map_err(|e| SinkError::Log {
                 entity: SUMMARY.to_string(),
-                message: e.to_string(),
+                source: e.into(),
             })?;
         // Flushes the batcher into the sinks, then drops the file sinks: that ends the file.
         self.rec.finalize_deferred_sinks();
         self.rec
             .flush_with_timeout(STREAM_FLUSH_TIMEOUT)
-            .map_err(|e| SinkError::Flush(e.to_string()))
+            .map_err(|e| SinkError::Flush(e.into()))
     }
 }
 
@@ -275,9 +290,9 @@ impl RerunSink {
             }
         }
         for ((path, placed), rows) in groups {
-            let log_err = |e: &dyn std::fmt::Display| SinkError::Log {
+            let log_err = |e: Cause| SinkError::Log {
                 entity: path.to_string(),
-                message: e.to_string(),
+                source: e,
             };
             let mut times = vec![TimeColumn::new_timestamp_nanos_since_epoch(
                 WALL,
@@ -295,10 +310,10 @@ impl RerunSink {
                 .with_many_text(rows.iter().map(|r| r.text.as_str()))
                 .with_many_level(rows.iter().map(|r| text_log_level(r.level)))
                 .columns_of_unit_batches()
-                .map_err(|e| log_err(&e))?;
+                .map_err(|e| log_err(e.into()))?;
             self.rec
                 .send_columns(path, times, columns)
-                .map_err(|e| log_err(&e))?;
+                .map_err(|e| log_err(e.into()))?;
         }
         Ok(())
     }
@@ -316,7 +331,7 @@ impl RerunSink {
                     make_default: true,
                 },
             )
-            .map_err(|e| SinkError::Blueprint(e.to_string()))
+            .map_err(|e| SinkError::Blueprint(e.into()))
     }
 }
 

@@ -141,7 +141,7 @@ pub fn start<A: clap::Args>(
     frsba_service::start_with(
         name,
         role,
-        |args| {
+        |args, _| {
             Ok(frsba_stages::ConfigSet::load(
                 &args.config,
                 args.plant.as_deref(),

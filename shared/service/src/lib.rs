@@ -115,46 +115,122 @@ struct ServiceCli<A: clap::Args> {
     own: A,
 }
 
+/// Who a process is: its name (binary `frsba-<name>`), its [`Role`], and what its command line
+/// and logging add to the common ones.
+#[derive(Debug, Clone, Copy)]
+pub struct Process {
+    name: &'static str,
+    role: Role,
+    about: Option<&'static str>,
+    after_help: Option<&'static str>,
+    log_defaults: &'static str,
+}
+
+impl Process {
+    pub const fn new(name: &'static str, role: Role) -> Self {
+        Self {
+            name,
+            role,
+            about: None,
+            after_help: None,
+            log_defaults: "",
+        }
+    }
+
+    /// The one-line description of `--help` (default: "The <name> process of the frsba
+    /// pipeline").
+    pub const fn about(self, about: &'static str) -> Self {
+        Self {
+            about: Some(about),
+            ..self
+        }
+    }
+
+    /// Text after the options in `--help`.
+    pub const fn after_help(self, text: &'static str) -> Self {
+        Self {
+            after_help: Some(text),
+            ..self
+        }
+    }
+
+    /// Filter directives the process starts from beside `info`, before `RUST_LOG`
+    /// ([`frsba_wire::logging::init_with`]), e.g. to quiet a library's known message.
+    pub const fn log_defaults(self, directives: &'static str) -> Self {
+        Self {
+            log_defaults: directives,
+            ..self
+        }
+    }
+}
+
 /// The whole `main` of process `name` (binary `frsba-<name>`) without a preparation step: see
-/// [`start_with`].
+/// [`launch`].
 pub fn start<A: clap::Args>(
     name: &'static str,
     role: Role,
     run: impl FnOnce(Joined<'_, A>) -> anyhow::Result<()>,
 ) -> std::process::ExitCode {
-    start_with(name, role, |_| Ok(()), |joined, ()| run(joined))
+    launch(
+        Process::new(name, role),
+        |_, _| Ok(()),
+        |joined, ()| run(joined),
+    )
+}
+
+/// [`launch`] with the common command line and logging.
+pub fn start_with<A: clap::Args, P>(
+    name: &'static str,
+    role: Role,
+    prepare: impl FnOnce(&ServiceArgs, &A) -> anyhow::Result<P>,
+    run: impl FnOnce(Joined<'_, A>, P) -> anyhow::Result<()>,
+) -> std::process::ExitCode {
+    launch(Process::new(name, role), prepare, run)
 }
 
 /// The start-up every frsba process shares: the umask, the command line (`frsba-<name>`: the
 /// common [`ServiceArgs`] and its own `A`), logging, the fault injector, `prepare` (what must
-/// fail before the process joins anything, e.g. loading the configuration), the placement of
-/// its [`Role`], the domain; then `run`, and its error printed once, with its causes.
-pub fn start_with<A: clap::Args, P>(
-    name: &'static str,
-    role: Role,
-    prepare: impl FnOnce(&ServiceArgs) -> anyhow::Result<P>,
+/// fail before the process joins anything, e.g. loading the configuration or checking its own
+/// arguments), the placement of its [`Role`], the domain; then `run`, and its error printed
+/// once, with its causes.
+pub fn launch<A: clap::Args, P>(
+    process: Process,
+    prepare: impl FnOnce(&ServiceArgs, &A) -> anyhow::Result<P>,
     run: impl FnOnce(Joined<'_, A>, P) -> anyhow::Result<()>,
 ) -> std::process::ExitCode {
     use anyhow::Context as _;
     use clap::{CommandFactory as _, FromArgMatches as _};
+    let Process {
+        name,
+        role,
+        about,
+        after_help,
+        log_defaults,
+    } = process;
     // Owner-only files and directories, whatever the caller's umask (docs/security.md).
     frsba_config::private::restrict_umask();
     // Once per process: clap names a command by a 'static string.
     let binary: &'static str = Box::leak(format!("frsba-{name}").into_boxed_str());
-    let matches = ServiceCli::<A>::command()
+    let mut command = ServiceCli::<A>::command()
         .name(binary)
         .bin_name(binary)
-        .about(format!("The {name} process of the frsba pipeline"))
-        .get_matches();
+        .about(about.map_or_else(
+            || format!("The {name} process of the frsba pipeline"),
+            str::to_string,
+        ));
+    if let Some(text) = after_help {
+        command = command.after_help(text);
+    }
+    let matches = command.get_matches();
     let cli = match ServiceCli::<A>::from_arg_matches(&matches) {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };
     let args = &cli.service;
-    let mut log = frsba_wire::logging::init(name);
+    let mut log = frsba_wire::logging::init_with(name, log_defaults);
     let result = (|| -> anyhow::Result<()> {
         let faults = args.injector(name);
-        let prepared = prepare(args)?;
+        let prepared = prepare(args, &cli.own)?;
         if role == Role::Sink {
             // Before any thread starts (a sink's writer threads inherit it).
             yield_to_the_chain()?;
