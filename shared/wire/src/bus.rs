@@ -91,18 +91,36 @@ const MAX_NODES: usize = 32;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
-    #[error("iceoryx2 domain `{domain}`: {message}")]
-    Setup { domain: String, message: String },
-    #[error("topic `{topic}`: {message}")]
-    Port { topic: String, message: String },
+    #[error("iceoryx2 domain `{domain}`: cannot {action}")]
+    Setup {
+        domain: String,
+        action: &'static str,
+        #[source]
+        source: Cause,
+    },
+    #[error("topic `{topic}`: cannot {action}")]
+    Port {
+        topic: String,
+        action: &'static str,
+        #[source]
+        source: Cause,
+    },
     #[error("termination requested")]
     Terminated,
 }
 
-fn port_error(topic: &str, e: impl Debug) -> BusError {
-    BusError::Port {
+/// What iceoryx2 (or the system) answered: its own error, kept whole for the chain of causes.
+pub type Cause = Box<dyn std::error::Error + Send + Sync>;
+
+/// `action` (what failed, "create the publisher") on `topic`, for `map_err`.
+fn port_error<E: std::error::Error + Send + Sync + 'static>(
+    topic: &str,
+    action: &'static str,
+) -> impl FnOnce(E) -> BusError {
+    move |e| BusError::Port {
         topic: topic.to_string(),
-        message: format!("{e:?}"),
+        action,
+        source: Box::new(e),
     }
 }
 
@@ -164,23 +182,30 @@ impl<S: Service> Bus<S> {
     }
 
     fn join(domain: &str, name: &str, clean_dead_nodes: bool) -> Result<Self, BusError> {
-        let setup = |e: &dyn Debug| BusError::Setup {
-            domain: domain.to_string(),
-            message: format!("{e:?}"),
-        };
+        fn setup<E: std::error::Error + Send + Sync + 'static>(
+            domain: &str,
+            action: &'static str,
+        ) -> impl FnOnce(E) -> BusError {
+            move |e| BusError::Setup {
+                domain: domain.to_string(),
+                action,
+                source: Box::new(e),
+            }
+        }
         // iceoryx2 reports at warn level that it runs on its built-in defaults; that is intended.
         set_log_level(LogLevel::Error);
         let mut config = Config::global_config().clone();
-        config.global.prefix = FileName::new(domain.as_bytes()).map_err(|e| setup(&e))?;
+        config.global.prefix = FileName::new(domain.as_bytes())
+            .map_err(setup(domain, "use the name as a file-name prefix"))?;
         // iceoryx2 also removes dead nodes when a node is created or a service opened.
         config.global.node.cleanup_dead_nodes_on_creation = clean_dead_nodes;
         config.global.service.cleanup_dead_nodes_on_open = clean_dead_nodes;
-        let node_name = NodeName::new(name).map_err(|e| setup(&e))?;
+        let node_name = NodeName::new(name).map_err(setup(domain, "use the process name"))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
             .create::<S>()
-            .map_err(|e| setup(&e))?;
+            .map_err(setup(domain, "create the node"))?;
         // iceoryx2 makes the domain's node counter world-writable; a run's domain is one user's.
         crate::domain::restrict_management_file(domain);
         Ok(Self {
@@ -223,7 +248,8 @@ impl<S: Service> Bus<S> {
         self.termination_requested();
         stop_with_parent().map_err(|e| BusError::Setup {
             domain: domain.to_string(),
-            message: format!("cannot ask for SIGTERM when the parent dies: {e}"),
+            action: "ask for SIGTERM when the parent dies",
+            source: Box::new(e),
         })
     }
 
@@ -261,7 +287,7 @@ impl<S: Service> Bus<S> {
     }
 
     fn service_name(topic: &str) -> Result<ServiceName, BusError> {
-        ServiceName::new(topic).map_err(|e| port_error(topic, e))
+        ServiceName::new(topic).map_err(port_error(topic, "use the name as a service name"))
     }
 
     fn event_notifier(&self, name: &str) -> Result<Notifier<S>, BusError> {
@@ -273,11 +299,11 @@ impl<S: Service> Bus<S> {
             .max_notifiers(MAX_SUBSCRIBERS)
             .max_listeners(2)
             .open_or_create()
-            .map_err(|e| port_error(name, e))?;
+            .map_err(port_error(name, "open the event service"))?;
         service
             .notifier_builder()
             .create()
-            .map_err(|e| port_error(name, e))
+            .map_err(port_error(name, "create the notifier"))
     }
 
     /// The publish–subscribe service of `topic`, with the settings every port of it shares.
@@ -300,7 +326,7 @@ impl<S: Service> Bus<S> {
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
-            .map_err(|e| port_error(topic, e))
+            .map_err(port_error(topic, "open the service"))
     }
 
     /// A publisher of `T` on `topic` that rings the doorbells of `consumers` after each sample.
@@ -329,7 +355,7 @@ impl<S: Service> Bus<S> {
             .publisher_builder()
             .set_backpressure_handler(on_full)
             .create()
-            .map_err(|e| port_error(topic, e))?;
+            .map_err(port_error(topic, "create the publisher"))?;
         let doorbells = consumers
             .iter()
             .map(|c| self.event_notifier(&doorbell_name(c)))
@@ -373,7 +399,7 @@ impl<S: Service> Bus<S> {
             .subscriber_builder()
             .history_request(history)
             .create()
-            .map_err(|e| port_error(topic, e))?;
+            .map_err(port_error(topic, "create the subscriber"))?;
         Ok(Inbox {
             topic: topic.to_string(),
             subscriber,
@@ -391,11 +417,11 @@ impl<S: Service> Bus<S> {
             .max_notifiers(MAX_SUBSCRIBERS)
             .max_listeners(2)
             .open_or_create()
-            .map_err(|e| port_error(&name, e))?;
+            .map_err(port_error(&name, "open the event service"))?;
         let listener = service
             .listener_builder()
             .create()
-            .map_err(|e| port_error(&name, e))?;
+            .map_err(port_error(&name, "create the listener"))?;
         Ok(Doorbell { name, listener })
     }
 }
@@ -416,7 +442,7 @@ impl<S: Service, T: WireSample> Outbox<S, T> {
         use iceoryx2::port::update_connections::UpdateConnections;
         self.publisher
             .update_connections()
-            .map_err(|e| port_error(&self.topic, e))
+            .map_err(port_error(&self.topic, "update the connections"))
     }
 
     /// Publish a copy of `value`, numbered with this publisher's `pub_seq` and stamped with this
@@ -427,9 +453,10 @@ impl<S: Service, T: WireSample> Outbox<S, T> {
         self.sent.set(self.sent.get() + 1);
         self.publisher
             .send_copy(value)
-            .map_err(|e| port_error(&self.topic, e))?;
+            .map_err(port_error(&self.topic, "send"))?;
         for d in &self.doorbells {
-            d.notify().map_err(|e| port_error(&self.topic, e))?;
+            d.notify()
+                .map_err(port_error(&self.topic, "ring the doorbell"))?;
         }
         Ok(())
     }
@@ -448,7 +475,7 @@ impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Inbox<S, T> {
         Ok(self
             .subscriber
             .receive()
-            .map_err(|e| port_error(&self.topic, e))?
+            .map_err(port_error(&self.topic, "receive"))?
             .map(|s| *s))
     }
 
@@ -458,7 +485,7 @@ impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Inbox<S, T> {
         Ok(self
             .subscriber
             .receive()
-            .map_err(|e| port_error(&self.topic, e))?
+            .map_err(port_error(&self.topic, "receive"))?
             .map(|s| (s.header().publisher_id().value(), *s)))
     }
 
@@ -488,7 +515,7 @@ impl<S: Service> Doorbell<S> {
         match self.listener.timed_wait(|_| {}, timeout) {
             Ok(n) => Ok(n > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(port_error(&self.name, e)),
+            Err(e) => Err(port_error(&self.name, "wait on the doorbell")(e)),
         }
     }
 }
