@@ -29,6 +29,21 @@ pub enum RecordError {
         path: PathBuf,
         error: std::io::Error,
     },
+    #[error("{}: cannot write the recording", path.display())]
+    Mcap {
+        path: PathBuf,
+        #[source]
+        source: mcap::McapError,
+    },
+    #[error("{}: cannot encode a {topic} sample", path.display())]
+    Encode {
+        path: PathBuf,
+        topic: String,
+        #[source]
+        source: cdr::Error,
+    },
+    /// A topic the writer has no schema or channel for (a wire topic added without its MCAP
+    /// schema).
     #[error("{}: cannot write the recording: {message}", path.display())]
     Write { path: PathBuf, message: String },
     #[error("{}: {message}", path.display())]

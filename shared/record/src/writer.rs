@@ -83,9 +83,9 @@ pub struct SegmentWriter {
 }
 
 fn mcap_error(path: &Path) -> impl Fn(mcap::McapError) -> RecordError + '_ {
-    move |e| RecordError::Write {
+    move |source| RecordError::Mcap {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source,
     }
 }
 
@@ -187,9 +187,10 @@ impl SegmentWriter {
         };
         sample
             .encode_message(&mut self.buf)
-            .map_err(|e| RecordError::Write {
+            .map_err(|source| RecordError::Encode {
                 path: self.path.clone(),
-                message: format!("{topic}: CDR: {e}"),
+                topic: topic.to_string(),
+                source,
             })?;
         let h = sample.header();
         self.writer

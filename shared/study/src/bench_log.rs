@@ -22,11 +22,12 @@ pub enum BenchLogError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{}: line {line}: {message}", path.display())]
+    #[error("{}: line {line}", path.display())]
     Csv {
         path: PathBuf,
         line: u64,
-        message: String,
+        #[source]
+        source: csv::Error,
     },
     #[error("{}: missing column `{column}` (the header has: {header})", path.display())]
     MissingColumn {
@@ -81,7 +82,7 @@ impl BenchLog {
         let csv_error = |e: csv::Error| BenchLogError::Csv {
             path: path.to_path_buf(),
             line: e.position().map_or(0, csv::Position::line),
-            message: e.to_string(),
+            source: e,
         };
         let header = csv.headers().map_err(csv_error)?.clone();
         let mut index = [0usize; 3];
