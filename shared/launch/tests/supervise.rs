@@ -434,13 +434,15 @@ fn a_service_that_exits_at_start_fails_the_start() {
     let yaml = r#"
 processes:
   base:
-    command: "echo $$$$ > ${DIR}/base.pid; while true; do sleep 0.05; done"
+    command: "echo $$$$ > ${DIR}/base.pid; echo up; while true; do sleep 0.05; done"
+    ready_log_line: up
   dies:
     command: "echo starting; exit 1"
     ready_log_line: ready
     depends_on:
       base:
-        condition: process_started
+        # After base wrote its pid: stopped at once otherwise, it may never write it (CI).
+        condition: process_log_ready
     availability:
       restart: on_failure
   needs:
