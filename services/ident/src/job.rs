@@ -9,7 +9,6 @@
 use std::path::PathBuf;
 
 use frsba_stages::ControllerKind;
-use frsba_stages::plant_with_seed;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_study::identification::{Identification, identify_plant_with, valve_bench_of};
 use frsba_study::report::RunJson;
@@ -131,7 +130,6 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
                 name: job.trajectory.clone(),
                 known: configs.trajectories.names().collect::<Vec<_>>().join(", "),
             })?;
-    let plant = plant_with_seed(&configs.plant, job.seed);
     let mut runner = IpcRunner::attach(bus, study.timing.sample_hz)?;
     runner.orchestrator().set_fault(job.fault.clone());
     if job.progress {
@@ -157,14 +155,24 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
         study.data1.duration_s,
         study.data2.duration_s
     );
-    let identification =
-        identify_plant_with(&mut runner, configs, &plant, &bench, &outputs::timestamp())?;
+    let identification = identify_plant_with(
+        &mut runner,
+        configs,
+        job.seed,
+        &bench,
+        &outputs::timestamp(),
+    )?;
     frsba_wire::say_stdout!("ident: {}", identification.summary());
     for w in identification.warnings() {
         tracing::warn!("{w}");
     }
-    publish_fit(&fit_out, &identification, &plant, study.timing.sample_hz)?;
-    let tuning = runner.relay(configs, &plant)?;
+    publish_fit(
+        &fit_out,
+        &identification,
+        &configs.plant,
+        study.timing.sample_hz,
+    )?;
+    let tuning = runner.relay(configs, job.seed)?;
     frsba_wire::say_stdout!(
         "ident: relay Ku {:.3} %/deg, Tu {:.4} s",
         tuning.result.ku,
@@ -201,7 +209,7 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
         let run = runner.track(
             job.controller,
             configs,
-            &plant,
+            job.seed,
             &identification.model,
             &tuning,
             trajectory,

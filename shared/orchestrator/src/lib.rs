@@ -19,11 +19,6 @@ pub enum OrchestratorError {
     Placement(#[from] frsba_pipeline::PlacementError),
     #[error("episode {episode}: {message}")]
     Episode { episode: u64, message: String },
-    #[error(
-        "the IPC transport runs the configured plant (with any noise seed); pass a different \
-         plant with --plant"
-    )]
-    PlantNotConfigured,
     #[error("the IPC transport excites with study.toml's data1 or data2 only")]
     ExcitationNotInStudy,
 }

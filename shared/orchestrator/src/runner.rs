@@ -4,10 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use frsba_control::ControllerModel;
-use frsba_plant::PlantConfig;
 use frsba_signal::{Multisine, Trajectory};
 use frsba_stages::ControllerKind;
-use frsba_stages::plant_with_seed;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_study::config::ExcitationConfig;
 use frsba_study::identification::{Excitation, PRECHARGE_S};
@@ -86,15 +84,6 @@ impl IpcRunner {
             _domain: None,
         })
     }
-
-    /// The services simulate the configured plant; only its noise seed travels in an episode.
-    fn seed_of(configs: &ConfigSet, plant: &PlantConfig) -> Result<u64, OrchestratorError> {
-        let seed = plant.noise.seed;
-        if plant_with_seed(&configs.plant, seed) != *plant {
-            return Err(OrchestratorError::PlantNotConfigured);
-        }
-        Ok(seed)
-    }
 }
 
 /// Arguments to start one [`IpcRunner`] per study worker thread.
@@ -156,14 +145,15 @@ pub fn excitation_selector(configs: &ConfigSet, data: &ExcitationConfig) -> Opti
 }
 
 impl Runner for IpcRunner {
+    /// The services simulate the plant they were started with; only the noise seed travels in
+    /// the episode.
     fn excite(
         &mut self,
         configs: &ConfigSet,
-        plant: &PlantConfig,
+        seed: u64,
         model: &ControllerModel,
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError> {
-        let seed = Self::seed_of(configs, plant)?;
         let Some(selector) = excitation_selector(configs, data) else {
             return Err(OrchestratorError::ExcitationNotInStudy.into());
         };
@@ -174,12 +164,7 @@ impl Runner for IpcRunner {
         Ok(Excitation { signal, log })
     }
 
-    fn relay(
-        &mut self,
-        configs: &ConfigSet,
-        plant: &PlantConfig,
-    ) -> Result<RelayTuning, StudyError> {
-        let seed = Self::seed_of(configs, plant)?;
+    fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {
         let (result, log) = self.orchestrator.relay(&configs.control.relay, seed)?;
         Ok(RelayTuning::from_result(result, configs, log))
     }
@@ -188,13 +173,12 @@ impl Runner for IpcRunner {
         &mut self,
         kind: ControllerKind,
         configs: &ConfigSet,
-        plant: &PlantConfig,
+        seed: u64,
         model: &ControllerModel,
         tuning: &RelayTuning,
         trajectory: &Trajectory,
         duration_s: f64,
     ) -> Result<TrackingRun, StudyError> {
-        let seed = Self::seed_of(configs, plant)?;
         if self.realtime {
             return self
                 .track_realtime(

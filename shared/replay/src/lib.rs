@@ -7,7 +7,6 @@
 use std::path::{Path, PathBuf};
 
 use frsba_control::ControllerModel;
-use frsba_plant::PlantConfig;
 use frsba_record::reader::{Recording, Topics};
 use frsba_record::replay::{CONFIG_FILES, episodes, samples_of};
 use frsba_signal::{IndexAccumulator, Multisine, Trajectory};
@@ -194,7 +193,7 @@ impl Runner for RecordedRunner<'_> {
     fn excite(
         &mut self,
         configs: &ConfigSet,
-        _plant: &PlantConfig,
+        _seed: u64,
         _model: &ControllerModel,
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError> {
@@ -217,7 +216,7 @@ impl Runner for RecordedRunner<'_> {
         })
     }
 
-    fn relay(&mut self, _: &ConfigSet, _: &PlantConfig) -> Result<RelayTuning, StudyError> {
+    fn relay(&mut self, _: &ConfigSet, _: u64) -> Result<RelayTuning, StudyError> {
         Err(ReplayError::NoRelay.into())
     }
 
@@ -225,7 +224,7 @@ impl Runner for RecordedRunner<'_> {
         &mut self,
         _: ControllerKind,
         _: &ConfigSet,
-        _: &PlantConfig,
+        _: u64,
         _: &ControllerModel,
         _: &RelayTuning,
         _: &Trajectory,

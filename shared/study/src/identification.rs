@@ -315,7 +315,8 @@ fn interval_settings(configs: &ConfigSet) -> String {
     )
 }
 
-/// Identify the plant: Data 1/Data 2 with the pressure loop, SRIVC, the model file.
+/// Identify `plant` in process (a [`crate::runner::InProcess`] runner of it, on its noise
+/// seed): Data 1/Data 2 with the pressure loop, SRIVC, the model file.
 pub fn identify_plant(
     configs: &ConfigSet,
     plant: &PlantConfig,
@@ -323,19 +324,20 @@ pub fn identify_plant(
     created: &str,
 ) -> Result<Identification, StudyError> {
     identify_plant_with(
-        &mut crate::runner::InProcess,
+        &mut crate::runner::InProcess::new(plant.clone()),
         configs,
-        plant,
+        plant.noise.seed,
         bench,
         created,
     )
 }
 
-/// [`identify_plant`] with the excitation runs going through `runner`.
+/// Identify the plant of `runner` (the hardware; `seed` is the noise seed of the simulated
+/// sensors): Data 1/Data 2 with the pressure loop, SRIVC, the model file.
 pub fn identify_plant_with(
     runner: &mut dyn crate::runner::Runner,
     configs: &ConfigSet,
-    plant: &PlantConfig,
+    seed: u64,
     bench: &ValveBench,
     created: &str,
 ) -> Result<Identification, StudyError> {
@@ -343,12 +345,12 @@ pub fn identify_plant_with(
     let ts = study.timing.sample_time_s();
     let opts = &configs.ident.srivc;
     let prior = prior_model(&study.prior, &bench.compensation);
-    let data1 = runner.excite(configs, plant, &prior, &study.data1)?;
-    let data2 = runner.excite(configs, plant, &prior, &study.data2)?;
+    let data1 = runner.excite(configs, seed, &prior, &study.data1)?;
+    let data2 = runner.excite(configs, seed, &prior, &study.data2)?;
     // The inclinometer reports the angle `latency` samples late relative to the pressure
     // sensor (a known property of the sensors, in the plant/sensor config): align the records
     // so the model is identified between simultaneous pressure and angle.
-    let latency = output_lag(plant);
+    let latency = output_lag(&configs.plant);
     let (u1, y1) = aligned(data1.pressure_kpa(), data1.angle_deg(), latency);
     let (u2, y2) = aligned(data2.pressure_kpa(), data2.angle_deg(), latency);
     let n_est = sample_count(study.estimation_s, study.timing.sample_hz).min(u1.len());
@@ -396,7 +398,7 @@ pub fn identify_plant_with(
         &format!(
             "simulated plant {} (noise seed {}): Data 1 {} s [0, {}] Hz, Data 2 {} s [0, {}] Hz",
             configs.plant_path.display(),
-            plant.noise.seed,
+            seed,
             study.data1.duration_s,
             study.data1.signal.band_hz[1],
             study.data2.duration_s,

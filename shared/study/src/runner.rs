@@ -3,11 +3,18 @@
 //! pipeline crate implements the same trait over iceoryx2, so `frsba study --transport ipc`
 //! runs exactly this study's logic with every sample crossing processes.
 //!
+//! A runner *is* the hardware: it owns the plant it runs the experiments on (the simulated
+//! plant's configuration for [`InProcess`], the services' own for the pipeline, a real bench
+//! for hardware), and the study hands it only what a lab chooses — the experiment, the
+//! controller and its model, and the noise seed of the simulated sensors (which hardware
+//! ignores). Identification and control therefore never see the plant's configuration.
+//!
 //! [`SimulatedRig`]: crate::rig::SimulatedRig
 
 use frsba_control::ControllerModel;
 use frsba_plant::PlantConfig;
 use frsba_signal::Trajectory;
+use frsba_stages::plant_with_seed;
 
 use crate::StudyError;
 use crate::claims::ControllerKind;
@@ -17,30 +24,27 @@ use crate::identification::{Excitation, excitation_run};
 use crate::study::tracking_run;
 use crate::tuning::{RelayTuning, relay_tuning};
 
-/// Runs one experiment on the plant `plant` (the configured plant with its noise seed).
+/// Runs one experiment on the runner's own plant; `seed` is the noise seed of the simulated
+/// sensors for that experiment (a real bench ignores it).
 pub trait Runner {
     /// The inner pressure loop tracking `data`'s multi-sine (Data 1 or Data 2).
     fn excite(
         &mut self,
         configs: &ConfigSet,
-        plant: &PlantConfig,
+        seed: u64,
         model: &ControllerModel,
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError>;
 
     /// The relay experiment and the PID gains it gives.
-    fn relay(
-        &mut self,
-        configs: &ConfigSet,
-        plant: &PlantConfig,
-    ) -> Result<RelayTuning, StudyError>;
+    fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError>;
 
     /// One controller tracking one trajectory.
     fn track(
         &mut self,
         kind: ControllerKind,
         configs: &ConfigSet,
-        plant: &PlantConfig,
+        seed: u64,
         model: &ControllerModel,
         tuning: &RelayTuning,
         trajectory: &Trajectory,
@@ -48,40 +52,58 @@ pub trait Runner {
     ) -> Result<TrackingRun, StudyError>;
 }
 
-/// The cores called in one process.
-#[derive(Debug, Default, Clone, Copy)]
-pub struct InProcess;
+/// The cores called in one process, on a [`SimulatedRig`] of the plant it owns.
+///
+/// [`SimulatedRig`]: crate::rig::SimulatedRig
+#[derive(Debug, Clone)]
+pub struct InProcess {
+    plant: PlantConfig,
+}
+
+impl InProcess {
+    /// A runner simulating `plant` (its noise seed is replaced by each experiment's).
+    pub fn new(plant: PlantConfig) -> Self {
+        Self { plant }
+    }
+
+    /// The plant this runner simulates.
+    pub fn plant(&self) -> &PlantConfig {
+        &self.plant
+    }
+
+    /// The plant with the sensor-noise seed of one experiment.
+    fn seeded(&self, seed: u64) -> PlantConfig {
+        plant_with_seed(&self.plant, seed)
+    }
+}
 
 impl Runner for InProcess {
     fn excite(
         &mut self,
         configs: &ConfigSet,
-        plant: &PlantConfig,
+        seed: u64,
         model: &ControllerModel,
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError> {
-        excitation_run(configs, plant, model, data)
+        excitation_run(configs, &self.seeded(seed), model, data)
     }
 
-    fn relay(
-        &mut self,
-        configs: &ConfigSet,
-        plant: &PlantConfig,
-    ) -> Result<RelayTuning, StudyError> {
-        relay_tuning(configs, plant)
+    fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {
+        relay_tuning(configs, &self.seeded(seed))
     }
 
     fn track(
         &mut self,
         kind: ControllerKind,
         configs: &ConfigSet,
-        plant: &PlantConfig,
+        seed: u64,
         model: &ControllerModel,
         tuning: &RelayTuning,
         trajectory: &Trajectory,
         duration_s: f64,
     ) -> Result<TrackingRun, StudyError> {
-        tracking_run(kind, configs, plant, model, tuning, trajectory, duration_s)
+        let plant = self.seeded(seed);
+        tracking_run(kind, configs, &plant, model, tuning, trajectory, duration_s)
     }
 }
 

@@ -159,15 +159,14 @@ fn run_seed(
     keep_logs: bool,
     created: &str,
 ) -> Result<SeedResult, StudyError> {
-    let plant = plant_with_seed(&configs.plant, seed);
-    let mut identification = identify_plant_with(runner, configs, &plant, bench, created)?;
+    let mut identification = identify_plant_with(runner, configs, seed, bench, created)?;
     let mut runs = Vec::with_capacity(trajectories.len() * 3);
     for trajectory in trajectories {
         for kind in ControllerKind::ALL {
             let mut run = runner.track(
                 kind,
                 configs,
-                &plant,
+                seed,
                 &identification.model,
                 tuning,
                 trajectory,
@@ -200,7 +199,7 @@ pub fn run_study(
     progress: &dyn Progress,
 ) -> Result<StudyResult, StudyError> {
     run_study_with(configs, seeds, created, progress, &|_| {
-        Ok(Box::new(InProcess))
+        Ok(Box::new(InProcess::new(configs.plant.clone())))
     })
 }
 
@@ -217,7 +216,7 @@ pub fn run_study_with(
     let study = &configs.study;
     let first_seed = study.comparison.first_seed;
     let bench = valve_bench_of(configs)?;
-    let tuning = make_runner(0)?.relay(configs, &plant_with_seed(&configs.plant, first_seed))?;
+    let tuning = make_runner(0)?.relay(configs, first_seed)?;
     let trajectories: Vec<Trajectory> = study
         .comparison
         .trajectories

@@ -13,7 +13,6 @@ use frsba_record::replay;
 use frsba_replay::RecordedRunner;
 use frsba_study::identification::{identify_plant_with, valve_bench_of};
 use frsba_study::report::{self, IdentifyJson, RunJson};
-use frsba_study::study::plant_with_seed;
 use frsba_study::{ConfigSet, outputs};
 use frsba_wire::{EpisodeKind, WireSample, topic};
 use serde::Serialize;
@@ -268,10 +267,9 @@ pub fn identify(
         .find(|e| e.is(EpisodeKind::Excitation))
         .map(|e| e.seed)
         .with_context(|| format!("{}: no excitation episode recorded", input.display()))?;
-    let plant = plant_with_seed(&configs.plant, seed);
     let bench = valve_bench_of(&configs)?;
     let mut runner = RecordedRunner::new(&rec);
-    let id = identify_plant_with(&mut runner, &configs, &plant, &bench, &outputs::timestamp())?;
+    let id = identify_plant_with(&mut runner, &configs, seed, &bench, &outputs::timestamp())?;
     println!("{}: {}", input.display(), id.summary());
     for w in id.warnings() {
         eprintln!("frsba identify: warning: {w}");
