@@ -19,6 +19,14 @@
 //! the data do not bound the parameter on that side, so it is left out of Ωγ, the bound there
 //! stays at the point estimates', and `meta.warnings` records why, with the settings that set
 //! the interval's width (the caller names them) — instead of a file its own validation refuses.
+//!
+//! Whatever else widened the bounds (a segment's estimate, bounds the caller passes), every
+//! lower bound of a quantity that is positive for every actuator — a0, a1, b0 and the valve
+//! gain kv that γ4 scales — is kept at or above a physical floor, [`PHYSICAL_FLOOR_FRACTION`]
+//! of its nominal value, and the dead zone udz (and with it γ5 = γ4·udz) at or above 0; each
+//! clip is a warning in `meta.warnings` naming the field, the value it replaced and the floor.
+//! γ4 = R·T·kv/(Sp·V) then stays > 0 with kv. A nominal value of the wrong sign is not clipped:
+//! that estimate is not an actuator, and the file is refused.
 
 use std::path::Path;
 
@@ -31,6 +39,18 @@ use crate::options::SignalHold;
 use crate::srivc::{Identified, Interval, ParamBounds};
 use crate::tf::TfModel;
 use crate::valve::{Spread, ValveCompensation};
+
+/// The lowest lower bound of a0, a1, b0 and kv, as a fraction of the nominal value.
+///
+/// Only a bound the data leave open is clipped (an interval reaching below zero is already left
+/// out; this catches a segment estimate or a caller's bound near zero), so the floor decides how
+/// far below the measured actuator the controller's Ωγ may reach. The control law divides by
+/// b0 and γ4 and its robust terms grow with the width of Ωγ, so the floor must be > 0 and not
+/// far from the data; one tenth admits an actuator an order of magnitude softer, weaker or less
+/// damped than the one that produced the fit — wider than any estimate of the study's segments
+/// (their spread is a few per cent to tens of per cent) — and keeps 1/b0 and 1/γ4 within 10× of
+/// the nominal.
+pub const PHYSICAL_FLOOR_FRACTION: f64 = 0.1;
 
 /// The whole file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -228,19 +248,20 @@ impl ModelFile {
         gas: &GasNominal,
         interval_settings: &str,
     ) -> Result<Self, IdentError> {
-        let (b, warnings) = physical_bounds(bounds, identified, interval_settings);
+        let (b, mut warnings) = physical_bounds(bounds, identified, interval_settings);
         let m = &identified.model;
+        let (kv, udz) = physical_valve(valve, &mut warnings);
         let rt_over_spv = R_AIR * gas.temperature_k / (SP * gas.volume_m3);
         let [f_low, f_high] = gas.gamma4_factors;
         let gamma4 = Bounded {
-            nominal: rt_over_spv * valve.kv.mean,
-            min: f_low * rt_over_spv * valve.kv.min,
-            max: f_high * rt_over_spv * valve.kv.max,
+            nominal: rt_over_spv * kv.nominal,
+            min: f_low * rt_over_spv * kv.min,
+            max: f_high * rt_over_spv * kv.max,
         };
         let gamma5 = Bounded {
-            nominal: gamma4.nominal * valve.udz.mean,
-            min: gamma4.min * valve.udz.min,
-            max: gamma4.max * valve.udz.max,
+            nominal: gamma4.nominal * udz.nominal,
+            min: gamma4.min * udz.min,
+            max: gamma4.max * udz.max,
         };
         let file = Self {
             meta: ModelMeta {
@@ -284,8 +305,8 @@ impl ModelFile {
                 gamma5,
             },
             valve: ValveEntry {
-                kv: (&valve.kv).into(),
-                udz: (&valve.udz).into(),
+                kv,
+                udz,
                 u_min: (&valve.u_min).into(),
                 u_sat: (&valve.u_sat).into(),
             },
@@ -361,8 +382,8 @@ fn physical_bounds(
     b.include_model(&id.model)
         .include_model(&TfModel::from_array(lows))
         .include_model(&TfModel::from_array(intervals.map(|i| i.ci_high)));
-    let min = b.min.as_array();
-    let warnings = (0..3)
+    let mut min = b.min.as_array();
+    let mut warnings: Vec<String> = (0..3)
         .filter(|&i| dropped[i])
         .map(|i| {
             let (param, gamma) = names[i];
@@ -376,7 +397,58 @@ fn physical_bounds(
             )
         })
         .collect();
+    let nominal = id.model.as_array();
+    for i in 0..3 {
+        let (param, gamma) = names[i];
+        if let Some(w) = clip_to_floor(&format!("gamma.{gamma}"), param, nominal[i], &mut min[i]) {
+            warnings.push(w);
+        }
+    }
+    b.min = TfModel::from_array(min);
     (b, warnings)
+}
+
+/// Raise `min` to [`PHYSICAL_FLOOR_FRACTION`] of `nominal` if it lies below (or is not a
+/// number); the warning names `field`. A `nominal` that is not > 0 is left to the validation.
+fn clip_to_floor(field: &str, param: &str, nominal: f64, min: &mut f64) -> Option<String> {
+    if !(nominal.is_finite() && nominal > 0.0) {
+        return None;
+    }
+    let floor = PHYSICAL_FLOOR_FRACTION * nominal;
+    if *min >= floor {
+        return None;
+    }
+    let was = *min;
+    *min = floor;
+    Some(format!(
+        "{field}.min: the bounds reached {was:.6}, below the physical floor \
+         {PHYSICAL_FLOOR_FRACTION} × nominal {nominal:.6} = {floor:.6} ({param} > 0 for every \
+         actuator): clipped to {floor:.6}"
+    ))
+}
+
+/// The valve gain and dead zone the model file keeps: kv's lower bound at its physical floor,
+/// udz (nominal and bounds) at or above 0, one warning per clip (module docs).
+fn physical_valve(valve: &ValveCompensation, warnings: &mut Vec<String>) -> (Bounded, Bounded) {
+    let mut kv: Bounded = (&valve.kv).into();
+    if let Some(w) = clip_to_floor("valve.kv", "kv", kv.nominal, &mut kv.min) {
+        warnings.push(w);
+    }
+    let mut udz: Bounded = (&valve.udz).into();
+    for (what, v) in [("nominal", &mut udz.nominal), ("min", &mut udz.min)] {
+        if *v < 0.0 {
+            warnings.push(format!(
+                "valve.udz.{what}: the bench measured a dead zone of {v:.6}, below 0 (the valve \
+                 closes later than it opens, so a short pulse passes more than its share); the \
+                 compensation and γ5 = γ4·udz assume udz >= 0: clipped to 0, so the controller \
+                 commands up to {:.6} of duty more than needed and its feedback takes that up",
+                -*v
+            ));
+            *v = 0.0;
+        }
+    }
+    udz.max = udz.max.max(udz.nominal);
+    (kv, udz)
 }
 
 fn bounded(field: &str, b: &Bounded) -> Result<(), Invalid> {
@@ -537,33 +609,44 @@ mod tests {
         file_of(&id).unwrap()
     }
 
-    fn file_of(id: &Identified) -> Result<ModelFile, IdentError> {
-        let u = multisine(20, 30.0, 20.0, 90.0);
-        let y = simulate_truth(TRUTH, &u);
-        let mut bounds = ParamBounds::point(&id.model);
-        bounds.include_model(&TfModel::new(25.0, 380.0, 340.0, 1.0));
-        let curve = |kv, udz, u_min, u_sat| ValveCurve {
+    fn curve(kv: f64, udz: f64, u_min: f64, u_sat: f64) -> ValveCurve {
+        ValveCurve {
             kv,
             udz,
             u_min,
             u_sat,
             rms_residual: 0.0,
             fit_points: 70,
-        };
+        }
+    }
+
+    fn file_of(id: &Identified) -> Result<ModelFile, IdentError> {
+        let mut bounds = ParamBounds::point(&id.model);
+        bounds.include_model(&TfModel::new(25.0, 380.0, 340.0, 1.0));
         let valve =
             combine_conditions(&[curve(0.98, 0.08, 0.17, 0.90), curve(1.02, 0.10, 0.19, 0.92)])
                 .unwrap();
+        file_with(id, &bounds, &valve)
+    }
+
+    fn file_with(
+        id: &Identified,
+        bounds: &ParamBounds,
+        valve: &ValveCompensation,
+    ) -> Result<ModelFile, IdentError> {
+        let u = multisine(20, 30.0, 20.0, 90.0);
+        let y = simulate_truth(TRUTH, &u);
         ModelFile::from_identification(
             "2026-05-01T12:00:00Z",
             "synthetic multisine, seed 0",
             id,
-            &bounds,
+            bounds,
             &[NamedFit {
                 name: "data1 second half".into(),
                 pct: 91.25,
             }],
             &DataRanges::from_records(&u, &y).unwrap(),
-            &valve,
+            valve,
             &GasNominal {
                 volume_m3: 60e-6,
                 temperature_k: 293.15,
@@ -610,6 +693,68 @@ mod tests {
         let back = ModelFile::load(&path).unwrap();
         std::fs::remove_file(&path).unwrap();
         assert_eq!(back.meta.warnings, f.meta.warnings);
+    }
+
+    /// The issue's other case (`gamma.gamma2.min = -0.17: must be a finite number > 0`): a
+    /// bound below zero from elsewhere than the estimate's interval — here the caller's — and a
+    /// valve bench with a negative dead zone and a kv near zero. Every such bound is clipped to
+    /// its physical floor with a warning, and the file is valid.
+    #[test]
+    fn bounds_below_the_physical_floor_are_clipped_with_a_warning() {
+        let u = multisine(20, 30.0, 20.0, 90.0);
+        let y = simulate_truth(TRUTH, &u);
+        let id = identify(&u, &y, TS, &SrivcOptions::default()).unwrap();
+        let mut bounds = ParamBounds::point(&id.model);
+        bounds.include_model(&TfModel::new(-0.17, 380.0, 1.0, 1.0));
+        // t_close > t_open: the fitted dead zone is negative; one condition's kv ≈ 0.
+        let valve = combine_conditions(&[
+            curve(0.02, -0.03, 0.12, 0.88),
+            curve(1.0, -0.01, 0.13, 0.90),
+        ])
+        .unwrap();
+        let f = file_with(&id, &bounds, &valve).unwrap();
+        let floor = |nominal: f64| PHYSICAL_FLOOR_FRACTION * nominal;
+        assert_eq!(f.gamma.gamma2.min, floor(id.model.a1));
+        assert_eq!(f.gamma.gamma3.min, floor(id.model.b0));
+        assert_eq!(f.gamma.gamma1.min, 380.0, "above its floor: kept");
+        assert_eq!(f.valve.kv.min, floor(valve.kv.mean));
+        assert_eq!((f.valve.udz.nominal, f.valve.udz.min), (0.0, 0.0));
+        assert!(f.gamma.gamma4.min > 0.0);
+        assert_eq!((f.gamma.gamma5.nominal, f.gamma.gamma5.min), (0.0, 0.0));
+        assert!(f.gamma.gamma5.max >= 0.0);
+        let w = &f.meta.warnings;
+        assert_eq!(w.len(), 5, "{w:#?}");
+        for (field, was) in [
+            ("gamma.gamma2.min", "-0.170000"),
+            ("gamma.gamma3.min", "1.000000"),
+            ("valve.kv.min", "0.020000"),
+            ("valve.udz.nominal", "-0.020000"),
+            ("valve.udz.min", "-0.030000"),
+        ] {
+            assert!(
+                w.iter().any(|x| x.starts_with(field) && x.contains(was)),
+                "no warning for {field} = {was}: {w:#?}"
+            );
+        }
+        assert!(
+            w[0].contains("clipped to") && w[0].contains("0.1 × nominal"),
+            "{}",
+            w[0]
+        );
+        // It passes its own validation on the way back in.
+        let path = temp_path("floored.toml");
+        f.save(&path).unwrap();
+        let back = ModelFile::load(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert_eq!(back, f);
+        // A nominal of the wrong sign is not an actuator: refused, not clipped.
+        let mut bad = id.clone();
+        bad.model.a1 = -0.17;
+        bad.a1.value = -0.17;
+        bad.a1.ci_low = -0.5;
+        bad.a1.ci_high = 0.2;
+        let err = file_with(&bad, &ParamBounds::point(&bad.model), &valve).unwrap_err();
+        assert!(err.to_string().contains("a1"), "{err}");
     }
 
     #[test]
