@@ -150,7 +150,7 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
     );
     let mut fit_expected = 0;
     let configs = frsba_replay::configs_of(&rec, None).unwrap();
-    let lag = frsba_study::identification::output_lag(&configs.plant) as u64;
+    let lag = frsba_study::identification::output_lag(&configs.sensors) as u64;
     for e in &episodes {
         let id = e.header.episode;
         let per_topic = [

@@ -87,10 +87,9 @@ pub struct JobResult {
 fn publish_fit(
     out: &frsba_wire::Outbox<ipc::Service, FitSample>,
     id: &Identification,
-    plant: &frsba_plant::PlantConfig,
+    lag: usize,
     sample_hz: f64,
 ) -> Result<(), BusError> {
-    let lag = frsba_study::identification::output_lag(plant);
     for (record, data, simulated, fit_pct) in [
         (
             1u8,
@@ -169,7 +168,7 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
     publish_fit(
         &fit_out,
         &identification,
-        &configs.plant,
+        frsba_study::identification::output_lag(&configs.sensors),
         study.timing.sample_hz,
     )?;
     let tuning = runner.relay(configs, job.seed)?;

@@ -50,7 +50,7 @@ pub fn run<S: Service>(
         published_at: Instant,
     }
     let start = |e: &EpisodeSample| -> Result<Run, PipelineError> {
-        let plant = PlantStage::new(&plant_with_seed(&configs.plant, e.seed))
+        let plant = PlantStage::new(&plant_with_seed(&configs.plant, e.seed), &configs.sensors)
             .map_err(|x| episode_error(e, x))?;
         Ok(Run {
             span: episode_span(e),
@@ -212,7 +212,8 @@ mod tests {
             .unwrap();
         let raw = bus.inbox::<RawSample>(topic::RAW).unwrap();
         let truth = bus.inbox::<TruthSample>(topic::TRUTH).unwrap();
-        let mut plant = PlantStage::new(&plant_with_seed(&configs.plant, 1)).unwrap();
+        let mut plant =
+            PlantStage::new(&plant_with_seed(&configs.plant, 1), &configs.sensors).unwrap();
         let n = 30;
         let window = |k: u64| {
             let (t0, t1) = (k as f64 / hz, (k + 1) as f64 / hz);

@@ -30,7 +30,7 @@ pub fn run<S: Service>(
             if !runs_something(e) {
                 return Ok(None);
             }
-            SensorStage::new(&configs.plant, &configs.study.acquisition, sample_hz)
+            SensorStage::new(&configs.sensors, &configs.study.acquisition, sample_hz)
                 .map(Some)
                 .map_err(|x| episode_error(e, x))
         },
@@ -68,8 +68,9 @@ mod tests {
         let raw_out = bus.outbox::<RawSample>(topic::RAW, &[SENSOR]).unwrap();
         let measurements = bus.inbox::<MeasurementSample>(topic::MEASUREMENT).unwrap();
         let hz = configs.study.timing.sample_hz;
-        let mut plant = PlantStage::new(&plant_with_seed(&configs.plant, 1)).unwrap();
-        let mut stage = SensorStage::new(&configs.plant, &configs.study.acquisition, hz).unwrap();
+        let mut plant =
+            PlantStage::new(&plant_with_seed(&configs.plant, 1), &configs.sensors).unwrap();
+        let mut stage = SensorStage::new(&configs.sensors, &configs.study.acquisition, hz).unwrap();
         let raw = |k: u64, plant: &mut PlantStage| {
             raw_to_wire(header(k, 1, hz, SourceId::PlantSim), &plant.sample())
         };

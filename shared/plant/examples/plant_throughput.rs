@@ -22,7 +22,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut total_ns = 0.0;
     for _ in 0..runs {
         let mut plant = Plant::new(&config)?;
-        let mut sensors = SensorModel::new(&config.sensors, &config.noise)?;
+        let mut sensors = SensorModel::new(
+            &config.sensors,
+            &frsba_sensor::SensorSheet::default(),
+            &config.noise,
+        )?;
         let mut pwm = PwmGenerator::new(60.0, 200.0)?;
         let start = Instant::now();
         for k in 0..samples {

@@ -9,11 +9,10 @@
 use std::path::Path;
 
 use frsba_config::{ConfigError, Invalid, Validate, finite, in_range, non_negative, positive};
-use frsba_sensor::{AngleCalibration, CalibrationConfig, PressureScale};
 use serde::{Deserialize, Serialize};
 
-/// Longest sensor latency the fixed-size delay lines hold, samples.
-pub const MAX_LATENCY_SAMPLES: u32 = 16;
+/// Longest sensor latency the fixed-size delay lines hold, samples (the data sheet's limit).
+pub const MAX_LATENCY_SAMPLES: u32 = frsba_sensor::MAX_LATENCY_SAMPLES;
 
 /// The whole simulated plant.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -132,7 +131,10 @@ fn default_ripple_hz() -> f64 {
     0.1
 }
 
-/// The three sensors.
+/// The noise of the three simulated sensors. What the devices are otherwise — resolution,
+/// ADC, range, latency, mounting — is the sensors' data sheet (`config/sensors.toml`,
+/// [`frsba_sensor::SensorSheet`]), which the simulated sensors follow and which acquisition
+/// and identification read too; the noise is the simulated hardware's alone.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorConfig {
@@ -141,29 +143,20 @@ pub struct SensorConfig {
     pub supply_pressure: PressureSensorConfig,
 }
 
-/// WT931 inclinometer; its resolution (180/32768 deg) is fixed by the device.
+/// The inclinometer's noise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct InclinometerConfig {
     /// Standard deviation of the angle noise, deg.
     pub noise_deg: f64,
-    /// Delivery delay, control samples (0..=16).
-    pub latency_samples: u32,
 }
 
-/// A pressure sensor (FESTO SPAN-like) read through an ADC.
+/// A pressure sensor's noise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PressureSensorConfig {
     /// Standard deviation of the noise, kPa.
     pub noise_kpa: f64,
-    /// ADC resolution, bits (2..=16).
-    pub bits: u32,
-    /// Pressure at count 0 and at full scale, kPa gauge.
-    pub range_kpa: [f64; 2],
-    /// Delivery delay, control samples (0..=16).
-    #[serde(default)]
-    pub latency_samples: u32,
 }
 
 /// One switch for all randomness-like disturbances (sensor noise and supply ripple).
@@ -275,21 +268,13 @@ impl Default for SupplyConfig {
 
 impl Default for InclinometerConfig {
     fn default() -> Self {
-        Self {
-            noise_deg: 0.05,
-            latency_samples: 1,
-        }
+        Self { noise_deg: 0.05 }
     }
 }
 
 impl Default for PressureSensorConfig {
     fn default() -> Self {
-        Self {
-            noise_kpa: 0.2,
-            bits: 14,
-            range_kpa: [-100.0, 1000.0],
-            latency_samples: 0,
-        }
+        Self { noise_kpa: 0.2 }
     }
 }
 
@@ -336,38 +321,6 @@ impl PlantConfig {
         c.noise.enabled = false;
         c
     }
-}
-
-impl SensorConfig {
-    /// The calibration that inverts this simulated sensor set (angle sign +1, zero 0).
-    pub fn calibration(&self) -> CalibrationConfig {
-        CalibrationConfig {
-            angle: AngleCalibration::default(),
-            chamber_pressure: self.chamber_pressure.scale(),
-            supply_pressure: self.supply_pressure.scale(),
-        }
-    }
-}
-
-impl PressureSensorConfig {
-    /// The ADC scale of this sensor.
-    pub fn scale(&self) -> PressureScale {
-        PressureScale {
-            bits: self.bits,
-            range_kpa: self.range_kpa,
-        }
-    }
-}
-
-fn latency(field: &str, samples: u32) -> Result<(), Invalid> {
-    if samples > MAX_LATENCY_SAMPLES {
-        return Err(Invalid::new(
-            field,
-            samples,
-            format!("must lie in [0, {MAX_LATENCY_SAMPLES}]"),
-        ));
-    }
-    Ok(())
 }
 
 impl Validate for PlantConfig {
@@ -475,16 +428,13 @@ impl Validate for SensorConfig {
 
 impl Validate for InclinometerConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        non_negative("noise_deg", self.noise_deg)?;
-        latency("latency_samples", self.latency_samples)
+        non_negative("noise_deg", self.noise_deg)
     }
 }
 
 impl Validate for PressureSensorConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        non_negative("noise_kpa", self.noise_kpa)?;
-        self.scale().validate()?;
-        latency("latency_samples", self.latency_samples)
+        non_negative("noise_kpa", self.noise_kpa)
     }
 }
 
@@ -560,16 +510,10 @@ mod tests {
             "actuator.hysteresis.theta_w_deg"
         );
         let mut c = PlantConfig::default();
-        c.sensors.supply_pressure.bits = 40;
+        c.sensors.supply_pressure.noise_kpa = -0.2;
         let e = c.validate().unwrap_err();
-        assert_eq!(e.field, "sensors.supply_pressure.bits");
-        assert_eq!(e.value, "40");
-        let mut c = PlantConfig::default();
-        c.sensors.inclinometer.latency_samples = 17;
-        assert_eq!(
-            c.validate().unwrap_err().field,
-            "sensors.inclinometer.latency_samples"
-        );
+        assert_eq!(e.field, "sensors.supply_pressure.noise_kpa");
+        assert_eq!(e.value, "-0.2");
         let mut c = PlantConfig::default();
         c.actuator.stiffening.cs = 2.0;
         assert_eq!(c.validate().unwrap_err().field, "actuator.stiffening.cs");
@@ -608,7 +552,6 @@ mod tests {
                 !l.starts_with("ripple_kpa")
                     && !l.starts_with("ripple_hz")
                     && !l.starts_with("min_segment_s")
-                    && !l.starts_with("latency_samples = 0")
             })
             .map(|l| format!("{l}\n"))
             .collect();
@@ -616,13 +559,14 @@ mod tests {
         assert_eq!(c, PlantConfig::default());
     }
 
+    /// A plant file written before the sensors' data sheet had its own file names the field
+    /// that moved.
     #[test]
-    fn sensor_calibration_inverts_the_simulated_scales() {
-        let c = SensorConfig::default();
-        let cal = c.calibration();
-        assert_eq!(cal.chamber_pressure.bits, 14);
-        assert_eq!(cal.supply_pressure.range_kpa, [-100.0, 1000.0]);
-        assert_eq!(cal.angle.sign, 1);
-        assert_eq!(cal.angle.zero_deg, 0.0);
+    fn a_data_sheet_field_in_the_plant_file_is_refused_by_name() {
+        let text = std::fs::read_to_string(shipped_path()).unwrap();
+        let old = text.replace("noise_kpa = 0.2", "noise_kpa = 0.2\nbits = 14");
+        let file = TempFile::new("old-sensors.toml", &old);
+        let msg = PlantConfig::load(&file.0).unwrap_err().to_string();
+        assert!(msg.contains("bits"), "{msg}");
     }
 }

@@ -17,7 +17,6 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod config;
-pub mod family;
 pub mod model;
 pub mod plant;
 pub mod rig;
@@ -29,7 +28,6 @@ pub use config::{
     MAX_LATENCY_SAMPLES, NoiseConfig, PlantConfig, PressureSensorConfig, SensorConfig,
     StiffeningConfig, SupplyConfig, ValvesConfig, ViscoelasticConfig, VolumeGrowthConfig,
 };
-pub use family::{DrawnPlant, FamilyRange, RangePosition, draw_family, draw_plant};
 pub use model::TruthModel;
 pub use plant::{Plant, TruthState};
 pub use rig::{RigFlow, ValveRig};
@@ -42,6 +40,10 @@ pub enum PlantError {
     /// A configuration value is out of its domain; names the dotted field and the value.
     #[error(transparent)]
     Invalid(#[from] frsba_config::Invalid),
+    /// The sensors' data sheet the simulated sensors follow is out of its domain (field
+    /// relative to `sensors.toml`).
+    #[error("sensor data sheet (sensors.toml): {0}")]
+    SensorSheet(frsba_config::Invalid),
     #[error("valve index {0}: must be 0 (charging) or 1 (exhaust)")]
     ValveIndex(usize),
     #[error("valve {valve} passes no air at chamber_kpa = {chamber_kpa}")]

@@ -1,9 +1,12 @@
 //! Sensor models: truth → what the devices would put on the wire.
 //!
-//! Inclinometer: truth + N(0, σ), quantized to WT931 counts, delivered `latency_samples`
-//! samples late. Pressure sensors: truth + N(0, σ), quantized to `bits` over `range_kpa` and
-//! clamped, with their own (default 0) latency. The quantization laws are frsba-sensor's, so
-//! the acquisition core's calibration inverts exactly what is simulated here.
+//! The devices are the ones the sensors' data sheet describes ([`SensorSheet`],
+//! `config/sensors.toml`); only their noise is the simulated hardware's own
+//! ([`SensorConfig`], `plant.toml [sensors.*]`). Inclinometer: truth + N(0, σ), mounted as the
+//! sheet says, quantized to counts of its resolution, delivered `latency_samples` samples late.
+//! Pressure sensors: truth + N(0, σ), quantized to `bits` over `range_kpa` and clamped, with
+//! their own latency. The quantization laws are frsba-sensor's, so the acquisition core's
+//! calibration from the same sheet inverts exactly what is simulated here.
 //!
 //! Noise: one ChaCha8 generator per sensor, all seeded from `noise.seed` on separate streams
 //! (0 = inclinometer, 1 = chamber, 2 = supply). Same seed → same readings bit for bit, and
@@ -11,7 +14,7 @@
 //! `noise.enabled = false` nothing is drawn.
 
 use frsba_config::{Invalid, Validate};
-use frsba_sensor::{PressureScale, angle_counts_from_deg};
+use frsba_sensor::{AngleCalibration, PressureScale, SensorSheet};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -64,6 +67,7 @@ pub struct SensorModel {
     angle_sigma_deg: f64,
     chamber_sigma_kpa: f64,
     supply_sigma_kpa: f64,
+    angle_scale: AngleCalibration,
     chamber_scale: PressureScale,
     supply_scale: PressureScale,
     rngs: [ChaCha8Rng; 3],
@@ -73,11 +77,17 @@ pub struct SensorModel {
 }
 
 impl SensorModel {
-    /// Sensors from their config and the noise switch/seed.
-    pub fn new(config: &SensorConfig, noise: &NoiseConfig) -> Result<Self, PlantError> {
+    /// The devices of the data sheet `sheet` with the noise levels `config` and the noise
+    /// switch and seed `noise`.
+    pub fn new(
+        config: &SensorConfig,
+        sheet: &SensorSheet,
+        noise: &NoiseConfig,
+    ) -> Result<Self, PlantError> {
         config
             .validate()
             .map_err(|e: Invalid| PlantError::Invalid(e.within("sensors")))?;
+        sheet.validate().map_err(PlantError::SensorSheet)?;
         let rng = |stream: u64| {
             let mut r = ChaCha8Rng::seed_from_u64(noise.seed);
             r.set_stream(stream);
@@ -88,12 +98,13 @@ impl SensorModel {
             angle_sigma_deg: config.inclinometer.noise_deg,
             chamber_sigma_kpa: config.chamber_pressure.noise_kpa,
             supply_sigma_kpa: config.supply_pressure.noise_kpa,
-            chamber_scale: config.chamber_pressure.scale(),
-            supply_scale: config.supply_pressure.scale(),
+            angle_scale: sheet.inclinometer.calibration(),
+            chamber_scale: sheet.chamber_pressure.scale(),
+            supply_scale: sheet.supply_pressure.scale(),
             rngs: [rng(0), rng(1), rng(2)],
-            angle_delay: Delay::new(config.inclinometer.latency_samples),
-            chamber_delay: Delay::new(config.chamber_pressure.latency_samples),
-            supply_delay: Delay::new(config.supply_pressure.latency_samples),
+            angle_delay: Delay::new(sheet.inclinometer.latency_samples),
+            chamber_delay: Delay::new(sheet.chamber_pressure.latency_samples),
+            supply_delay: Delay::new(sheet.supply_pressure.latency_samples),
         })
     }
 
@@ -114,7 +125,9 @@ impl SensorModel {
         let supply_kpa = truth.supply_kpa + self.noise(2, self.supply_sigma_kpa);
         RawReadings {
             time_s: truth.time_s,
-            angle_counts: self.angle_delay.push(angle_counts_from_deg(angle_deg)),
+            angle_counts: self
+                .angle_delay
+                .push(self.angle_scale.counts_from_angle_deg(angle_deg)),
             chamber_pressure_counts: self
                 .chamber_delay
                 .push(self.chamber_scale.counts_from_kpa(chamber_kpa)),
@@ -129,7 +142,11 @@ impl SensorModel {
 mod tests {
     use super::*;
     use crate::config::PlantConfig;
-    use frsba_sensor::{Calibration, deg_from_angle_counts};
+    use frsba_sensor::{Calibration, angle_counts_from_deg, deg_from_angle_counts};
+
+    fn sheet() -> SensorSheet {
+        SensorSheet::default()
+    }
 
     fn truth(time_s: f64, angle_deg: f64, pressure_kpa: f64) -> TruthState {
         TruthState {
@@ -144,7 +161,7 @@ mod tests {
     #[test]
     fn without_noise_readings_are_quantized_truth_with_latency() {
         let c = PlantConfig::default().without_noise();
-        let mut s = SensorModel::new(&c.sensors, &c.noise).unwrap();
+        let mut s = SensorModel::new(&c.sensors, &sheet(), &c.noise).unwrap();
         // Inclinometer latency 1: sample k reports the angle of sample k − 1 (the first
         // sample reports itself).
         let r0 = s.sample(&truth(0.0, 10.0, 20.0));
@@ -154,7 +171,7 @@ mod tests {
         assert_eq!(r1.angle_counts, angle_counts_from_deg(10.0));
         assert_eq!(
             r1.chamber_pressure_counts,
-            c.sensors.chamber_pressure.scale().counts_from_kpa(21.0)
+            sheet().chamber_pressure.scale().counts_from_kpa(21.0)
         );
         let r2 = s.sample(&truth(0.010, 12.0, 22.0));
         assert_eq!(r2.angle_counts, angle_counts_from_deg(11.0));
@@ -165,11 +182,12 @@ mod tests {
 
     #[test]
     fn longer_latency_and_pressure_latency() {
-        let mut c = PlantConfig::default().without_noise();
-        c.sensors.inclinometer.latency_samples = 3;
-        c.sensors.chamber_pressure.latency_samples = 2;
-        let mut s = SensorModel::new(&c.sensors, &c.noise).unwrap();
-        let scale = c.sensors.chamber_pressure.scale();
+        let c = PlantConfig::default().without_noise();
+        let mut sh = sheet();
+        sh.inclinometer.latency_samples = 3;
+        sh.chamber_pressure.latency_samples = 2;
+        let mut s = SensorModel::new(&c.sensors, &sh, &c.noise).unwrap();
+        let scale = sh.chamber_pressure.scale();
         let mut out = Vec::new();
         for k in 0..8 {
             out.push(s.sample(&truth(
@@ -198,8 +216,8 @@ mod tests {
     #[test]
     fn noise_statistics_match_sigma_and_calibration_inverts() {
         let c = PlantConfig::default();
-        let mut s = SensorModel::new(&c.sensors, &c.noise).unwrap();
-        let cal = Calibration::new(&c.sensors.calibration()).unwrap();
+        let mut s = SensorModel::new(&c.sensors, &sheet(), &c.noise).unwrap();
+        let cal = Calibration::new(&sheet().calibration()).unwrap();
         let n = 20_000;
         let (mut sa, mut saa, mut sp, mut spp) = (0.0, 0.0, 0.0, 0.0);
         for k in 0..n {
@@ -228,7 +246,7 @@ mod tests {
         let run = |seed: u64| {
             let mut noise = c.noise.clone();
             noise.seed = seed;
-            let mut s = SensorModel::new(&c.sensors, &noise).unwrap();
+            let mut s = SensorModel::new(&c.sensors, &sheet(), &noise).unwrap();
             (0..500)
                 .map(|k| s.sample(&truth(f64::from(k) * 0.005, 45.0, 80.0)))
                 .collect::<Vec<_>>()
@@ -243,8 +261,8 @@ mod tests {
         let c = PlantConfig::default();
         let mut quiet_angle = c.sensors.clone();
         quiet_angle.inclinometer.noise_deg = 0.0;
-        let mut a = SensorModel::new(&c.sensors, &c.noise).unwrap();
-        let mut b = SensorModel::new(&quiet_angle, &c.noise).unwrap();
+        let mut a = SensorModel::new(&c.sensors, &sheet(), &c.noise).unwrap();
+        let mut b = SensorModel::new(&quiet_angle, &sheet(), &c.noise).unwrap();
         for k in 0..200 {
             let t = truth(f64::from(k) * 0.005, 45.0, 80.0);
             let (ra, rb) = (a.sample(&t), b.sample(&t));
@@ -257,7 +275,7 @@ mod tests {
     #[test]
     fn pressure_readings_clamp_to_the_range() {
         let c = PlantConfig::default().without_noise();
-        let mut s = SensorModel::new(&c.sensors, &c.noise).unwrap();
+        let mut s = SensorModel::new(&c.sensors, &sheet(), &c.noise).unwrap();
         let r = s.sample(&truth(0.0, 0.0, 5000.0));
         assert_eq!(r.chamber_pressure_counts, 16383);
         let r = s.sample(&truth(0.005, 0.0, -300.0));
@@ -269,9 +287,35 @@ mod tests {
         let c = PlantConfig::default();
         let mut sensors = c.sensors.clone();
         sensors.chamber_pressure.noise_kpa = -1.0;
-        let PlantError::Invalid(e) = SensorModel::new(&sensors, &c.noise).unwrap_err() else {
+        let PlantError::Invalid(e) = SensorModel::new(&sensors, &sheet(), &c.noise).unwrap_err()
+        else {
             panic!("wrong error")
         };
         assert_eq!(e.field, "sensors.chamber_pressure.noise_kpa");
+        let mut bad = sheet();
+        bad.inclinometer.latency_samples = 17;
+        let PlantError::SensorSheet(e) = SensorModel::new(&c.sensors, &bad, &c.noise).unwrap_err()
+        else {
+            panic!("wrong error")
+        };
+        assert_eq!(e.field, "inclinometer.latency_samples");
+    }
+
+    /// A mounting with the axis reversed and offset, and another resolution: the readings are
+    /// what that device reports, and acquisition with the same sheet gets the angle back.
+    #[test]
+    fn the_sheets_mounting_and_resolution_are_simulated() {
+        let c = PlantConfig::default().without_noise();
+        let mut sh = sheet();
+        sh.inclinometer.sign = -1;
+        sh.inclinometer.zero_deg = 20.0;
+        sh.inclinometer.resolution_deg = 0.01;
+        sh.inclinometer.latency_samples = 0;
+        let mut s = SensorModel::new(&c.sensors, &sh, &c.noise).unwrap();
+        let r = s.sample(&truth(0.0, 35.0, 10.0));
+        // raw = 20 − 35 = −15° = −1500 counts of 0.01°.
+        assert_eq!(r.angle_counts, -1500);
+        let cal = Calibration::new(&sh.calibration()).unwrap();
+        assert!((cal.angle_deg(r.angle_counts) - 35.0).abs() < 1e-12);
     }
 }

@@ -265,7 +265,12 @@ fn twenty_second_run_matches_fine_reference() {
 
 fn full_run(config: &PlantConfig) -> (Vec<TruthState>, Vec<RawReadings>) {
     let mut plant = Plant::new(config).unwrap();
-    let mut sensors = SensorModel::new(&config.sensors, &config.noise).unwrap();
+    let mut sensors = SensorModel::new(
+        &config.sensors,
+        &frsba_sensor::SensorSheet::default(),
+        &config.noise,
+    )
+    .unwrap();
     let mut pwm = PwmGenerator::new(CARRIER_HZ, SAMPLE_HZ).unwrap();
     let mut truth = Vec::new();
     let mut raw = Vec::new();

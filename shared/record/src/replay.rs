@@ -54,9 +54,11 @@ pub fn samples_of(topics: &Topics, episode: u64) -> EpisodeSamples {
     s
 }
 
-/// The configuration files the recorder attached (by name).
-pub const CONFIG_FILES: [&str; 5] = [
+/// The configuration files the recorder attached (by name). A recording made before the
+/// sensors' data sheet had its file lacks `sensors.toml`, and replaying it says so.
+pub const CONFIG_FILES: [&str; 6] = [
     "plant.toml",
+    "sensors.toml",
     "control.toml",
     "ident.toml",
     "trajectories.toml",

@@ -2,16 +2,18 @@
 //!
 //! On the bench the inclinometer is mounted on the actuator tip in some orientation: which of
 //! its axes is the bending angle is chosen where the WT931 frames are read
-//! ([`crate::wt931::Axis`]); its sign and the raw reading at the straight (zero) pose are
-//! configured here. The simulator reports the bending angle directly (sign +1, zero 0).
+//! ([`crate::wt931::Axis`]); its sign, the raw reading at the straight (zero) pose and the
+//! size of one count come from the sensors' data sheet ([`crate::SensorSheet`]), which the
+//! simulator's sensors follow too.
 
 use frsba_config::{Invalid, Validate, finite};
 use serde::{Deserialize, Serialize};
 
 use crate::SensorError;
-use crate::readings::{PressureScale, RawReadings, deg_from_angle_counts};
+use crate::readings::{ANGLE_DEG_PER_COUNT, PressureScale, RawReadings};
 
-/// Mounting of the inclinometer: `angle_deg = sign · (raw_deg − zero_deg)`.
+/// Mounting and scale of the inclinometer: `raw_deg = counts · resolution_deg`,
+/// `angle_deg = sign · (raw_deg − zero_deg)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AngleCalibration {
@@ -19,6 +21,13 @@ pub struct AngleCalibration {
     pub sign: i32,
     /// Raw reading at the straight pose, deg.
     pub zero_deg: f64,
+    /// One count of the raw angle, deg (the WT931's 180/32768 when absent).
+    #[serde(default = "wt931_resolution_deg")]
+    pub resolution_deg: f64,
+}
+
+fn wt931_resolution_deg() -> f64 {
+    ANGLE_DEG_PER_COUNT
 }
 
 impl Default for AngleCalibration {
@@ -26,6 +35,24 @@ impl Default for AngleCalibration {
         Self {
             sign: 1,
             zero_deg: 0.0,
+            resolution_deg: ANGLE_DEG_PER_COUNT,
+        }
+    }
+}
+
+impl AngleCalibration {
+    /// The raw counts a device so mounted reports for the bending angle `angle_deg`: nearest
+    /// count, saturated to the i16 range; NaN gives 0 (what the simulator's inclinometer puts
+    /// on the wire, the inverse of [`Calibration::angle_deg`]).
+    #[inline]
+    pub fn counts_from_angle_deg(&self, angle_deg: f64) -> i16 {
+        let raw_deg = self.zero_deg + f64::from(self.sign) * angle_deg;
+        let counts = (raw_deg / self.resolution_deg).round();
+        if counts.is_nan() {
+            0
+        } else {
+            // `as` saturates at the i16 bounds.
+            counts as i16
         }
     }
 }
@@ -35,7 +62,15 @@ impl Validate for AngleCalibration {
         if self.sign != 1 && self.sign != -1 {
             return Err(Invalid::new("sign", self.sign, "must be 1 or -1"));
         }
-        finite("zero_deg", self.zero_deg)
+        finite("zero_deg", self.zero_deg)?;
+        if !(self.resolution_deg.is_finite() && self.resolution_deg > 0.0) {
+            return Err(Invalid::new(
+                "resolution_deg",
+                self.resolution_deg,
+                "must be a finite number of degrees > 0",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -86,7 +121,8 @@ impl Calibration {
     /// Bending angle, deg.
     #[inline]
     pub fn angle_deg(&self, angle_counts: i16) -> f64 {
-        self.sign * (deg_from_angle_counts(angle_counts) - self.config.angle.zero_deg)
+        let raw_deg = f64::from(angle_counts) * self.config.angle.resolution_deg;
+        self.sign * (raw_deg - self.config.angle.zero_deg)
     }
 
     /// `(angle_deg, chamber_kpa, supply_kpa)` of one sample; pressures in kPa gauge.
@@ -114,6 +150,7 @@ mod tests {
             angle: AngleCalibration {
                 sign: -1,
                 zero_deg: 10.0,
+                ..AngleCalibration::default()
             },
             chamber_pressure: PressureScale {
                 bits: 12,
@@ -134,6 +171,37 @@ mod tests {
         // 409.5 kPa / 4095 counts = 0.1 kPa per count → 20 kPa.
         assert!((chamber - 20.0).abs() < 1e-12, "{chamber}");
         assert_eq!(supply, 1000.0);
+    }
+
+    /// The counts a mounted device reports invert to the angle within half a count, for
+    /// either sign, a zero offset and another resolution; the WT931 default is the device law.
+    #[test]
+    fn counts_from_angle_invert_the_calibration() {
+        for angle in [
+            AngleCalibration::default(),
+            AngleCalibration {
+                sign: -1,
+                zero_deg: 12.5,
+                resolution_deg: 0.01,
+            },
+        ] {
+            let cal = Calibration::new(&CalibrationConfig {
+                angle,
+                ..CalibrationConfig::default()
+            })
+            .unwrap();
+            for deg in [0.0, 11.0, 37.123, 89.9] {
+                let back = cal.angle_deg(angle.counts_from_angle_deg(deg));
+                assert!((back - deg).abs() <= 0.5 * angle.resolution_deg + 1e-12);
+            }
+        }
+        let wt931 = AngleCalibration::default();
+        for deg in [-180.0, -45.0, 0.0, 11.0, 45.003, 180.0, f64::NAN] {
+            assert_eq!(
+                wt931.counts_from_angle_deg(deg),
+                crate::readings::angle_counts_from_deg(deg)
+            );
+        }
     }
 
     #[test]
@@ -157,6 +225,10 @@ mod tests {
                     [supply_pressure]\nbits = 12\nrange_kpa = [0.0, 1000.0]\n";
         let config: CalibrationConfig = toml::from_str(text).unwrap();
         assert_eq!(config.angle.sign, -1);
+        assert_eq!(
+            config.angle.resolution_deg, ANGLE_DEG_PER_COUNT,
+            "WT931 when absent"
+        );
         assert_eq!(config.supply_pressure.bits, 12);
         let bad = text.replace("zero_deg", "zero_degs");
         assert!(toml::from_str::<CalibrationConfig>(&bad).is_err());

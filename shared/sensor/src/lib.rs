@@ -12,12 +12,14 @@
 
 pub mod acquisition;
 pub mod calibration;
+pub mod datasheet;
 pub mod rate;
 pub mod readings;
 pub mod wt931;
 
 pub use acquisition::{Acquisition, AcquisitionConfig, Measurement};
 pub use calibration::{AngleCalibration, Calibration, CalibrationConfig};
+pub use datasheet::{InclinometerSheet, MAX_LATENCY_SAMPLES, PressureSensorSheet, SensorSheet};
 pub use rate::{AngleRateEstimator, RateEstimatorConfig};
 pub use readings::{
     ANGLE_DEG_PER_COUNT, PressureScale, RawReadings, angle_counts_from_deg, deg_from_angle_counts,

@@ -1,8 +1,9 @@
 //! The study's own configuration (`config/study.toml`): timing, the identification protocol, the
 //! valve bench, the a-priori model knowledge, and which runs make up the comparison.
 //!
-//! The plant, the controllers, the identification options and the trajectories each have their
-//! own file; [`ConfigSet`] loads them all from one directory so every command sees the same set.
+//! The plant, the sensors' data sheet, the controllers, the identification options and the
+//! trajectories each have their own file; [`ConfigSet`] loads them all from one directory so
+//! every command sees the same set.
 
 use std::path::{Path, PathBuf};
 
@@ -10,7 +11,7 @@ use frsba_config::{ConfigError, Invalid, Validate, bounds_contain, in_range, pos
 use frsba_control::ControlConfig;
 use frsba_ident::{SrivcOptions, ValveFitOptions};
 use frsba_plant::PlantConfig;
-use frsba_sensor::RateEstimatorConfig;
+use frsba_sensor::{RateEstimatorConfig, SensorSheet};
 use frsba_signal::{MultisineSpec, TrajectorySet};
 use frsba_valve::SafetyConfig;
 use serde::{Deserialize, Serialize};
@@ -302,11 +303,20 @@ impl Validate for IdentConfig {
     }
 }
 
+/// The sensors' data sheet's file name in a configuration directory.
+pub const SENSORS_FILE: &str = "sensors.toml";
+
 /// Every configuration file a command needs, loaded and validated together.
 #[derive(Debug, Clone)]
 pub struct ConfigSet {
+    /// The simulated plant (`plant.toml`, or `--plant`): the hardware of the in-process rig and
+    /// of the pipeline's plant-sim. Identification and control never read it; they see the
+    /// plant only through a runner's experiments.
     pub plant: PlantConfig,
     pub plant_path: PathBuf,
+    /// The sensors' data sheet (`sensors.toml`): acquisition's calibration, identification's
+    /// latencies, and the devices the simulator's sensors follow.
+    pub sensors: SensorSheet,
     pub control: ControlConfig,
     pub ident: IdentConfig,
     pub trajectories: TrajectorySet,
@@ -314,8 +324,8 @@ pub struct ConfigSet {
 }
 
 impl ConfigSet {
-    /// Load `plant.toml`, `control.toml`, `ident.toml`, `trajectories.toml` and `study.toml` from
-    /// `dir`; `plant` replaces the plant file when given.
+    /// Load `plant.toml`, `sensors.toml`, `control.toml`, `ident.toml`, `trajectories.toml` and
+    /// `study.toml` from `dir`; `plant` replaces the plant file when given.
     pub fn load(dir: &Path, plant: Option<&Path>) -> Result<Self, ConfigError> {
         let plant_path = plant.map_or_else(|| dir.join("plant.toml"), Path::to_path_buf);
         let study: StudyConfig = frsba_config::load(&dir.join("study.toml"))?;
@@ -336,6 +346,7 @@ impl ConfigSet {
         let set = Self {
             plant: frsba_config::load(&plant_path)?,
             plant_path,
+            sensors: frsba_config::load(&dir.join(SENSORS_FILE))?,
             control: frsba_config::load(&dir.join("control.toml"))?,
             ident: frsba_config::load(&dir.join("ident.toml"))?,
             trajectories,

@@ -1,6 +1,7 @@
 //! The plant stage: the actuator and its sensors (the simulator; on hardware, the devices).
 
 use frsba_plant::{Plant, PlantConfig, RawReadings, SensorModel, TruthState};
+use frsba_sensor::SensorSheet;
 use frsba_valve::CoilSchedule;
 
 use crate::StageError;
@@ -20,11 +21,12 @@ pub struct PlantStage {
 }
 
 impl PlantStage {
-    /// The plant of `config` at rest, its sensors seeded by `config.noise.seed`.
-    pub fn new(config: &PlantConfig) -> Result<Self, StageError> {
+    /// The plant of `config` at rest, with the sensors of the data sheet `sheet` (their noise
+    /// from `config`, seeded by `config.noise.seed`).
+    pub fn new(config: &PlantConfig, sheet: &SensorSheet) -> Result<Self, StageError> {
         Ok(Self {
             plant: Plant::new(config)?,
-            sensors: SensorModel::new(&config.sensors, &config.noise)?,
+            sensors: SensorModel::new(&config.sensors, sheet, &config.noise)?,
         })
     }
 
@@ -58,7 +60,8 @@ mod tests {
     fn the_same_seed_reads_the_same_and_another_seed_does_not() {
         let closed = CoilSchedule::constant(0.0, 0.005, [false; 2]);
         let run = |seed| {
-            let mut p = PlantStage::new(&plant_with_seed(&config(), seed)).unwrap();
+            let mut p = PlantStage::new(&plant_with_seed(&config(), seed), &SensorSheet::default())
+                .unwrap();
             (0..50)
                 .map(|_| {
                     let r = p.sample();

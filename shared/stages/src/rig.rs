@@ -4,12 +4,12 @@
 //! in its own service and follows the same order (the crate's documentation lists it).
 
 use frsba_plant::{PlantConfig, TruthState};
-use frsba_sensor::{Measurement, RateEstimatorConfig};
+use frsba_sensor::{Measurement, RateEstimatorConfig, SensorSheet};
 use frsba_valve::{Command, SafetyConfig, SafetyStats};
 
 use frsba_control::{ControlOutput, Reference};
 
-use crate::config::TimingConfig;
+use crate::config::{ConfigSet, TimingConfig};
 use crate::{ControllerStage, DriverStage, PlantStage, SensorStage, StageError};
 
 /// What one control period saw and decided.
@@ -37,20 +37,36 @@ pub struct SimulatedRig {
 }
 
 impl SimulatedRig {
+    /// The simulated `plant` with the sensors of the data sheet `sheet`, acquisition with
+    /// `rate`, and the valve driver at `timing` with `safety`.
     pub fn new(
-        config: &PlantConfig,
+        plant: &PlantConfig,
+        sheet: &SensorSheet,
         timing: &TimingConfig,
         rate: &RateEstimatorConfig,
         safety: &SafetyConfig,
     ) -> Result<Self, StageError> {
         Ok(Self {
-            plant: PlantStage::new(config)?,
-            sensor: SensorStage::new(config, rate, timing.sample_hz)?,
+            plant: PlantStage::new(plant, sheet)?,
+            sensor: SensorStage::new(sheet, rate, timing.sample_hz)?,
             driver: DriverStage::new(timing, safety)?,
             chamber_kpa: f64::NAN,
             sample_hz: timing.sample_hz,
             k: 0,
         })
+    }
+
+    /// The rig of `plant` (the hardware) with everything else from `configs`: the sensors'
+    /// data sheet, the timing, acquisition and the valve driver's safety limits.
+    pub fn of(plant: &PlantConfig, configs: &ConfigSet) -> Result<Self, StageError> {
+        let study = &configs.study;
+        Self::new(
+            plant,
+            &configs.sensors,
+            &study.timing,
+            &study.acquisition,
+            &study.valve_safety,
+        )
     }
 
     /// Index of the current control sample.

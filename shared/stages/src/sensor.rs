@@ -1,7 +1,7 @@
 //! The sensor stage: acquisition of the raw readings (calibration, rate estimate).
 
-use frsba_plant::{PlantConfig, RawReadings};
-use frsba_sensor::{Acquisition, AcquisitionConfig, Measurement, RateEstimatorConfig};
+use frsba_plant::RawReadings;
+use frsba_sensor::{Acquisition, AcquisitionConfig, Measurement, RateEstimatorConfig, SensorSheet};
 
 use crate::StageError;
 
@@ -12,14 +12,15 @@ pub struct SensorStage {
 }
 
 impl SensorStage {
-    /// Acquisition with the calibration of `plant`'s sensors and the rate estimator `rate`.
+    /// Acquisition with the calibration of the sensors' data sheet `sheet` and the rate
+    /// estimator `rate`.
     pub fn new(
-        plant: &PlantConfig,
+        sheet: &SensorSheet,
         rate: &RateEstimatorConfig,
         sample_hz: f64,
     ) -> Result<Self, StageError> {
         let config = AcquisitionConfig {
-            calibration: plant.sensors.calibration(),
+            calibration: sheet.calibration(),
             rate: *rate,
         };
         Ok(Self {

@@ -14,6 +14,7 @@ use frsba_ident::{
     ValveCurve, combine_conditions, fit_valve_curve_with, identify, identify_windows,
 };
 use frsba_plant::{PlantConfig, ValveRig};
+use frsba_sensor::SensorSheet;
 use frsba_signal::Multisine;
 use frsba_valve::PwmGenerator;
 
@@ -204,12 +205,7 @@ pub fn excitation_run(
 ) -> Result<Excitation, StudyError> {
     let timing = &configs.study.timing;
     let signal = Multisine::design(&data.signal)?;
-    let mut rig = SimulatedRig::new(
-        plant,
-        timing,
-        &configs.study.acquisition,
-        &configs.study.valve_safety,
-    )?;
+    let mut rig = SimulatedRig::of(plant, configs)?;
     let pressure_loop = PressureLoop::new(
         configs.control.pressure_loop.clone(),
         model.clone(),
@@ -268,13 +264,9 @@ impl Identification {
     }
 }
 
-/// Samples the angle reading lags the pressure reading (the sensors' configured latencies).
-pub fn output_lag(plant: &PlantConfig) -> usize {
-    let sensors = &plant.sensors;
-    sensors
-        .inclinometer
-        .latency_samples
-        .saturating_sub(sensors.chamber_pressure.latency_samples) as usize
+/// Samples the angle reading lags the pressure reading, from the sensors' data sheet.
+pub fn output_lag(sensors: &SensorSheet) -> usize {
+    sensors.angle_lag_samples()
 }
 
 /// Pair `u[k]` with `y[k + lag]`: the output sensor's extra latency removed.
@@ -348,9 +340,9 @@ pub fn identify_plant_with(
     let data1 = runner.excite(configs, seed, &prior, &study.data1)?;
     let data2 = runner.excite(configs, seed, &prior, &study.data2)?;
     // The inclinometer reports the angle `latency` samples late relative to the pressure
-    // sensor (a known property of the sensors, in the plant/sensor config): align the records
-    // so the model is identified between simultaneous pressure and angle.
-    let latency = output_lag(&configs.plant);
+    // sensor (a known property of the sensors, in their data sheet): align the records so the
+    // model is identified between simultaneous pressure and angle.
+    let latency = output_lag(&configs.sensors);
     let (u1, y1) = aligned(data1.pressure_kpa(), data1.angle_deg(), latency);
     let (u2, y2) = aligned(data2.pressure_kpa(), data2.angle_deg(), latency);
     let n_est = sample_count(study.estimation_s, study.timing.sample_hz).min(u1.len());

@@ -42,12 +42,7 @@ pub fn tracking_run(
     let study = &configs.study;
     let controller = build_controller(kind, configs, model, tuning.gains_for(trajectory))?;
     let mut controller = ControllerStage::tracking(controller, trajectory.clone(), configs);
-    let mut rig = SimulatedRig::new(
-        plant,
-        &study.timing,
-        &study.acquisition,
-        &study.valve_safety,
-    )?;
+    let mut rig = SimulatedRig::of(plant, configs)?;
     Ok(track(
         &mut rig,
         &mut controller,

@@ -39,14 +39,8 @@ impl RelayTuning {
 
 /// Run the relay on a fresh rig until the tuner has its result (or its timeout).
 pub fn relay_tuning(configs: &ConfigSet, plant: &PlantConfig) -> Result<RelayTuning, StudyError> {
-    let timing = &configs.study.timing;
     let relay = &configs.control.relay;
-    let mut rig = SimulatedRig::new(
-        plant,
-        timing,
-        &configs.study.acquisition,
-        &configs.study.valve_safety,
-    )?;
+    let mut rig = SimulatedRig::of(plant, configs)?;
     let mut stage = ControllerStage::relay(configs);
     let mut log = Vec::new();
     let result = loop {

@@ -1,8 +1,8 @@
 //! The TOML configuration loader: `frsba_config::from_str` (parse + validate) for each of the
-//! five files, and `frsba_study::ConfigSet::load` (the checks across files) whenever a mutated
+//! six files, and `frsba_study::ConfigSet::load` (the checks across files) whenever a mutated
 //! text is a valid file of one kind.
 //!
-//! Every input goes through all five parsers (a `plant.toml` mutated into something a `study.toml`
+//! Every input goes through all six parsers (a `plant.toml` mutated into something a `study.toml`
 //! parser accepts is as interesting as any). Oracle: every error names the file it is about.
 
 use std::path::{Path, PathBuf};
@@ -11,6 +11,7 @@ use std::sync::OnceLock;
 use frsba_config::ConfigError;
 use frsba_control::ControlConfig;
 use frsba_plant::PlantConfig;
+use frsba_sensor::SensorSheet;
 use frsba_signal::TrajectorySet;
 use frsba_study::ConfigSet;
 use frsba_study::config::{IdentConfig, StudyConfig};
@@ -26,8 +27,9 @@ pub const TARGET: Target = Target {
     max_bytes: 1 << 16,
 };
 
-pub const FILES: [&str; 5] = [
+pub const FILES: [&str; 6] = [
     "plant.toml",
+    "sensors.toml",
     "control.toml",
     "ident.toml",
     "trajectories.toml",
@@ -63,6 +65,7 @@ fn scratch_dir() -> Option<&'static Path> {
 fn parse_as(kind: &str, text: &str, path: &Path) -> Result<(), ConfigError> {
     match kind {
         "plant.toml" => frsba_config::from_str::<PlantConfig>(text, path).map(drop),
+        "sensors.toml" => frsba_config::from_str::<SensorSheet>(text, path).map(drop),
         "control.toml" => frsba_config::from_str::<ControlConfig>(text, path).map(drop),
         "ident.toml" => frsba_config::from_str::<IdentConfig>(text, path).map(drop),
         "trajectories.toml" => TrajectorySet::from_toml_str(text, path).map(drop),
@@ -105,7 +108,7 @@ fn run(input: &[u8]) -> Result<String, String> {
             }
         }
     }
-    // A valid file of one kind, with the other four shipped files: the checks across files.
+    // A valid file of one kind, with the other five shipped files: the checks across files.
     // A valid study.toml has already cost its multi-sine design (≈ 100 ms); the set designs
     // it again, so only one in eight of those goes on to the set.
     let study_again = input.iter().fold(0u8, |h, &b| h.wrapping_add(b)) % 8 == 0;
