@@ -46,6 +46,9 @@ pub enum IdentError {
     /// Nothing to combine.
     #[error("no valve curves to combine")]
     NoConditions,
+    /// A fixed-duty run of the valve bench gave nothing to estimate from.
+    #[error("valve bench run: {reason}")]
+    FlowRun { reason: String },
     /// A model file that would not pass its own validation.
     #[error("model file: {0}")]
     ModelInvalid(frsba_config::Invalid),

@@ -1,5 +1,5 @@
-//! Options of the identification algorithms, as the `[srivc]` and `[valve_fit]` tables of
-//! `config/ident.toml`.
+//! Options of the identification algorithms, as the `[srivc]`, `[valve_fit]` and `[pneumatic]`
+//! tables of `config/ident.toml`.
 //!
 //! Defaults are SPEC §5's values; where SPEC is silent the choice is explained on the field.
 
@@ -128,6 +128,29 @@ impl Default for ValveFitOptions {
     }
 }
 
+/// Options of the pneumatic estimates from the valve bench (the `[pneumatic]` table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PneumaticOptions {
+    /// Half-width, in standard errors, by which each condition's κ widens κ's interval
+    /// ([`crate::combine_kappa`]; 3, as the transfer function's intervals).
+    pub interval_sigmas: f64,
+}
+
+impl Default for PneumaticOptions {
+    fn default() -> Self {
+        Self {
+            interval_sigmas: 3.0,
+        }
+    }
+}
+
+impl Validate for PneumaticOptions {
+    fn validate(&self) -> Result<(), Invalid> {
+        in_range("interval_sigmas", self.interval_sigmas, 0.0, 10.0)
+    }
+}
+
 impl Validate for ValveFitOptions {
     fn validate(&self) -> Result<(), Invalid> {
         in_range("zero_threshold", self.zero_threshold, 0.0, 0.5)?;
@@ -151,6 +174,7 @@ mod tests {
     fn defaults_validate() {
         assert!(SrivcOptions::default().validate().is_ok());
         assert!(ValveFitOptions::default().validate().is_ok());
+        assert!(PneumaticOptions::default().validate().is_ok());
     }
 
     #[test]
