@@ -106,7 +106,7 @@ pub const CLAIMS: [Claim; 9] = [
 ];
 
 /// A claim judged on one trajectory.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ClaimResult {
     pub claim: String,
     pub trajectory: String,

@@ -6,7 +6,9 @@
 //! - [`identification`]: valve bench, Data 1/Data 2 excitation, SRIVC, the model file and the
 //!   controller's model Ωγ;
 //! - [`tuning`]: the relay experiment and the PID gains it gives;
+//! - [`reach`]: which trajectories the actuator can reach, from a measured static map;
 //! - [`study`]: everything over noise seeds, Tables I/III/IV and the paper's claims;
+//! - [`sweep`]: the study on a family of actuators drawn around the configured plant;
 //! - [`figures`], [`report`]: PNG figures and CSV/text output.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
@@ -21,6 +23,7 @@ pub mod figures;
 pub mod identification;
 pub mod outputs;
 pub mod progress;
+pub mod reach;
 pub mod report;
 /// The simulated rig, from the stages crate.
 pub mod rig {
@@ -28,6 +31,7 @@ pub mod rig {
 }
 pub mod runner;
 pub mod study;
+pub mod sweep;
 pub mod tuning;
 
 pub use config::ConfigSet;

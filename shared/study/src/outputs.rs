@@ -106,15 +106,6 @@ pub fn write_study(dir: &Path, r: &StudyResult, json: &StudyJson) -> Result<(), 
     let runs_dir = dir.join("runs");
     create_dir(&runs_dir)?;
     write_json(&dir.join("study.json"), json)?;
-    let Some(first) = r.seeds.first() else {
-        return Ok(());
-    };
-    for (kind, run) in &first.runs {
-        write_csv(
-            &runs_dir.join(format!("{}_{}.csv", run.trajectory, kind.name())),
-            &run.log,
-        )?;
-    }
     let mut rows = Vec::new();
     for s in &r.seeds {
         for (kind, run) in &s.runs {
@@ -150,6 +141,16 @@ pub fn write_study(dir: &Path, r: &StudyResult, json: &StudyJson) -> Result<(), 
         .collect();
     write_csv(&dir.join("valve_bench.csv"), &bench)?;
     write_csv(&dir.join("relay.csv"), &r.tuning.log)?;
+    // Only the first seed keeps its logs; when it failed there are none to write.
+    let Some(first) = logged_seed(r) else {
+        return Ok(());
+    };
+    for (kind, run) in &first.runs {
+        write_csv(
+            &runs_dir.join(format!("{}_{}.csv", run.trajectory, kind.name())),
+            &run.log,
+        )?;
+    }
     let id = &first.identification;
     write_csv(
         &dir.join("data1.csv"),
@@ -168,8 +169,15 @@ pub fn write_study(dir: &Path, r: &StudyResult, json: &StudyJson) -> Result<(), 
     figures(dir, r)
 }
 
+/// The seed whose logs were kept (the study's first), if it succeeded.
+fn logged_seed(r: &StudyResult) -> Option<&crate::study::SeedResult> {
+    r.seeds
+        .first()
+        .filter(|s| !s.identification.data1.log.is_empty())
+}
+
 fn figures(dir: &Path, r: &StudyResult) -> Result<(), StudyError> {
-    let Some(first) = r.seeds.first() else {
+    let Some(first) = logged_seed(r) else {
         return Ok(());
     };
     let id = &first.identification;

@@ -119,7 +119,13 @@ pub struct RelayJson {
 /// `frsba study --json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct StudyJson {
+    /// Seeds that succeeded: the tables and claims are over these.
     pub seeds: usize,
+    /// Seeds that failed (identification or a run), with the stage and the error.
+    pub seeds_failed: usize,
+    pub failures: Vec<crate::study::SeedFailure>,
+    /// The static map and what each trajectory needs; unreachable ones were not run.
+    pub reach: crate::reach::ReachReport,
     pub identification: StudyIdentificationJson,
     pub relay: RelayJson,
     /// One run object per controller × trajectory; indexes are the means over the seeds.
@@ -159,6 +165,9 @@ impl StudyJson {
         let t = &r.tuning;
         Ok(Self {
             seeds: r.seeds.len(),
+            seeds_failed: r.failures.len(),
+            failures: r.failures.clone(),
+            reach: r.reach.clone(),
             identification: StudyIdentificationJson {
                 a0: (&id.a0).into(),
                 a1: (&id.a1).into(),
@@ -415,7 +424,10 @@ pub fn claims_text(r: &StudyResult) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "CLAIMS  (judged on the means; share = single runs in which it holds)"
+        "CLAIMS  (judged on the means over the {} of {} seeds that succeeded; share = single \
+         runs in which it holds)",
+        r.seeds.len(),
+        r.seeds_run()
     );
     for c in &r.claims {
         let _ = writeln!(
@@ -430,6 +442,62 @@ pub fn claims_text(r: &StudyResult) -> String {
     let required = r.claims.iter().filter(|c| c.required).count();
     let held = r.claims.iter().filter(|c| c.required && c.holds).count();
     let _ = writeln!(s, "  {held} of {required} required claims hold");
+    for t in r.reach.unreachable() {
+        let _ = writeln!(s, "  not judged on {}: unreachable", t.trajectory);
+    }
+    s
+}
+
+/// What the actuator can reach (the static map's extent and each trajectory's verdict); the
+/// study prints it before the runs.
+pub fn reach_text(reach: &crate::reach::ReachReport) -> String {
+    let mut s = String::new();
+    let map = &reach.map;
+    let (first, last) = (map.points.first(), map.points.last());
+    let _ = writeln!(
+        s,
+        "REACH  static map from a pressure staircase: {} levels, {:.1}–{:.1} kPa → {:.1}–{:.1}°; \
+         supply {:.1} kPa measured; valve driver's limit {} kPa",
+        map.points.len(),
+        first.map_or(f64::NAN, |p| p.pressure_kpa),
+        last.map_or(f64::NAN, |p| p.pressure_kpa),
+        first.map_or(f64::NAN, |p| p.angle_deg),
+        last.map_or(f64::NAN, |p| p.angle_deg),
+        map.supply_kpa,
+        reach.pressure_limit_kpa
+    );
+    if let Some(level) = map.unreached_level_kpa {
+        let _ = writeln!(
+            s,
+            "  the staircase could not hold {level} kPa (the supply is too low for it)"
+        );
+    }
+    for t in &reach.trajectories {
+        let skipped = if t.is_reachable() {
+            ""
+        } else {
+            " — skipped: not run, not judged"
+        };
+        let _ = writeln!(s, "  {}{skipped}", t.message());
+    }
+    s
+}
+
+/// The seeds the study went on without.
+pub fn failures_text(r: &StudyResult) -> String {
+    let mut s = String::new();
+    if r.failures.is_empty() {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "FAILED SEEDS  {} of {} (left out of the tables and the claims)",
+        r.failures.len(),
+        r.seeds_run()
+    );
+    for f in &r.failures {
+        let _ = writeln!(s, "  {f}");
+    }
     s
 }
 

@@ -22,6 +22,10 @@ pub(crate) enum Command {
     /// identification, relay tuning, C1/C2/C3 × T1–T4 over noise seeds; Tables I, III, IV and
     /// the claims.
     Study(StudyArgs),
+    /// The whole study on N actuators drawn at random around the plant (docs/sweep.md): the
+    /// share of plants on which each claim holds, per-plant fits, the worst plants, the plants
+    /// that cannot reach the trajectories or failed identification.
+    Sweep(SweepArgs),
     /// One closed-loop run of one controller on one trajectory.
     Run(RunArgs),
     /// Identify θ = b0/(s² + a1 s + a0)·Pv + d from a bench log (CSV with the columns
@@ -110,6 +114,28 @@ pub(crate) struct StudyArgs {
     /// relay tuning stay in lockstep; 20 seeds take ≈ 35 min).
     #[arg(long, value_enum, default_value = "lockstep")]
     pub(crate) clock: Clock,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct SweepArgs {
+    /// Configuration directory and the base plant (--plant) the family is drawn around.
+    #[command(flatten)]
+    pub(crate) config: ConfigArgs,
+    /// Number of plants drawn.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub(crate) plants: u64,
+    /// Seed of the family: plant i is the same for every N.
+    #[arg(long, value_name = "S", default_value_t = 1)]
+    pub(crate) seed: u64,
+    /// Noise seeds of each plant's study.
+    #[arg(long, value_name = "K", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub(crate) seeds: u32,
+    /// Write the sweep JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) json: Option<PathBuf>,
+    /// Write every drawn plant's TOML here (plant-07.toml: rerun with frsba study --plant).
+    #[arg(long, value_name = "DIR")]
+    pub(crate) out: Option<PathBuf>,
 }
 
 pub(crate) use frsba_pipeline::args::Controller as ControllerArg;

@@ -11,6 +11,7 @@ mod output;
 mod recordings;
 mod run;
 mod study;
+mod sweep;
 mod up;
 
 use clap::Parser;
@@ -41,6 +42,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Up(_) => unreachable!("handled above"),
         Command::Study(a) => study(a),
+        Command::Sweep(a) => sweep::sweep(a),
         Command::Run(a) => run(a),
         Command::Identify(a) => identify(a),
         Command::Report(a) => recordings::report(

@@ -2,8 +2,10 @@
 
 use anyhow::{Result, bail};
 use frsba_pipeline::local;
+use frsba_study::StudyError;
 use frsba_study::report::{self, StudyJson};
-use frsba_study::study::{Progress, run_study, run_study_with};
+use frsba_study::runner::{InProcess, Runner, RunnerFactory};
+use frsba_study::study::{Prelude, Progress, default_threads, run_seeds};
 use frsba_study::{identification, outputs};
 use std::io::IsTerminal as _;
 use std::time::Instant;
@@ -75,26 +77,52 @@ pub(crate) fn study(args: &StudyArgs) -> Result<()> {
     if args.clock == Clock::Realtime && args.transport == Transport::InProcess {
         bail!("--clock realtime needs --transport ipc (in-process runs are lockstep)");
     }
-    let result = match args.transport {
-        Transport::InProcess => run_study(&configs, seeds, &created, progress)?,
-        Transport::Ipc => {
-            let spec = frsba_orchestrator::runner::IpcRunnerSpec {
-                bin_dir: local::own_bin_dir(),
-                config_dir: args.config.dir(),
-                plant: args.config.plant.clone(),
-                sample_hz: configs.study.timing.sample_hz,
-                realtime: args.clock == Clock::Realtime,
-            };
-            run_study_with(&configs, seeds, &created, progress, &|t| spec.start(t))?
-        }
+    let spec = frsba_orchestrator::runner::IpcRunnerSpec {
+        bin_dir: local::own_bin_dir(),
+        config_dir: args.config.dir(),
+        plant: args.config.plant.clone(),
+        sample_hz: configs.study.timing.sample_hz,
+        realtime: args.clock == Clock::Realtime,
     };
+    let in_process = |_: usize| -> Result<Box<dyn Runner>, StudyError> {
+        Ok(Box::new(InProcess::new(configs.plant.clone())))
+    };
+    let over_ipc = |t: usize| spec.start(t);
+    let make_runner: &RunnerFactory = match args.transport {
+        Transport::InProcess => &in_process,
+        Transport::Ipc => &over_ipc,
+    };
+    let started = Instant::now();
+    // What the actuator can reach is said before anything runs; an unreachable trajectory is
+    // skipped, not run into the valve driver's limit.
+    let prelude = Prelude::measure(&configs, make_runner(0)?.as_mut())?;
+    print!("{}", report::reach_text(&prelude.reach));
+    let mut result = run_seeds(
+        &configs,
+        prelude,
+        seeds,
+        default_threads(),
+        &created,
+        progress,
+        make_runner,
+    )?;
+    result.wall_s = started.elapsed().as_secs_f64();
+    print!("{}", report::failures_text(&result));
+    if result.seeds.is_empty() {
+        bail!(
+            "every one of the {} seeds failed (listed above): no model to compare the \
+             controllers with",
+            result.seeds_run()
+        );
+    }
     println!("{}", report::table_i(&result));
     println!("{}", report::table_iii(&result, &configs));
     println!("{}", report::table_iv(&result));
     print!("{}", report::claims_text(&result));
     println!(
-        "study: {} seeds in {:.1} s wall",
+        "study: {} of {} seeds succeeded, in {:.1} s wall",
         result.seeds.len(),
+        result.seeds_run(),
         result.wall_s
     );
     let json = StudyJson::new(&result)?;
