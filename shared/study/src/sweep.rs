@@ -274,6 +274,8 @@ pub struct ClaimShare {
 /// The sweep's whole result (`frsba sweep --json`).
 #[derive(Debug, Clone, Serialize)]
 pub struct SweepReport {
+    /// When the sweep ran (the caller's timestamp, as in the model files).
+    pub created: String,
     pub options: SweepOptions,
     pub plants_completed: usize,
     pub plants_unreachable: usize,
@@ -562,6 +564,7 @@ pub fn run_sweep(
     }
     plants.sort_by_key(|p| p.number);
     Ok(summarize(
+        created,
         options.clone(),
         plants,
         started.elapsed().as_secs_f64(),
@@ -569,7 +572,12 @@ pub fn run_sweep(
 }
 
 /// The shares, counts and worst plants of `plants` (pure).
-pub fn summarize(options: SweepOptions, plants: Vec<PlantResult>, wall_s: f64) -> SweepReport {
+pub fn summarize(
+    created: &str,
+    options: SweepOptions,
+    plants: Vec<PlantResult>,
+    wall_s: f64,
+) -> SweepReport {
     let completed: Vec<(&PlantResult, &CompletedPlant)> = plants
         .iter()
         .filter_map(|p| Some((p, p.completed()?)))
@@ -620,6 +628,7 @@ pub fn summarize(options: SweepOptions, plants: Vec<PlantResult>, wall_s: f64) -
     let plants_unreachable = count(|o| matches!(o, PlantOutcome::Unreachable { .. }));
     let plants_failed = count(|o| matches!(o, PlantOutcome::Failed { .. }));
     SweepReport {
+        created: created.to_string(),
         options,
         plants_completed,
         plants_unreachable,
@@ -1035,7 +1044,7 @@ mod tests {
             plant(2, 0, 0.7),
             unreachable,
         ];
-        let r = summarize(options(4, 1), plants, 0.0);
+        let r = summarize("test", options(4, 1), plants, 0.0);
         assert_eq!((r.plants_completed, r.plants_unreachable), (3, 1));
         assert_eq!(r.worst, [2, 1], "same count failed: the larger ratio first");
         assert_eq!(r.plants_all_required_hold, 1);
