@@ -17,6 +17,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod config;
+pub mod family;
 pub mod model;
 pub mod plant;
 pub mod rig;
@@ -28,6 +29,7 @@ pub use config::{
     MAX_LATENCY_SAMPLES, NoiseConfig, PlantConfig, PressureSensorConfig, SensorConfig,
     StiffeningConfig, SupplyConfig, ValvesConfig, ViscoelasticConfig, VolumeGrowthConfig,
 };
+pub use family::{DrawnPlant, FamilyRange, RangePosition, draw_family, draw_plant};
 pub use model::TruthModel;
 pub use plant::{Plant, TruthState};
 pub use rig::{RigFlow, ValveRig};
