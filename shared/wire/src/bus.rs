@@ -181,6 +181,14 @@ impl<S: Service> Bus<S> {
         Self::join(domain, name, true)
     }
 
+    /// Join domain `domain` as node `name` and leave every dead node where it is: for a helper
+    /// node of a process (its log publisher), which must never remove a dead sink's ports
+    /// before that sink's successor has subscribed ([`Bus::for_sink`]) — removed earlier, the
+    /// lockstep publishers would stop waiting and run past what their history keeps.
+    pub fn leaving_dead_nodes(domain: &str, name: &str) -> Result<Self, BusError> {
+        Self::join(domain, name, false)
+    }
+
     fn join(domain: &str, name: &str, clean_dead_nodes: bool) -> Result<Self, BusError> {
         fn setup<E: std::error::Error + Send + Sync + 'static>(
             domain: &str,

@@ -166,7 +166,9 @@ fn filter(rust_log: Option<&str>, defaults: &str) -> EnvFilter {
 }
 
 fn publish<S: iceoryx2::service::Service>(domain: &str, node: &str, queue: &Receiver<Queued>) {
-    let outbox = match crate::Bus::<S>::new(domain, node)
+    // Started by a restarted recorder before it subscribes: it must not remove its dead
+    // predecessor's ports (`Bus::for_sink`).
+    let outbox = match crate::Bus::<S>::leaving_dead_nodes(domain, node)
         .and_then(|bus| Ok((bus.lossy_outbox::<LogSample>(crate::topic::LOG)?, bus)))
     {
         Ok(o) => o,
