@@ -208,14 +208,27 @@ pub struct SyntaxError {
     pub message: String,
 }
 
+/// How deep sequences and mappings may nest (a pipeline file needs about 6): a deeper tree
+/// would overflow the stack when it is walked or dropped (found by the fuzz target `compose`).
+pub const MAX_DEPTH: usize = 64;
+
 /// Parse the first document of `text`. An empty document is an empty mapping.
 pub fn parse(text: &str) -> Result<Node, SyntaxError> {
     let mut builder = Builder::default();
     let mut parser = Parser::new_from_str(text);
-    parser.load(&mut builder, false).map_err(|e| SyntaxError {
-        mark: Mark::from_marker(*e.marker()),
-        message: e.info().to_string(),
-    })?;
+    // Event by event, not `Parser::load`: that one recurses once per nesting level (a deep file
+    // overflowed the stack) and asserts on a missing document end.
+    loop {
+        let (event, marker) = parser.next_token().map_err(|e| SyntaxError {
+            mark: Mark::from_marker(*e.marker()),
+            message: e.info().to_string(),
+        })?;
+        let last = matches!(event, Event::DocumentEnd | Event::StreamEnd);
+        builder.on_event(event, marker);
+        if last || builder.error.is_some() {
+            break;
+        }
+    }
     if let Some(error) = builder.error {
         return Err(error);
     }
@@ -373,6 +386,9 @@ impl MarkedEventReceiver for Builder {
                 }
                 None => self.fail(mark, "alias to an unknown anchor".to_string()),
             },
+            Event::SequenceStart(..) | Event::MappingStart(..) if self.stack.len() >= MAX_DEPTH => {
+                self.fail(mark, format!("nested deeper than {MAX_DEPTH} levels"));
+            }
             Event::SequenceStart(anchor, _) => self.stack.push(Frame::Seq {
                 items: Vec::new(),
                 mark,
@@ -421,6 +437,18 @@ mod tests {
             Node::Map { entries, .. } => entries,
             other => panic!("expected a map, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_tree_deeper_than_the_limit_is_an_error_not_a_stack_overflow() {
+        let deep = "- ".repeat(30_000) + "x\n";
+        let err = parse(&deep).unwrap_err();
+        assert_eq!(
+            err.message,
+            format!("nested deeper than {MAX_DEPTH} levels")
+        );
+        let ok = "- ".repeat(MAX_DEPTH) + "x\n";
+        assert!(parse(&ok).is_ok());
     }
 
     #[test]
