@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use frsba_stages::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
-use frsba_study::identification::{Identification, identify_plant_with, valve_bench_of};
+use frsba_study::identification::{Identification, identify_plant_with, valve_bench};
 use frsba_study::report::RunJson;
 use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
@@ -129,7 +129,7 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
                 name: job.trajectory.clone(),
                 known: configs.trajectories.names().collect::<Vec<_>>().join(", "),
             })?;
-    let mut runner = IpcRunner::attach(bus, study.timing.sample_hz)?;
+    let mut runner = IpcRunner::attach(bus, study.timing.sample_hz, &configs.plant)?;
     runner.orchestrator().set_fault(job.fault.clone());
     if job.progress {
         runner
@@ -148,7 +148,7 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
         "valve bench ({} conditions)",
         study.valve_bench.conditions_kpa.len()
     );
-    let bench = valve_bench_of(configs)?;
+    let bench = valve_bench(&mut runner, configs, job.seed)?;
     tracing::info!(
         "Data 1 ({} s) and Data 2 ({} s) through the pipeline",
         study.data1.duration_s,

@@ -13,6 +13,7 @@
 //!   σ/e-modification, excitation gate: `[arc.drift]`);
 //! - [`mode`] — working-mode selection (charge / exhaust / hold), SPEC §7.5, two rules;
 //! - [`pressure_loop`] — step 2 alone, tracking a given desired pressure (identification);
+//! - [`bench`] — one run of the valve bench: reach a pressure on/off, hold, fixed duty;
 //! - [`pid`] — the signed-duty PID of the paper's comparison (C1);
 //! - [`relay`] — Åström–Hägglund relay auto-tuning and the PID tuning rules;
 //! - [`projection`] — the discontinuous projection of the adaptation law (Eqs. 12–13);
@@ -25,6 +26,7 @@
 
 pub mod adaptation;
 pub mod arc;
+pub mod bench;
 pub mod config;
 pub mod mode;
 pub mod model;
@@ -39,6 +41,7 @@ mod testbed;
 
 pub use adaptation::DriftConfig;
 pub use arc::{Arc, ArcConfig, DesiredPressure, DutyLaw, desired_pressure, duty_law};
+pub use bench::{BenchRun, BenchRunConfig};
 pub use config::ControlConfig;
 pub use mode::{ModeConfig, ModeInput, ModeSelector, RateRule, TableRule};
 pub use model::ControllerModel;

@@ -17,6 +17,8 @@ pub enum OrchestratorError {
     Launch(#[from] frsba_pipeline::local::LaunchError),
     #[error(transparent)]
     Placement(#[from] frsba_pipeline::PlacementError),
+    #[error(transparent)]
+    Config(#[from] frsba_config::ConfigError),
     #[error("episode {episode}: {message}")]
     Episode { episode: u64, message: String },
     #[error("the IPC transport excites with study.toml's data1 or data2 only")]

@@ -3,12 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
-use frsba_control::ControllerModel;
+use frsba_control::{BenchRunConfig, ControllerModel};
+use frsba_plant::PlantConfig;
 use frsba_signal::{Multisine, Trajectory};
 use frsba_stages::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_study::config::ExcitationConfig;
-use frsba_study::identification::{Excitation, PRECHARGE_S};
+use frsba_study::identification::{BenchRecord, Excitation, PRECHARGE_S, bench_run_on};
 use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
 use frsba_study::{ConfigSet, StudyError};
@@ -24,6 +25,9 @@ use frsba_pipeline::local::{LocalPipeline, OwnedDomain};
 #[derive(Debug)]
 pub struct IpcRunner {
     orchestrator: Orchestrator<ipc::Service>,
+    /// The plant the services simulate (their configuration): the valve bench has no episode
+    /// on the pipeline yet and runs on an in-process rig of it.
+    plant: PlantConfig,
     /// Tracking runs in real time (identification and relay stay in lockstep).
     realtime: bool,
     _bus: Option<Bus<ipc::Service>>,
@@ -46,12 +50,15 @@ impl IpcRunner {
         if let Some(c) = cpu {
             frsba_pipeline::pin_to_cpu(c)?;
         }
+        let plant_path = plant.map_or_else(|| config_dir.join("plant.toml"), Path::to_path_buf);
+        let plant_config: PlantConfig = frsba_config::load(&plant_path)?;
         let domain = OwnedDomain::new("study");
         let services = LocalPipeline::spawn(bin_dir, config_dir, plant, domain.name(), cpu)?;
         let bus = Bus::<ipc::Service>::new(domain.name(), "orchestrator")?;
         let orchestrator = Orchestrator::new(&bus, sample_hz)?;
         Ok(Self {
             orchestrator,
+            plant: plant_config,
             realtime: false,
             _bus: Some(bus),
             _services: Some(services),
@@ -74,10 +81,16 @@ impl IpcRunner {
         self._services.as_mut()
     }
 
-    /// Drive services that already run in `bus`'s domain.
-    pub fn attach(bus: &Bus<ipc::Service>, sample_hz: f64) -> Result<Self, OrchestratorError> {
+    /// Drive services that already run in `bus`'s domain, simulating `plant` (their
+    /// configuration's: the valve bench runs on an in-process rig of it).
+    pub fn attach(
+        bus: &Bus<ipc::Service>,
+        sample_hz: f64,
+        plant: &PlantConfig,
+    ) -> Result<Self, OrchestratorError> {
         Ok(Self {
             orchestrator: Orchestrator::new(bus, sample_hz)?,
+            plant: plant.clone(),
             realtime: false,
             _bus: None,
             _services: None,
@@ -167,6 +180,21 @@ impl Runner for IpcRunner {
     fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {
         let (result, log) = self.orchestrator.relay(&configs.control.relay, seed)?;
         Ok(RelayTuning::from_result(result, configs, log))
+    }
+
+    /// In process, on a rig of the plant the services simulate: no bench episode crosses the
+    /// pipeline yet.
+    fn bench_run(
+        &mut self,
+        configs: &ConfigSet,
+        seed: u64,
+        run: &BenchRunConfig,
+    ) -> Result<BenchRecord, StudyError> {
+        bench_run_on(
+            configs,
+            &frsba_stages::plant_with_seed(&self.plant, seed),
+            run,
+        )
     }
 
     fn track(

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use frsba_control::ControllerModel;
+use frsba_control::{BenchRunConfig, ControllerModel};
 use frsba_record::reader::{Recording, Topics};
 use frsba_record::replay::{CONFIG_FILES, episodes, samples_of};
 use frsba_signal::{IndexAccumulator, Multisine, Trajectory};
@@ -14,7 +14,7 @@ use frsba_stages::{ConfigSet, ControllerKind};
 use frsba_study::StudyError;
 use frsba_study::closed_loop::{LogRow, TrackingRun};
 use frsba_study::config::ExcitationConfig;
-use frsba_study::identification::Excitation;
+use frsba_study::identification::{BenchRecord, Excitation};
 use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
 use frsba_wire::{ControllerCode, EpisodeKind, EpisodeSample};
@@ -34,6 +34,8 @@ pub enum ReplayError {
     NoExcitation { path: PathBuf, record: u8 },
     #[error("a recorded identification does not rerun the relay experiment")]
     NoRelay,
+    #[error("a recording holds no valve bench runs (the bench runs in process)")]
+    NoBench,
     #[error("a recording cannot run a new tracking experiment")]
     NoTracking,
     #[error(
@@ -218,6 +220,15 @@ impl Runner for RecordedRunner<'_> {
 
     fn relay(&mut self, _: &ConfigSet, _: u64) -> Result<RelayTuning, StudyError> {
         Err(ReplayError::NoRelay.into())
+    }
+
+    fn bench_run(
+        &mut self,
+        _: &ConfigSet,
+        _: u64,
+        _: &BenchRunConfig,
+    ) -> Result<BenchRecord, StudyError> {
+        Err(ReplayError::NoBench.into())
     }
 
     fn track(

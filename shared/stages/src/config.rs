@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use frsba_config::{ConfigError, Invalid, Validate, bounds_contain, in_range, positive};
 use frsba_control::ControlConfig;
-use frsba_ident::{SrivcOptions, ValveFitOptions};
+use frsba_ident::{PneumaticOptions, SrivcOptions, ValveFitOptions};
 use frsba_plant::PlantConfig;
 use frsba_sensor::{RateEstimatorConfig, SensorSheet};
 use frsba_signal::{MultisineSpec, TrajectorySet};
@@ -29,6 +29,17 @@ pub struct TimingConfig {
 impl TimingConfig {
     pub fn sample_time_s(&self) -> f64 {
         1.0 / self.sample_hz
+    }
+
+    /// The fewest control samples after which a sample falls on a carrier edge again, and the
+    /// carrier periods they span (10 and 3 at 200 Hz and 60 Hz); `None` when no sample up to
+    /// the 1000th does (the valve bench needs its runs to start on edges).
+    pub fn edge_alignment(&self) -> Option<(u64, u64)> {
+        (1..=1000u64).find_map(|n| {
+            let periods = n as f64 * self.carrier_hz / self.sample_hz;
+            let whole = periods.round();
+            ((periods - whole).abs() < 1e-9 && whole >= 1.0).then_some((n, whole as u64))
+        })
     }
 }
 
@@ -55,18 +66,27 @@ impl Validate for ExcitationConfig {
     }
 }
 
-/// Valve-compensation experiment: duty grid at fixed chamber pressures (paper Fig. 4).
+/// The valve bench (paper Fig. 4, docs/model.md §2.5) on the rig, through its sensors: for each
+/// valve, each start pressure and each duty of the grid, one run (`frsba_control::BenchRun`):
+/// the chamber brought to the start pressure on/off and held, then the valve at the duty.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ValveBenchConfig {
-    /// Chamber pressures held during the test, kPa gauge.
+    /// Start pressures of the runs, kPa gauge: the conditions of Eq. 8's fit.
     pub conditions_kpa: Vec<f64>,
-    /// Duty grid step (0.01 → 101 points from 0 to 1).
+    /// Duty grid step (0.01 → 101 runs from 0 to 1 per valve and condition).
     pub duty_step: f64,
-    /// Carrier periods discarded before measuring each grid point.
-    pub settle_periods: u32,
-    /// Carrier periods averaged for each grid point.
+    /// Both valves closed this long once the start pressure is reached, s (the actuator
+    /// settles; the run then starts on the next carrier edge).
+    pub hold_s: f64,
+    /// A run ends on the first whole block of carrier periods (at least two) after the
+    /// measured pressure moved this far from its start, kPa ...
+    pub span_kpa: f64,
+    /// ... or after this many carrier periods (whole blocks of the sample/carrier alignment:
+    /// a multiple of 3 at 200/60 Hz).
     pub measure_periods: u32,
+    /// The reach phase gives up after this long, s (the run is then an error).
+    pub reach_timeout_s: f64,
 }
 
 impl Validate for ValveBenchConfig {
@@ -93,6 +113,9 @@ impl Validate for ValveBenchConfig {
             }
         }
         in_range("duty_step", self.duty_step, 1e-4, 0.1)?;
+        in_range("hold_s", self.hold_s, 0.0, 60.0)?;
+        in_range("span_kpa", self.span_kpa, 0.1, 100.0)?;
+        in_range("reach_timeout_s", self.reach_timeout_s, 0.01, 600.0)?;
         if self.measure_periods == 0 {
             return Err(Invalid::new("measure_periods", 0, "must be at least 1"));
         }
@@ -256,27 +279,28 @@ impl Validate for StudyConfig {
         self.valve_bench
             .validate()
             .map_err(|e| e.within("valve_bench"))?;
-        let per_period = self.timing.sample_hz / self.timing.carrier_hz;
-        for (name, periods) in [
-            (
-                "valve_bench.settle_periods",
-                self.valve_bench.settle_periods,
-            ),
-            (
+        // The bench's runs start on a carrier edge and last whole blocks of the alignment.
+        let Some((_, block_periods)) = self.timing.edge_alignment() else {
+            return Err(Invalid::new(
+                "timing.carrier_hz",
+                self.timing.carrier_hz,
+                format!(
+                    "with sample_hz = {} no control sample up to the 1000th falls on a carrier \
+                     edge again: the valve bench's runs must start on edges",
+                    self.timing.sample_hz
+                ),
+            ));
+        };
+        let periods = u64::from(self.valve_bench.measure_periods);
+        if periods % block_periods != 0 || periods < 2 * block_periods {
+            return Err(Invalid::new(
                 "valve_bench.measure_periods",
-                self.valve_bench.measure_periods,
-            ),
-        ] {
-            let windows = f64::from(periods) * per_period;
-            if (windows - windows.round()).abs() > 1e-9 {
-                return Err(Invalid::new(
-                    name,
-                    periods,
-                    format!(
-                        "must span a whole number of control samples ({per_period:.4} per carrier period)"
-                    ),
-                ));
-            }
+                periods,
+                format!(
+                    "must be a whole number of blocks of {block_periods} carrier periods (a \
+                     sample falls on an edge every {block_periods}), at least two"
+                ),
+            ));
         }
         self.prior.validate().map_err(|e| e.within("prior"))?;
         self.comparison
@@ -294,12 +318,18 @@ impl Validate for StudyConfig {
 pub struct IdentConfig {
     pub srivc: SrivcOptions,
     pub valve_fit: ValveFitOptions,
+    /// The valves' lumped gain κ from the bench (files written before it read the default).
+    #[serde(default)]
+    pub pneumatic: PneumaticOptions,
 }
 
 impl Validate for IdentConfig {
     fn validate(&self) -> Result<(), Invalid> {
         self.srivc.validate().map_err(|e| e.within("srivc"))?;
-        self.valve_fit.validate().map_err(|e| e.within("valve_fit"))
+        self.valve_fit
+            .validate()
+            .map_err(|e| e.within("valve_fit"))?;
+        self.pneumatic.validate().map_err(|e| e.within("pneumatic"))
     }
 }
 

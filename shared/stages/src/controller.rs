@@ -1,10 +1,10 @@
 //! The controller stage: what the controller runs in an episode — ARC, SMC or PID tracking a
-//! trajectory, the inner pressure loop tracking a multi-sine (identification), or the relay
-//! tuner — stepped on measurements.
+//! trajectory, the inner pressure loop tracking a multi-sine (identification), the relay
+//! tuner, or one run of the valve bench — stepped on measurements.
 
 use frsba_control::{
-    Arc, ControlOutput, Controller, ControllerModel, Pid, PidGains, PressureLoop, Reference,
-    RelayTuner,
+    Arc, BenchRun, ControlOutput, Controller, ControllerModel, Pid, PidGains, PressureLoop,
+    Reference, RelayTuner,
 };
 use frsba_sensor::Measurement;
 use frsba_signal::{Multisine, Trajectory};
@@ -36,6 +36,7 @@ enum Task {
         precharge: u64,
     },
     Relay(Box<RelayTuner>),
+    Bench(Box<BenchRun>),
 }
 
 /// One episode's controller.
@@ -51,6 +52,7 @@ impl std::fmt::Debug for ControllerStage {
             Task::Track(c, t) => format!("track {} with {}", t.name(), c.name()),
             Task::Excite { precharge, .. } => format!("excite (precharge {precharge})"),
             Task::Relay(_) => "relay".to_string(),
+            Task::Bench(b) => format!("valve bench run {:?}", b.config()),
         };
         f.debug_struct("ControllerStage")
             .field("task", &task)
@@ -137,6 +139,20 @@ impl ControllerStage {
             Task::Track(c, _) => c.name(),
             Task::Excite { .. } => "pressure loop",
             Task::Relay(_) => "relay",
+            Task::Bench(_) => "valve bench",
+        }
+    }
+
+    /// One run of the valve bench.
+    pub fn bench(run: BenchRun, configs: &ConfigSet) -> Self {
+        Self::with(Task::Bench(Box::new(run)), configs)
+    }
+
+    /// The valve bench's run, in a bench episode (its record once it is over).
+    pub fn bench_run(&self) -> Option<&BenchRun> {
+        match &self.task {
+            Task::Bench(b) => Some(b),
+            _ => None,
         }
     }
 
@@ -192,6 +208,14 @@ impl ControllerStage {
                     ..Reference::default()
                 };
                 (tuner.step(&control_input(m, reference)), reference)
+            }
+            Task::Bench(run) => {
+                // The reference is the run's start pressure (kPa), as for the pressure loop.
+                let reference = Reference {
+                    angle_deg: run.config().start_kpa,
+                    ..Reference::default()
+                };
+                (run.step(k, m.chamber_kpa), reference)
             }
         }
     }

@@ -1,37 +1,57 @@
-//! The identification protocol of the paper on the simulated rig (SPEC §4–5):
+//! The identification protocol of the paper on the rig (SPEC §4–5), from what its sensors
+//! measure and what the data sheets say — never from the plant's configuration:
 //!
-//! 1. valve bench: duty grid at fixed chamber pressures → v(u) → kv, udz, u_min, u_sat with
-//!    their spread over the conditions (paper Fig. 4);
-//! 2. Data 1 and Data 2: the inner pressure loop (built on the a-priori model and the valve
-//!    compensation) tracks a crest-factor-minimized multi-sine; measured Pv and θ are logged;
+//! 1. valve bench: for each valve, start pressure and duty of a grid, a fixed-duty run through
+//!    the runner ([`Runner::bench_run`]); from the measured chamber and supply pressure, κ·v(u)
+//!    per run, κ = R·T·Cf·Av/(Sp·V) per valve with its interval, v(u) → kv, udz, u_min, u_sat
+//!    with their spread over the conditions (paper Fig. 4);
+//! 2. Data 1 and Data 2: the inner pressure loop (built on the bench's valve model) tracks a
+//!    crest-factor-minimized multi-sine; measured Pv and θ are logged;
 //! 3. SRIVC (+ output-error refinement) on Data 1's first 60 s, validation on its second 60 s
 //!    and on Data 2, window estimates for the bounds Ωγ;
 //! 4. the model file and the controller's [`ControllerModel`].
 
-use frsba_control::{ControllerModel, PressureLoop};
+use frsba_control::{BenchRun, BenchRunConfig, ControllerModel, PressureLoop};
 use frsba_ident::{
-    DataRanges, GasNominal, Identified, ModelFile, NamedFit, ParamBounds, ValveCompensation,
-    ValveCurve, combine_conditions, fit_valve_curve_with, identify, identify_windows,
+    DataRanges, FlowRun, GasNominal, Identified, KappaEstimate, ModelFile, NamedFit, ParamBounds,
+    RunRate, Valve, ValveCompensation, ValveCurve, combine_conditions, combine_kappa,
+    condition_curve, fit_valve_curve_with, identify, identify_windows, run_rate,
 };
-use frsba_plant::{PlantConfig, ValveRig};
+use frsba_plant::PlantConfig;
 use frsba_sensor::SensorSheet;
 use frsba_signal::Multisine;
-use frsba_valve::PwmGenerator;
+use frsba_stages::ControllerStage;
 
 use crate::StudyError;
 use crate::closed_loop::{LogRow, excite, sample_count};
-use crate::config::{ConfigSet, ExcitationConfig, PriorConfig, TimingConfig, ValveBenchConfig};
+use crate::config::{ConfigSet, ExcitationConfig, PriorConfig};
 use crate::rig::SimulatedRig;
+use crate::runner::{InProcess, Runner};
 
 /// One pressure condition of one valve on the bench.
 #[derive(Debug, Clone)]
 pub struct BenchCurve {
     /// 0 = charging valve, 1 = exhaust valve.
     pub valve: usize,
+    /// The runs' start pressure (study.toml `valve_bench.conditions_kpa`), kPa.
     pub chamber_kpa: f64,
-    /// (commanded duty u, virtual duty v = passed mass / full-open mass).
+    /// (commanded duty u, virtual duty v = κ·v(u)/κ) of every run, from measured pressure.
     pub points: Vec<(f64, f64)>,
+    /// Every run's estimate, in duty order.
+    pub rates: Vec<(f64, RunRate)>,
+    /// The full-open run: κ of this condition.
+    pub full_open: RunRate,
     pub fit: ValveCurve,
+}
+
+/// κ of both valves (docs/model.md §2.5): what the pressure alone identifies of Cf·Av and V.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PneumaticBench {
+    pub charge: KappaEstimate,
+    pub exhaust: KappaEstimate,
+    /// The temperature φ was evaluated at (study.toml `prior.temperature_k`); whoever uses κ
+    /// evaluates φ at the same.
+    pub temperature_k: f64,
 }
 
 /// The valve-compensation experiment's result.
@@ -40,67 +60,173 @@ pub struct ValveBench {
     pub curves: Vec<BenchCurve>,
     /// kv, udz, u_min, u_sat: mean and spread over every valve and condition.
     pub compensation: ValveCompensation,
+    /// κ of each valve with its interval.
+    pub pneumatic: PneumaticBench,
 }
 
 fn ident_error(stage: &'static str) -> impl Fn(frsba_ident::IdentError) -> StudyError {
     move |source| StudyError::Ident { stage, source }
 }
 
-/// [`valve_bench`] with the plant, timing, bench and fit options of `configs`.
+/// What one bench run measured: the chamber and supply readings from the run's first sample
+/// (on a carrier edge, the duty's first) to its last.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct BenchRecord {
+    pub chamber_kpa: Vec<f64>,
+    pub supply_kpa: Vec<f64>,
+}
+
+/// The settings of the bench run of `valve` from `start_kpa` at `duty` (study.toml
+/// `[valve_bench]`, `[timing]`).
+pub fn bench_run_config(
+    configs: &ConfigSet,
+    valve: usize,
+    start_kpa: f64,
+    duty: f64,
+) -> Result<BenchRunConfig, StudyError> {
+    let study = &configs.study;
+    let bench = &study.valve_bench;
+    let hz = study.timing.sample_hz;
+    let (period_samples, block_periods) =
+        study
+            .timing
+            .edge_alignment()
+            .ok_or(StudyError::BenchAlignment {
+                sample_hz: hz,
+                carrier_hz: study.timing.carrier_hz,
+            })?;
+    Ok(BenchRunConfig {
+        valve,
+        start_kpa,
+        duty,
+        hold_samples: sample_count(bench.hold_s, hz) as u64,
+        period_samples,
+        span_kpa: bench.span_kpa,
+        max_blocks: u64::from(bench.measure_periods) / block_periods,
+        reach_timeout_samples: sample_count(bench.reach_timeout_s, hz) as u64,
+    })
+}
+
+/// One bench run on a fresh in-process rig of `plant` (what [`InProcess`] runs).
+pub fn bench_run_on(
+    configs: &ConfigSet,
+    plant: &PlantConfig,
+    run: &BenchRunConfig,
+) -> Result<BenchRecord, StudyError> {
+    let mut rig = SimulatedRig::of(plant, configs)?;
+    let mut stage = ControllerStage::bench(BenchRun::new(*run)?, configs);
+    let mut chamber = Vec::new();
+    let mut supply = Vec::new();
+    loop {
+        let p = rig.period(&mut stage);
+        chamber.push(p.measurement.chamber_kpa);
+        supply.push(p.measurement.supply_kpa);
+        let Some(bench) = stage.bench_run() else {
+            return Err(StudyError::BenchNoRun);
+        };
+        if bench.is_done() {
+            let Some((first, last)) = bench.record() else {
+                return Err(StudyError::BenchReach {
+                    valve: run.valve,
+                    start_kpa: run.start_kpa,
+                    timeout_s: run.reach_timeout_samples as f64 / configs.study.timing.sample_hz,
+                });
+            };
+            let (first, last) = (first as usize, last as usize);
+            return Ok(BenchRecord {
+                chamber_kpa: chamber[first..=last].to_vec(),
+                supply_kpa: supply[first..=last].to_vec(),
+            });
+        }
+    }
+}
+
+/// The noise seed of run `index` of a bench on `seed`: every run draws fresh sensor noise, as
+/// on a bench that runs on (`seed`·2²⁰ + index + 1).
+pub fn bench_seed(seed: u64, index: usize) -> u64 {
+    seed.wrapping_mul(1 << 20).wrapping_add(index as u64 + 1)
+}
+
+/// [`valve_bench`] in process on the configured plant (`configs.plant`) with the first seed of
+/// the comparison.
 pub fn valve_bench_of(configs: &ConfigSet) -> Result<ValveBench, StudyError> {
     valve_bench(
-        &configs.plant,
-        &configs.study.timing,
-        &configs.study.valve_bench,
-        &configs.ident.valve_fit,
+        &mut InProcess::new(configs.plant.clone()),
+        configs,
+        configs.study.comparison.first_seed,
     )
 }
 
-/// Measure v(u) for both valves at every condition and fit Eq. 8 (SPEC §2.4, §5).
+/// The valve bench through `runner` (SPEC §2.4, §5; docs/model.md §2.5): for both valves, every
+/// condition and every duty of the grid a run, from its measured pressures κ·v(u); per
+/// condition v(u) = κ·v(u)/κ and Eq. 8's fit; κ per valve over the conditions.
 pub fn valve_bench(
-    plant: &PlantConfig,
-    timing: &TimingConfig,
-    bench: &ValveBenchConfig,
-    fit: &frsba_ident::ValveFitOptions,
+    runner: &mut dyn Runner,
+    configs: &ConfigSet,
+    seed: u64,
 ) -> Result<ValveBench, StudyError> {
-    let per_period = timing.sample_hz / timing.carrier_hz;
-    let settle = (f64::from(bench.settle_periods) * per_period).round() as u64;
-    let measure = (f64::from(bench.measure_periods) * per_period).round() as u64;
+    let study = &configs.study;
+    let bench = &study.valve_bench;
+    let ts = study.timing.sample_time_s();
+    let temperature_k = study.prior.temperature_k;
     let grid = (1.0 / bench.duty_step).round() as usize;
     let mut curves = Vec::new();
+    let mut index = 0;
     for valve in 0..2 {
+        let which = Valve::from_index(valve).ok_or(StudyError::BenchNoRun)?;
         for &chamber_kpa in &bench.conditions_kpa {
-            let mut points = Vec::with_capacity(grid + 1);
+            let mut rates = Vec::with_capacity(grid + 1);
             for i in 0..=grid {
                 let u = (i as f64 * bench.duty_step).min(1.0);
-                let mut duty = [0.0; 2];
-                duty[valve] = u;
-                let mut rig = ValveRig::new(plant, valve, chamber_kpa)?;
-                let mut pwm = PwmGenerator::new(timing.carrier_hz, timing.sample_hz)?;
-                let (mut mass, mut full) = (0.0, 0.0);
-                for k in 0..settle + measure {
-                    let flow = rig.advance(&pwm.window(k, duty));
-                    if k >= settle {
-                        mass += flow.mass_kg;
-                        full += flow.full_open_mass_kg;
-                    }
-                }
-                points.push((u, mass / full));
+                let run = bench_run_config(configs, valve, chamber_kpa, u)?;
+                let record = runner.bench_run(configs, bench_seed(seed, index), &run)?;
+                index += 1;
+                let rate = run_rate(
+                    &FlowRun {
+                        valve: which,
+                        chamber_kpa: &record.chamber_kpa,
+                        supply_kpa: &record.supply_kpa,
+                    },
+                    ts,
+                    run.period_samples as usize,
+                    temperature_k,
+                )
+                .map_err(ident_error("valve bench"))?;
+                rates.push((u, rate));
             }
-            let fit = fit_valve_curve_with(&points, fit).map_err(ident_error("valve bench"))?;
+            let curve = condition_curve(&rates).map_err(ident_error("valve bench"))?;
+            let fit = fit_valve_curve_with(&curve.points, &configs.ident.valve_fit)
+                .map_err(ident_error("valve bench"))?;
             curves.push(BenchCurve {
                 valve,
                 chamber_kpa,
-                points,
+                points: curve.points,
+                rates,
+                full_open: curve.full_open,
                 fit,
             });
         }
     }
     let fits: Vec<ValveCurve> = curves.iter().map(|c| c.fit).collect();
     let compensation = combine_conditions(&fits).map_err(ident_error("valve bench"))?;
+    let sigmas = configs.ident.pneumatic.interval_sigmas;
+    let kappa = |valve: usize| {
+        let runs: Vec<RunRate> = curves
+            .iter()
+            .filter(|c| c.valve == valve)
+            .map(|c| c.full_open)
+            .collect();
+        combine_kappa(&runs, sigmas).map_err(ident_error("valve bench"))
+    };
+    let pneumatic = PneumaticBench {
+        charge: kappa(0)?,
+        exhaust: kappa(1)?,
+        temperature_k,
+    };
     Ok(ValveBench {
         curves,
         compensation,
+        pneumatic,
     })
 }
 

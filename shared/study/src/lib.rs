@@ -51,6 +51,23 @@ pub enum StudyError {
     },
     #[error("relay tuning: the relay stage holds no tuner")]
     RelayNoTuner,
+    #[error("valve bench: the bench stage holds no run")]
+    BenchNoRun,
+    #[error(
+        "valve bench: the {} valve's run never reached its start pressure {start_kpa} kPa \
+         within valve_bench.reach_timeout_s = {timeout_s} s",
+        if *valve == 0 { "charging" } else { "exhaust" }
+    )]
+    BenchReach {
+        valve: usize,
+        start_kpa: f64,
+        timeout_s: f64,
+    },
+    #[error(
+        "valve bench: with timing.sample_hz = {sample_hz} and carrier_hz = {carrier_hz} no \
+         control sample falls on a carrier edge again (the runs must start on edges)"
+    )]
+    BenchAlignment { sample_hz: f64, carrier_hz: f64 },
     #[error(
         "relay tuning: no sustained oscillation within relay.timeout_s = {timeout_s} s \
          ({cycles} cycles completed)"

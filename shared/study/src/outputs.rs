@@ -419,12 +419,7 @@ fn cpu_model() -> String {
 pub fn closed_loop_bench(configs: &ConfigSet, duration_s: f64) -> Result<BenchResults, StudyError> {
     let study = &configs.study;
     let plant = plant_with_seed(&configs.plant, study.comparison.first_seed);
-    let bench = identification::valve_bench(
-        &configs.plant,
-        &study.timing,
-        &study.valve_bench,
-        &configs.ident.valve_fit,
-    )?;
+    let bench = identification::valve_bench_of(configs)?;
     let id = identification::identify_plant(configs, &plant, &bench, &timestamp())?;
     let tuning = tuning::relay_tuning(configs, &plant)?;
     let mut runs = Vec::new();

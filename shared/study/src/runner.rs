@@ -11,7 +11,7 @@
 //!
 //! [`SimulatedRig`]: crate::rig::SimulatedRig
 
-use frsba_control::ControllerModel;
+use frsba_control::{BenchRunConfig, ControllerModel};
 use frsba_plant::PlantConfig;
 use frsba_signal::Trajectory;
 use frsba_stages::plant_with_seed;
@@ -20,7 +20,7 @@ use crate::StudyError;
 use crate::claims::ControllerKind;
 use crate::closed_loop::TrackingRun;
 use crate::config::{ConfigSet, ExcitationConfig};
-use crate::identification::{Excitation, excitation_run};
+use crate::identification::{BenchRecord, Excitation, bench_run_on, excitation_run};
 use crate::study::tracking_run;
 use crate::tuning::{RelayTuning, relay_tuning};
 
@@ -38,6 +38,16 @@ pub trait Runner {
 
     /// The relay experiment and the PID gains it gives.
     fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError>;
+
+    /// One run of the valve bench ([`frsba_control::BenchRun`]): the chamber brought to the
+    /// run's start pressure and held, then one valve at a fixed duty; the measured record of
+    /// the fixed-duty part.
+    fn bench_run(
+        &mut self,
+        configs: &ConfigSet,
+        seed: u64,
+        run: &BenchRunConfig,
+    ) -> Result<BenchRecord, StudyError>;
 
     /// One controller tracking one trajectory.
     fn track(
@@ -90,6 +100,15 @@ impl Runner for InProcess {
 
     fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {
         relay_tuning(configs, &self.seeded(seed))
+    }
+
+    fn bench_run(
+        &mut self,
+        configs: &ConfigSet,
+        seed: u64,
+        run: &BenchRunConfig,
+    ) -> Result<BenchRecord, StudyError> {
+        bench_run_on(configs, &self.seeded(seed), run)
     }
 
     fn track(

@@ -21,7 +21,7 @@ use crate::StudyError;
 use crate::claims::{ClaimResult, ControllerKind, Triple, judge};
 use crate::closed_loop::{TrackingRun, track};
 use crate::config::ConfigSet;
-use crate::identification::{Identification, ValveBench, identify_plant_with, valve_bench_of};
+use crate::identification::{Identification, ValveBench, identify_plant_with, valve_bench};
 use crate::reach::{ReachReport, reach_of};
 use crate::rig::SimulatedRig;
 use crate::runner::{InProcess, Runner, RunnerFactory};
@@ -294,7 +294,7 @@ impl Prelude {
     /// The valve bench, the reachability staircase (in process, on seed `first_seed`'s plant)
     /// and the relay experiment through `runner`.
     pub fn measure(configs: &ConfigSet, runner: &mut dyn Runner) -> Result<Self, StudyError> {
-        let bench = valve_bench_of(configs)?;
+        let bench = valve_bench(runner, configs, configs.study.comparison.first_seed)?;
         let plant = plant_with_seed(&configs.plant, configs.study.comparison.first_seed);
         let reach = reach_of(configs, &plant, &bench, &comparison_trajectories(configs))?;
         let tuning = runner.relay(configs, configs.study.comparison.first_seed)?;
@@ -550,6 +550,15 @@ mod tests {
 
         fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {
             self.inner.relay(configs, seed)
+        }
+
+        fn bench_run(
+            &mut self,
+            configs: &ConfigSet,
+            seed: u64,
+            run: &frsba_control::BenchRunConfig,
+        ) -> Result<crate::identification::BenchRecord, StudyError> {
+            self.inner.bench_run(configs, seed, run)
         }
 
         fn track(

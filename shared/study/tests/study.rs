@@ -8,6 +8,7 @@ use frsba_study::ConfigSet;
 use frsba_study::claims::ControllerKind;
 use frsba_study::identification::{identify_plant, valve_bench};
 use frsba_study::report::StudyJson;
+use frsba_study::runner::InProcess;
 use frsba_study::study::{Quiet, plant_with_seed, run_study, tracking_run};
 use frsba_study::tuning::relay_tuning;
 
@@ -25,7 +26,7 @@ fn linear_plant_with_noise_is_recovered_inside_the_intervals() {
     let s = &c.study;
     let linear = c.plant.linear();
     assert!(linear.noise.enabled, "noise stays on");
-    let bench = valve_bench(&linear, &s.timing, &s.valve_bench, &c.ident.valve_fit).unwrap();
+    let bench = valve_bench(&mut InProcess::new(linear.clone()), &c, 1).unwrap();
     let comp = &bench.compensation;
     let period = 1.0 / s.timing.carrier_hz;
     let (t_open, t_close) = (linear.valves.t_open_s, linear.valves.t_close_s);
@@ -74,9 +75,8 @@ fn linear_plant_with_noise_is_recovered_inside_the_intervals() {
 #[test]
 fn the_same_seed_gives_the_same_run_bit_for_bit() {
     let c = configs();
-    let s = &c.study;
     let plant = plant_with_seed(&c.plant, 7);
-    let bench = valve_bench(&c.plant, &s.timing, &s.valve_bench, &c.ident.valve_fit).unwrap();
+    let bench = valve_bench(&mut InProcess::new(c.plant.clone()), &c, 7).unwrap();
     let id = identify_plant(&c, &plant, &bench, "test").unwrap();
     let tuning = relay_tuning(&c, &plant).unwrap();
     let t1 = c.trajectories.get("T1").unwrap();

@@ -11,8 +11,9 @@ use anyhow::{Context as _, Result, bail};
 use frsba_record::Recording;
 use frsba_record::replay;
 use frsba_replay::RecordedRunner;
-use frsba_study::identification::{identify_plant_with, valve_bench_of};
+use frsba_study::identification::{identify_plant_with, valve_bench};
 use frsba_study::report::{self, IdentifyJson, RunJson};
+use frsba_study::runner::InProcess;
 use frsba_study::{ConfigSet, outputs};
 use frsba_wire::{EpisodeKind, WireSample, topic};
 use serde::Serialize;
@@ -267,7 +268,9 @@ pub fn identify(
         .find(|e| e.is(EpisodeKind::Excitation))
         .map(|e| e.seed)
         .with_context(|| format!("{}: no excitation episode recorded", input.display()))?;
-    let bench = valve_bench_of(&configs)?;
+    // The bench is not in the recording (it runs in process, as the live job's did): run it
+    // again on the recording's plant with the recorded seed, so the model file is the same.
+    let bench = valve_bench(&mut InProcess::new(configs.plant.clone()), &configs, seed)?;
     let mut runner = RecordedRunner::new(&rec);
     let id = identify_plant_with(&mut runner, &configs, seed, &bench, &outputs::timestamp())?;
     println!("{}: {}", input.display(), id.summary());
