@@ -405,6 +405,9 @@ pub(crate) fn bench(args: &BenchArgs) -> Result<()> {
     if args.soak {
         return crate::bench_soak::run(args);
     }
+    if args.long_run {
+        return crate::bench_long::run(args);
+    }
     if let Some(rounds) = args.ipc_hop {
         return ipc_hop(rounds.max(1), args.cpu, args.write.as_deref());
     }

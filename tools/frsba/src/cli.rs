@@ -314,6 +314,17 @@ pub(crate) struct BenchArgs {
     /// With --soak: seconds per tracking episode (T1..T4 in turn).
     #[arg(long, value_name = "S", default_value_t = 60.0)]
     pub(crate) episode_s: f64,
+    /// Long runs in process: ARC and SMC tracking every trajectory (steps repeated, sine and
+    /// multi-sine continued) for --minutes after identifying the plant, L2[e] and eM per
+    /// --window-minutes (benchmarks/long-run.json).
+    #[arg(long)]
+    pub(crate) long_run: bool,
+    /// With --long-run: simulated minutes per run.
+    #[arg(long, value_name = "MIN", default_value_t = 30.0)]
+    pub(crate) minutes: f64,
+    /// With --long-run: minutes per window of the indexes.
+    #[arg(long, value_name = "MIN", default_value_t = 5.0)]
+    pub(crate) window_minutes: f64,
     /// With --repeat-up: arguments for every `frsba up`, after `--` (e.g. `-- --duration-s 5`).
     #[arg(last = true, value_name = "UP_ARGS")]
     pub(crate) up_args: Vec<String>,

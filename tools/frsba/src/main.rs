@@ -4,6 +4,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 mod bench;
+mod bench_long;
 mod bench_repeat;
 mod bench_soak;
 mod cli;
