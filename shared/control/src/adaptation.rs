@@ -11,7 +11,11 @@
 //!   κdz = max(0, 1 − dead_zone_dps/|S|): no adaptation while |S| is within the noise, a
 //!   continuous onset above it;
 //! - **σ-modification** (`sigma_per_s`) and **e-modification** (`e_mod_per_deg`): a leak
-//!   toward the identified nominal γ0 at the rate σ + σe·|S| (s⁻¹);
+//!   of each γ̂j toward the identified nominal γ0j at the rate σ·s(δj) + σe·|S| (s⁻¹). With
+//!   `sigma_switch_share` = M0 > 0 the σ-leak is the *switching* σ-modification (Ioannou and
+//!   Tsakalis), per component: off while γ̂j is within M0 of γ0j, full from 2·M0 on, linear in
+//!   between — δj = |γ̂j − γ0j|/(γmax,j − γmin,j), the deviation as a share of Ωγ's width,
+//!   s(δ) = clamp(δ/M0 − 1, 0, 1); M0 = 0 leaks always (s = 1);
 //! - **excitation gate**: the regressor φb = [−x1m, −x2, Pvda] of γ1..γ3 is averaged into
 //!   R = E[φb φbᵀ] by a first-order filter with time constant `excitation_window_s`; the gate
 //!   is open (κex = 1) while λmin of R's correlation matrix D⁻¹RD⁻¹ (dimensionless, in [0, 1])
@@ -21,7 +25,7 @@
 //! SMC):
 //!
 //! ```text
-//! Δγ̂j = Ts·Γj·κdz·κex·τj − min(1, Ts·(σ + σe·|S|))·(γ̂j − γ0j)
+//! Δγ̂j = Ts·Γj·κdz·κex·τj − min(1, Ts·(σ·s(δj) + σe·|S|))·(γ̂j − γ0j)
 //! γ̂ ← clamp(γ̂ + Δγ̂, γmin, γmax)                              (projection, unchanged)
 //! ```
 //!
@@ -40,6 +44,9 @@ pub struct DriftConfig {
     pub dead_zone_dps: f64,
     /// σ-modification: leak rate of γ̂ toward the nominal γ, s⁻¹.
     pub sigma_per_s: f64,
+    /// Switching σ: the σ-leak of γ̂j is off while γ̂j stays within this share of Ωγ's width
+    /// of its nominal, full from twice that on (0 = always on).
+    pub sigma_switch_share: f64,
     /// e-modification: leak rate per unit of |S|, 1/deg (leak = e_mod_per_deg·|S| s⁻¹).
     pub e_mod_per_deg: f64,
     /// Time constant of the regressor's averaged outer product, s (0 = no excitation gate).
@@ -54,9 +61,19 @@ impl DriftConfig {
         self.excitation_window_s > 0.0
     }
 
-    /// The scale of the gradient and the leak rate of one sample, from |S| and the excitation
-    /// measure (ignored when the gate is off).
-    pub fn gain(&self, s_norm_dps: f64, excitation: f64) -> AdaptationGain {
+    /// The share of the σ-leak at the deviation δ (module docs: s(δ)).
+    pub fn sigma_share(&self, deviation: f64) -> f64 {
+        if self.sigma_switch_share > 0.0 {
+            (deviation / self.sigma_switch_share - 1.0).clamp(0.0, 1.0)
+        } else {
+            1.0
+        }
+    }
+
+    /// The scale of the gradient and the leak rates of one sample, from |S|, the excitation
+    /// measure (ignored when the gate is off) and γ̂'s deviations δ from nominal
+    /// ([`deviation`]; used by the switching σ only).
+    pub fn gain(&self, s_norm_dps: f64, excitation: f64, deviation: &[f64; 5]) -> AdaptationGain {
         let dead_zone = if self.dead_zone_dps > 0.0 {
             if s_norm_dps > self.dead_zone_dps {
                 1.0 - self.dead_zone_dps / s_norm_dps
@@ -71,9 +88,16 @@ impl DriftConfig {
         } else {
             0.0
         };
-        let mut leak_per_s = self.sigma_per_s;
-        if self.e_mod_per_deg > 0.0 {
-            leak_per_s += self.e_mod_per_deg * s_norm_dps;
+        let e_leak = if self.e_mod_per_deg > 0.0 {
+            self.e_mod_per_deg * s_norm_dps
+        } else {
+            0.0
+        };
+        let mut leak_per_s = [e_leak; 5];
+        if self.sigma_per_s > 0.0 {
+            for (leak, &d) in leak_per_s.iter_mut().zip(deviation) {
+                *leak += self.sigma_per_s * self.sigma_share(d);
+            }
         }
         AdaptationGain {
             s_norm_dps,
@@ -88,6 +112,7 @@ impl Validate for DriftConfig {
     fn validate(&self) -> Result<(), Invalid> {
         non_negative("dead_zone_dps", self.dead_zone_dps)?;
         non_negative("sigma_per_s", self.sigma_per_s)?;
+        in_range("sigma_switch_share", self.sigma_switch_share, 0.0, 1.0)?;
         non_negative("e_mod_per_deg", self.e_mod_per_deg)?;
         non_negative("excitation_window_s", self.excitation_window_s)?;
         in_range("excitation_min", self.excitation_min, 0.0, 1.0)?;
@@ -111,8 +136,8 @@ pub struct AdaptationGain {
     pub excitation: f64,
     /// κ = κdz·κex ∈ [0, 1], the share of the gradient step taken.
     pub gain: f64,
-    /// σ + σe·|S|, s⁻¹.
-    pub leak_per_s: f64,
+    /// σ·s(δj) + σe·|S| per component, s⁻¹.
+    pub leak_per_s: [f64; 5],
 }
 
 impl AdaptationGain {
@@ -121,8 +146,26 @@ impl AdaptationGain {
         s_norm_dps: 0.0,
         excitation: 1.0,
         gain: 1.0,
-        leak_per_s: 0.0,
+        leak_per_s: [0.0; 5],
     };
+}
+
+/// δj = |γ̂j − γ0j|/(γmax,j − γmin,j): each component's deviation from nominal as a share of
+/// Ωγ's width (0 where the width is 0: such a component cannot move).
+pub fn deviation(
+    gamma_hat: &[f64; 5],
+    gamma_nominal: &[f64; 5],
+    gamma_min: &[f64; 5],
+    gamma_max: &[f64; 5],
+) -> [f64; 5] {
+    let mut d = [0.0; 5];
+    for j in 0..5 {
+        let width = gamma_max[j] - gamma_min[j];
+        if width > 0.0 {
+            d[j] = (gamma_hat[j] - gamma_nominal[j]).abs() / width;
+        }
+    }
+    d
 }
 
 /// One sample's unprojected step Δγ̂ (module docs): only components with `rate[j] > 0` move.
@@ -134,11 +177,11 @@ pub fn adaptation_step(
     gain: &AdaptationGain,
     sample_time_s: f64,
 ) -> [f64; 5] {
-    let pull = (sample_time_s * gain.leak_per_s).min(1.0);
     let mut step = [0.0; 5];
     for j in 0..5 {
         if rate[j] > 0.0 {
             step[j] = sample_time_s * rate[j] * gain.gain * tau[j];
+            let pull = (sample_time_s * gain.leak_per_s[j]).min(1.0);
             if pull > 0.0 {
                 step[j] -= pull * (gamma_hat[j] - gamma_nominal[j]);
             }
@@ -256,7 +299,7 @@ mod tests {
     fn all_off_is_the_plain_gradient_bit_for_bit() {
         let g = [410.0, 27.0, 350.0, 1.1e6, 8e4];
         let tau = [123.4, -5.6, 7.8e3, 9.9, -1.0];
-        let off = DriftConfig::default().gain(3.7, 0.2);
+        let off = DriftConfig::default().gain(3.7, 0.2, &[0.0; 5]);
         assert_eq!(
             off,
             AdaptationGain {
@@ -286,12 +329,12 @@ mod tests {
         let tau = [1e3, 1e2, -1e3, 0.0, 0.0];
         let g = [450.0, 30.0, 300.0, 1e6, 9e4];
         for s in [0.0, 0.5, 1.999, 2.0] {
-            let k = dz.gain(s, 1.0);
+            let k = dz.gain(s, 1.0, &[0.0; 5]);
             assert_eq!(k.gain, 0.0, "|S| = {s}");
             assert_eq!(adaptation_step(&g, &NOMINAL, &tau, &RATE, &k, TS), [0.0; 5]);
         }
         // Above: the step of an error vector shrunk by the dead zone, |S| − 2 of |S| = 8.
-        let k = dz.gain(8.0, 1.0);
+        let k = dz.gain(8.0, 1.0, &[0.0; 5]);
         assert!((k.gain - 0.75).abs() < 1e-15);
         let step = adaptation_step(&g, &NOMINAL, &tau, &RATE, &k, TS);
         assert!((step[0] - TS * 0.05 * 0.75 * 1e3).abs() < 1e-12);
@@ -299,7 +342,7 @@ mod tests {
         let mut last = 0.0;
         for i in 0..100 {
             let s = 2.0 + f64::from(i) * 0.01;
-            let k = dz.gain(s, 1.0).gain;
+            let k = dz.gain(s, 1.0, &[0.0; 5]).gain;
             assert!((0.0..1.0).contains(&k) && k >= last);
             last = k;
         }
@@ -317,7 +360,7 @@ mod tests {
         let mut plain = drifted;
         let mut g = drifted;
         for _ in 0..(60.0 / TS) as usize {
-            let k = sigma.gain(0.0, 0.0);
+            let k = sigma.gain(0.0, 0.0, &[0.0; 5]);
             g = project(
                 &g,
                 &adaptation_step(&g, &NOMINAL, &[0.0; 5], &RATE, &k, TS),
@@ -349,16 +392,67 @@ mod tests {
     }
 
     #[test]
+    fn switching_sigma_leaves_small_deviations_alone_and_pulls_large_ones_back() {
+        let cfg = DriftConfig {
+            sigma_per_s: 0.1,
+            sigma_switch_share: 0.1,
+            ..DriftConfig::default()
+        };
+        // δj: each component's deviation as a share of Ωγ's width.
+        let width = |j: usize| MAX[j] - MIN[j];
+        let g = [
+            NOMINAL[0] + 0.15 * width(0),
+            NOMINAL[1] - 0.05 * width(1),
+            NOMINAL[2],
+            NOMINAL[3] + 0.3 * width(3),
+            NOMINAL[4],
+        ];
+        let d = deviation(&g, &NOMINAL, &MIN, &MAX);
+        for (j, want) in [0.15, 0.05, 0.0, 0.3, 0.0].into_iter().enumerate() {
+            assert!((d[j] - want).abs() < 1e-12, "δ{j} {}", d[j]);
+        }
+        // The share: 0 up to M0, linear to 1 at 2·M0, 1 beyond; continuous.
+        for (d, share) in [(0.0, 0.0), (0.1, 0.0), (0.15, 0.5), (0.2, 1.0), (0.9, 1.0)] {
+            assert!((cfg.sigma_share(d) - share).abs() < 1e-12, "δ {d}");
+        }
+        let off = DriftConfig {
+            sigma_switch_share: 0.0,
+            ..cfg
+        };
+        assert_eq!(off.sigma_share(0.0), 1.0);
+        // Per component: γ̂1 (δ 0.15) leaks at half of σ, γ̂2 (δ 0.05, inside the band) not at
+        // all; γ̂4 does not adapt (Γ4 = 0) and never moves, however far off.
+        let k = cfg.gain(0.0, 1.0, &d);
+        assert!((k.leak_per_s[0] - 0.05).abs() < 1e-12 && k.leak_per_s[1] == 0.0);
+        let step = adaptation_step(&g, &NOMINAL, &[0.0; 5], &RATE, &k, TS);
+        assert!(step[0] < 0.0);
+        assert_eq!(step[1..], [0.0; 4]);
+        // Without a gradient, a large deviation comes back to M0 and stays there.
+        let mut g = [NOMINAL[0] - 0.4 * width(0), 28.0, 360.0, 1e6, 9e4];
+        for _ in 0..(120.0 / TS) as usize {
+            let k = cfg.gain(0.0, 1.0, &deviation(&g, &NOMINAL, &MIN, &MAX));
+            g = project(
+                &g,
+                &adaptation_step(&g, &NOMINAL, &[0.0; 5], &RATE, &k, TS),
+                &MIN,
+                &MAX,
+            );
+        }
+        let left = deviation(&g, &NOMINAL, &MIN, &MAX)[0];
+        assert!(left > 0.1 && left < 0.1005, "δ1 {left}");
+    }
+
+    #[test]
     fn e_modification_leaks_in_proportion_to_the_error_and_never_overshoots() {
         let e = DriftConfig {
             e_mod_per_deg: 0.01,
             ..DriftConfig::default()
         };
-        assert_eq!(e.gain(0.0, 1.0).leak_per_s, 0.0);
-        assert!((e.gain(30.0, 1.0).leak_per_s - 0.3).abs() < 1e-15);
+        assert_eq!(e.gain(0.0, 1.0, &[0.0; 5]).leak_per_s, [0.0; 5]);
+        assert!((e.gain(30.0, 1.0, &[0.0; 5]).leak_per_s[2] - 0.3).abs() < 1e-15);
         // A huge error pulls at most all the way to γ0 in one sample, never past it.
         let g = [500.0, 35.0, 300.0, 1e6, 9e4];
-        let k = e.gain(1e9, 1.0);
+        let k = e.gain(1e9, 1.0, &[0.0; 5]);
         let step = adaptation_step(&g, &NOMINAL, &[0.0; 5], &RATE, &k, TS);
         let next = project(&g, &step, &MIN, &MAX);
         assert_eq!(next[..3], NOMINAL[..3]);
@@ -379,7 +473,7 @@ mod tests {
             m.step(&[1.0 + t.sin(), 2.0 * (1.0 + t.sin()), -(1.0 + t.sin())]);
         }
         assert!(m.value() < 1e-9, "{}", m.value());
-        assert_eq!(cfg.gain(10.0, m.value()).gain, 0.0);
+        assert_eq!(cfg.gain(10.0, m.value(), &[0.0; 5]).gain, 0.0);
         // An offset and two quadrature sines: three independent directions.
         m.reset();
         for k in 0..4000 {
@@ -387,7 +481,7 @@ mod tests {
             m.step(&[35.0 + 20.0 * t.cos(), 60.0 * t.sin(), 40.0 - 10.0 * t.cos()]);
         }
         assert!(m.value() > 0.05, "{}", m.value());
-        assert_eq!(cfg.gain(10.0, m.value()).gain, 1.0);
+        assert_eq!(cfg.gain(10.0, m.value(), &[0.0; 5]).gain, 1.0);
         // Off: always 1, never measured.
         let mut off = ExcitationMonitor::new(0.0, TS);
         assert_eq!(off.step(&[1.0, 1.0, 1.0]), 1.0);
@@ -488,7 +582,7 @@ mod tests {
             }
             let rate = [1.0, 1.0, 1.0, 1.0, 1.0];
             for tau in &taus {
-                let k = cfg.gain(s, 1.0);
+                let k = cfg.gain(s, 1.0, &[0.0; 5]);
                 prop_assert!((0.0..=1.0).contains(&k.gain));
                 g = project(&g, &adaptation_step(&g, &NOMINAL, tau, &rate, &k, TS), &MIN, &MAX);
                 for j in 0..5 {

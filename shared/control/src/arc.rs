@@ -36,7 +36,9 @@
 use frsba_config::{Invalid, Validate, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
-use crate::adaptation::{AdaptationGain, DriftConfig, ExcitationMonitor, adaptation_step};
+use crate::adaptation::{
+    AdaptationGain, DriftConfig, ExcitationMonitor, adaptation_step, deviation,
+};
 use crate::mode::{ModeConfig, ModeInput, ModeSelector};
 use crate::model::ControllerModel;
 use crate::projection::project;
@@ -431,8 +433,10 @@ impl Arc {
             self.excitation.value()
         };
         let s_norm = (dp.s1 * dp.s1 + cfg.w2 * s2 * s2).sqrt();
-        let adaptation = cfg.drift.gain(s_norm, excitation);
         let gamma0 = &self.model.gamma_nominal;
+        let adaptation = cfg
+            .drift
+            .gain(s_norm, excitation, &deviation(&g, gamma0, gmin, gmax));
         let mut rate123 = cfg.adaptation_rate;
         rate123[3] = 0.0;
         rate123[4] = 0.0;
@@ -898,7 +902,7 @@ mod tests {
         for k in 0..4000 {
             plain.step(&wandering(k));
             let (_, trace) = leaky.step_traced(&wandering(k));
-            assert_eq!(trace.adaptation.leak_per_s, 1.0);
+            assert_eq!(trace.adaptation.leak_per_s, [1.0; 5]);
             let g = leaky.gamma_hat();
             for j in 0..5 {
                 assert!(g[j] >= m.gamma_min[j] && g[j] <= m.gamma_max[j]);
