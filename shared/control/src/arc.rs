@@ -42,7 +42,7 @@ use crate::adaptation::{
 use crate::mode::{ModeConfig, ModeInput, ModeSelector};
 use crate::model::ControllerModel;
 use crate::projection::project;
-use crate::valve::{clamp_flow, flow_kg_s, min_pulse};
+use crate::valve::{clamp_flow, full_open_rate_kpa_s, min_pulse};
 use crate::{ControlError, ControlInput, ControlOutput, Controller, Reference, check_sample_time};
 
 /// Gains of ARC and SMC (the `[arc]` and `[smc]` tables).
@@ -67,8 +67,9 @@ pub struct ArcConfig {
     pub w2: f64,
     /// Diagonal of Γ (adaptation rates of γ̂1..γ̂5); all 0 for SMC.
     pub adaptation_rate: [f64; 5],
-    /// Lower bound on |f| wherever the law divides by it, kg/s.
-    pub f_min_kg_s: f64,
+    /// Lower bound on |f| wherever the law divides by it, kPa/s (f: the active valve's
+    /// full-open pressure rate, [`crate::valve::full_open_rate_kpa_s`]).
+    pub f_min_kpa_s: f64,
     /// Apply the minimum-pulse rule (a duty in [udz, u_min) becomes u_min, below udz 0).
     pub min_pulse: bool,
     /// Working-mode selection.
@@ -81,7 +82,7 @@ pub struct ArcConfig {
 
 impl Default for ArcConfig {
     /// SPEC §7.6: K1 = K2 = KS1 = 10, ε1 = 1e7, ε2 = 1e5, δ1 = δ2 = 1, w2 = 200,
-    /// Γ = diag(0.005, 0, 0, 0, 0), f_min = 1e-7 kg/s, minimum pulse on, rate mode rule.
+    /// Γ = diag(0.005, 0, 0, 0, 0), f_min = 0.14 kPa/s, minimum pulse on, rate mode rule.
     fn default() -> Self {
         Self {
             k_s1: 10.0,
@@ -93,7 +94,8 @@ impl Default for ArcConfig {
             delta2: 1.0,
             w2: 200.0,
             adaptation_rate: [0.005, 0.0, 0.0, 0.0, 0.0],
-            f_min_kg_s: 1e-7,
+            // SPEC's 1e-7 kg/s of mass flow, at the default plant's R·T/(Sp·V) = 1.40e6 kPa/kg.
+            f_min_kpa_s: 0.14,
             min_pulse: true,
             mode: ModeConfig::default(),
             drift: DriftConfig::default(),
@@ -137,7 +139,7 @@ impl Validate for ArcConfig {
         for (j, &g) in self.adaptation_rate.iter().enumerate() {
             non_negative(&format!("adaptation_rate[{j}]"), g)?;
         }
-        positive("f_min_kg_s", self.f_min_kg_s)?;
+        positive("f_min_kpa_s", self.f_min_kpa_s)?;
         self.drift.validate().map_err(|e| e.within("drift"))?;
         self.mode.validate().map_err(|e| e.within("mode"))
     }
@@ -254,11 +256,12 @@ pub struct DutyLaw {
     pub phi_c: [f64; 5],
 }
 
-/// Step 2 (SPEC §7.3–7.4) for the active valve with signed flow `f_kg_s` (already clamped away
+/// Step 2 (SPEC §7.3–7.4) for the active valve with signed flow term `f_kpa_s` (its full-open
+/// pressure rate, already clamped away
 /// from 0). `rate_demand_kpa_s` is q = Ṗvdc − γ̂3·S1/w2 for ARC, Ṗvd for the pressure loop;
 /// `phi_c123` the first three entries of φc (0 for the pressure loop).
 pub fn duty_law(
-    f_kg_s: f64,
+    f_kpa_s: f64,
     rate_demand_kpa_s: f64,
     s2_kpa: f64,
     phi_c123: [f64; 3],
@@ -266,7 +269,7 @@ pub fn duty_law(
     gains: &StepTwoGains,
     model: &ControllerModel,
 ) -> DutyLaw {
-    let f = f_kg_s;
+    let f = f_kpa_s;
     let g4_min = model.gamma_min[3];
     let gm = model.gamma_range();
     let uida = (gamma_hat[4] * f + rate_demand_kpa_s) / (gamma_hat[3] * f);
@@ -295,8 +298,8 @@ pub struct ArcTrace {
     pub pvdc_rate_kpa_s: f64,
     /// ρ = Ṗvdc − γ̂3·S1/w2 − K2·S2, kPa/s (the rate mode rule's input).
     pub rho_kpa_s: f64,
-    /// Signed, clamped flow of the active valve (0 in Hold), kg/s.
-    pub flow_kg_s: f64,
+    /// Signed, clamped flow term f of the active valve (0 in Hold), kPa/s.
+    pub flow_kpa_s: f64,
     /// Step 2's terms (None in Hold).
     pub law: Option<DutyLaw>,
     /// τ used for the update (zeros in Hold).
@@ -455,7 +458,7 @@ impl Arc {
             desired: dp,
             pvdc_rate_kpa_s: pvdc_rate,
             rho_kpa_s: rho,
-            flow_kg_s: 0.0,
+            flow_kpa_s: 0.0,
             law: None,
             tau: [0.0; 5],
             adaptation,
@@ -483,9 +486,9 @@ impl Arc {
             return (out, trace);
         };
         let f = clamp_flow(
-            flow_kg_s(mode, pv, input.supply_kpa, &self.model),
+            full_open_rate_kpa_s(mode, pv, input.supply_kpa, &self.model),
             mode,
-            cfg.f_min_kg_s,
+            cfg.f_min_kpa_s,
         );
         let law = duty_law(
             f,
@@ -509,7 +512,7 @@ impl Arc {
         tau[4] = cfg.w2 * law.phi_c[4] * s2;
         let step = adaptation_step(&g, gamma0, &tau, &cfg.adaptation_rate, &adaptation, ts);
         self.gamma_hat = project(&g, &step, gmin, gmax);
-        trace.flow_kg_s = f;
+        trace.flow_kpa_s = f;
         trace.law = Some(law);
         trace.tau = tau;
         (out, trace)
@@ -641,12 +644,12 @@ mod tests {
             eps2: 1e5,
             delta2: 1.0,
         };
-        // Charging with f = 2e-4 kg/s, demand q = 50 kPa/s, S2 = −2 kPa, φc1..3 = (1, −2, 3).
-        let f = 2e-4;
+        // Charging with f = 280 kPa/s, demand q = 50 kPa/s, S2 = −2 kPa, φc1..3 = (1, −2, 3).
+        let f = 280.0;
         let law = duty_law(f, 50.0, -2.0, [1.0, -2.0, 3.0], &g, &gains, &m);
         let uida = (0.09 * g4 * f + 50.0) / (g4 * f);
         assert!((law.uida - uida).abs() < 1e-12);
-        // uids1 = −10·(−2)/(0.6 γ4 · 2e-4).
+        // uids1 = −10·(−2)/(0.6 γ4 · 280).
         assert!((law.uids1 - 20.0 / (0.6 * g4 * f)).abs() < 1e-12);
         let gm = m.gamma_range();
         let h2 = 1.0 + gm[0] * 1.0 + gm[1] * 2.0 + gm[2] * 3.0 + gm[3] * (f * uida) + gm[4] * f;
@@ -654,9 +657,9 @@ mod tests {
         assert!((law.uids2 - h2 * h2 * 2.0 / (4e5 * 0.6 * g4 * f)).abs() < 1e-12);
         assert!((law.uid - (law.uida + law.uids1 + law.uids2)).abs() < 1e-15);
         // Exhausting (f < 0): a pressure above the desired one (S2 > 0) opens the exhaust more.
-        let ex = duty_law(-1e-4, -30.0, 2.0, [0.0; 3], &g, &gains, &m);
+        let ex = duty_law(-140.0, -30.0, 2.0, [0.0; 3], &g, &gains, &m);
         assert!(ex.uids1 > 0.0 && ex.uids2 > 0.0);
-        assert!((ex.uida - (0.09 + 30.0 / (g4 * 1e-4))).abs() < 1e-12);
+        assert!((ex.uida - (0.09 + 30.0 / (g4 * 140.0))).abs() < 1e-12);
     }
 
     #[test]
@@ -683,7 +686,7 @@ mod tests {
                     let pvds2 = -(dp.h1_sq) * dp.s1 / (4.0 * cfg.eps1 * m.gamma_min[2]);
                     assert!(dp.s1 * pvds2 <= 0.0);
                     let phi_b = [-x1, -x2, dp.pvda];
-                    for &f in &[2.9e-4, 1e-5, -1.5e-4, -1e-6] {
+                    for &f in &[407.0, 14.0, -210.0, -1.4] {
                         for &s2 in &[-20.0, -0.3, 0.7, 15.0] {
                             let phi = [
                                 dp.dpvd_dx2 * x1,

@@ -2,17 +2,27 @@
 //!
 //! The identification writes a model file (SPEC §5); the lead converts it to a
 //! [`ControllerModel`]. The controller never sees the truth: it works with a nominal γ, the
-//! parameter set Ωγ = {γmin ≤ γ ≤ γmax} and the valve constants. Keeping this a plain struct
-//! (not the identification's file type) keeps the controller crate independent of the
-//! identification crate.
+//! parameter set Ωγ = {γmin ≤ γ ≤ γmax} and the valves as the bench measured them. Keeping
+//! this a plain struct (not the identification's file type) keeps the controller crate
+//! independent of the identification crate.
+//!
+//! **Only identified quantities.** The paper writes Ṗv = γ4·f·u − γ5·f with f the mass flow
+//! Cf·Av·φ(Ps, P, T) through the open valve and γ4 = R·T·kv/(Sp·V). From pressure, a bench
+//! identifies neither Cf·Av nor V, only κ = R·T·Cf·Av/(Sp·V) of each valve (and kv, udz). So
+//! here f is the valve's full-open *pressure rate* κ̂·φ(Ps, P, T) (kPa/s, κ̂ the valve's
+//! nominal κ) and γ4 = kv·κ/κ̂ (≈ kv, dimensionless), γ5 = γ4·udz: the products γ4·f, γ5·f —
+//! all the law uses, with its f_min floor in the same kPa/s — are the paper's exactly, and
+//! κ's uncertainty (volume, pressure) is in γ4's bounds. With κ̂ = R·T·Cf·Av/(Sp·V) of the
+//! truth the duties equal those of the Cf·Av/V form (test
+//! `valve::tests::lumped_gains_give_the_duties_of_the_cf_av_and_volume_form`).
 
 use frsba_config::{Invalid, Validate, bounds_contain, finite, in_range, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
-/// The plant model of SPEC Eqs. 9–10 as the controller uses it.
+/// The plant model of SPEC Eqs. 9–10 as the controller uses it (module docs).
 ///
-/// γ = [γ1, γ2, γ3, γ4, γ5] = [a0 s⁻², a1 s⁻¹, b0 deg/(kPa·s²), R·T·kv/(SP·V) kPa/kg,
-/// γ4·udz kPa/kg].
+/// γ = [γ1, γ2, γ3, γ4, γ5] = [a0 s⁻², a1 s⁻¹, b0 deg/(kPa·s²), kv·κ/κ̂, γ4·udz]; γ4 and γ5
+/// are dimensionless, f is in kPa/s.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerModel {
@@ -31,11 +41,12 @@ pub struct ControllerModel {
     pub u_min: f64,
     /// Duty above which the valve is open all the time.
     pub u_sat: f64,
-    /// Effective orifice area Cf·Av of the charging valve, m².
-    pub charge_cf_av_m2: f64,
-    /// Effective orifice area Cf·Av of the exhaust valve, m².
-    pub exhaust_cf_av_m2: f64,
-    /// Air temperature used in Eq. 6, K.
+    /// κ̂ = R·T·Cf·Av/(Sp·V) of the charging valve as the bench measured it, kPa·m²/kg:
+    /// f = κ̂·φ(Ps, P, T) while charging.
+    pub charge_kappa_kpa_m2_kg: f64,
+    /// κ̂ of the exhaust valve, kPa·m²/kg: f = −κ̂·φ(P, Pa, T) while exhausting.
+    pub exhaust_kappa_kpa_m2_kg: f64,
+    /// Air temperature φ is evaluated at, K (the bench's, so κ̂·φ is what it measured).
     pub temperature_k: f64,
 }
 
@@ -47,6 +58,37 @@ impl ControllerModel {
             r[j] = self.gamma_max[j] - self.gamma_min[j];
         }
         r
+    }
+}
+
+impl ControllerModel {
+    /// What the inner pressure loop uses: γ4, γ5 and their bounds, the dead zone, the minimum
+    /// pulse, saturation, κ̂ and T. The a-priori model of the identification has no γ1..γ3
+    /// yet (the loop's regressor has zeros there, so it never reads them).
+    pub fn validate_pneumatic(&self) -> Result<(), Invalid> {
+        for j in 3..5 {
+            finite(&format!("gamma_nominal[{j}]"), self.gamma_nominal[j])?;
+            bounds_contain(
+                &format!("gamma_min[{j}], gamma_max[{j}]"),
+                self.gamma_min[j],
+                self.gamma_nominal[j],
+                self.gamma_max[j],
+            )?;
+            non_negative(&format!("gamma_min[{j}]"), self.gamma_min[j])?;
+        }
+        for j in 0..3 {
+            finite(&format!("gamma_min[{j}]"), self.gamma_min[j])?;
+            finite(&format!("gamma_max[{j}]"), self.gamma_max[j])?;
+        }
+        // γ4 divides in the law: its lower bound must be strictly positive.
+        positive("gamma_min[3]", self.gamma_min[3])?;
+        in_range("udz", self.udz, 0.0, 0.99)?;
+        in_range("u_min", self.u_min, self.udz, 1.0)?;
+        in_range("u_sat", self.u_sat, self.u_min, 1.0)?;
+        positive("charge_kappa_kpa_m2_kg", self.charge_kappa_kpa_m2_kg)?;
+        positive("exhaust_kappa_kpa_m2_kg", self.exhaust_kappa_kpa_m2_kg)?;
+        positive("temperature_k", self.temperature_k)?;
+        Ok(())
     }
 }
 
@@ -67,13 +109,7 @@ impl Validate for ControllerModel {
         positive("gamma_min[2]", self.gamma_min[2])?;
         positive("gamma_min[3]", self.gamma_min[3])?;
         finite("offset_deg", self.offset_deg)?;
-        in_range("udz", self.udz, 0.0, 0.99)?;
-        in_range("u_min", self.u_min, self.udz, 1.0)?;
-        in_range("u_sat", self.u_sat, self.u_min, 1.0)?;
-        positive("charge_cf_av_m2", self.charge_cf_av_m2)?;
-        positive("exhaust_cf_av_m2", self.exhaust_cf_av_m2)?;
-        positive("temperature_k", self.temperature_k)?;
-        Ok(())
+        self.validate_pneumatic()
     }
 }
 
@@ -82,12 +118,23 @@ pub(crate) mod tests {
     use super::*;
     use frsba_physics::{R_AIR, SP};
 
-    /// γ4 = R·T/(SP·V) for V = 60 mL, T = 293.15 K (kv = 1): the testbed's truth.
-    pub(crate) fn gamma4_truth() -> f64 {
+    /// R·T/(Sp·V) for V = 60 mL, T = 293.15 K: the paper's γ4 per unit kv, kPa/kg.
+    pub(crate) fn rt_over_spv() -> f64 {
         R_AIR * 293.15 / (SP * 60e-6)
     }
 
-    /// A model with the truth as nominal and SPEC §3's a-priori bounds.
+    /// κ = R·T·Cf·Av/(Sp·V) of the testbed's valves (Cf·Av = 3.5e-7 m²), kPa·m²/kg.
+    pub(crate) fn kappa_truth() -> f64 {
+        rt_over_spv() * 3.5e-7
+    }
+
+    /// γ4 = kv·κ/κ̂ of the testbed's truth (kv = 1, κ̂ = κ).
+    pub(crate) fn gamma4_truth() -> f64 {
+        1.0
+    }
+
+    /// A model with the truth as nominal and SPEC §3's a-priori bounds (γ4 ×[0.6, 1.4], udz in
+    /// [0.05, 0.30]).
     pub(crate) fn a_priori_model() -> ControllerModel {
         let g4 = gamma4_truth();
         ControllerModel {
@@ -98,16 +145,30 @@ pub(crate) mod tests {
             udz: 0.09,
             u_min: 0.18,
             u_sat: 0.91,
-            charge_cf_av_m2: 3.5e-7,
-            exhaust_cf_av_m2: 3.5e-7,
+            charge_kappa_kpa_m2_kg: kappa_truth(),
+            exhaust_kappa_kpa_m2_kg: kappa_truth(),
             temperature_k: 293.15,
         }
     }
 
     #[test]
-    fn gamma4_of_the_default_plant_is_about_1_4e6() {
-        // 287 · 293.15 / (1000 · 6e-5) = 1.40224e6 kPa/kg (SPEC §3 table: ≈ 1.4e6).
-        assert!((gamma4_truth() - 1.402_234e6).abs() < 10.0);
+    fn kappa_of_the_default_plant_is_the_papers_gamma4_times_cf_av() {
+        // 287 · 293.15 / (1000 · 6e-5) = 1.40224e6 kPa/kg (SPEC §3 table: γ4 ≈ 1.4e6), times
+        // 3.5e-7 m²: κ = 0.490782 kPa·m²/kg.
+        assert!((rt_over_spv() - 1.402_234e6).abs() < 10.0);
+        assert!((kappa_truth() - 0.490_782).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_pressure_loops_model_needs_no_gamma_1_to_3() {
+        let mut m = a_priori_model();
+        m.gamma_nominal[..3].fill(0.0);
+        m.gamma_min[..3].fill(0.0);
+        m.gamma_max[..3].fill(0.0);
+        m.validate_pneumatic().unwrap();
+        assert_eq!(m.validate().unwrap_err().field, "gamma_min[2]");
+        m.gamma_max[1] = f64::NAN;
+        assert_eq!(m.validate_pneumatic().unwrap_err().field, "gamma_max[1]");
     }
 
     #[test]
@@ -137,7 +198,7 @@ pub(crate) mod tests {
         assert_eq!(m.validate().unwrap_err().field, "u_min");
 
         let mut m = a_priori_model();
-        m.exhaust_cf_av_m2 = -1.0;
-        assert_eq!(m.validate().unwrap_err().field, "exhaust_cf_av_m2");
+        m.exhaust_kappa_kpa_m2_kg = -1.0;
+        assert_eq!(m.validate().unwrap_err().field, "exhaust_kappa_kpa_m2_kg");
     }
 }

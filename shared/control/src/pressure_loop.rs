@@ -6,7 +6,9 @@
 //! ([`duty_law`]) with rate demand q = Ṗvd and φc = [0, 0, 0, f·uida, −f]: the same
 //! compensation, feedback and robust terms as ARC, the same f clamping and minimum-pulse rule.
 //! γ̂4, γ̂5 are the model's nominal values (no adaptation: the loop runs before the model is
-//! known well).
+//! known well). It needs only the valves' side of the model — γ4, γ5 with their bounds, the dead
+//! zone, the minimum pulse, κ̂ ([`ControllerModel::validate_pneumatic`]) — which the valve bench
+//! measures before the excitation: its γ1..γ3 are not read.
 
 use frsba_config::{Invalid, Validate, non_negative, positive};
 use serde::{Deserialize, Serialize};
@@ -14,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::arc::{StepTwoGains, duty_law};
 use crate::mode::{ModeConfig, ModeInput, ModeSelector, RateRule};
 use crate::model::ControllerModel;
-use crate::valve::{clamp_flow, flow_kg_s, min_pulse};
+use crate::valve::{clamp_flow, full_open_rate_kpa_s, min_pulse};
 use crate::{ControlError, ControlOutput, Mode, check_sample_time};
 
 /// Gains of the inner pressure loop (the `[pressure_loop]` table).
@@ -27,8 +29,9 @@ pub struct PressureLoopConfig {
     pub eps2: f64,
     /// δ2 added to h2.
     pub delta2: f64,
-    /// Lower bound on |f| wherever the law divides by it, kg/s.
-    pub f_min_kg_s: f64,
+    /// Lower bound on |f| wherever the law divides by it, kPa/s (f: the active valve's
+    /// full-open pressure rate).
+    pub f_min_kpa_s: f64,
     /// Apply the minimum-pulse rule.
     pub min_pulse: bool,
     /// Thresholds of the rate mode rule.
@@ -37,14 +40,14 @@ pub struct PressureLoopConfig {
 
 impl Default for PressureLoopConfig {
     /// K2 = 20 s⁻¹ (twice ARC's: the loop has no outer loop to lean on; chosen on the testbed,
-    /// see the report in `testbed.rs`), ε2 = 1e5, δ2 = 1, f_min = 1e-7 kg/s, minimum pulse on,
+    /// see the report in `testbed.rs`), ε2 = 1e5, δ2 = 1, f_min = 0.14 kPa/s, minimum pulse on,
     /// rate rule r_in = 2, r_out = 5 kPa/s, dwell 4.
     fn default() -> Self {
         Self {
             k2: 20.0,
             eps2: 1e5,
             delta2: 1.0,
-            f_min_kg_s: 1e-7,
+            f_min_kpa_s: 0.14,
             min_pulse: true,
             mode: RateRule::default(),
         }
@@ -56,7 +59,7 @@ impl Validate for PressureLoopConfig {
         positive("k2", self.k2)?;
         positive("eps2", self.eps2)?;
         non_negative("delta2", self.delta2)?;
-        positive("f_min_kg_s", self.f_min_kg_s)?;
+        positive("f_min_kpa_s", self.f_min_kpa_s)?;
         self.mode.validate().map_err(|e| e.within("mode"))
     }
 }
@@ -77,7 +80,7 @@ impl PressureLoop {
         sample_time_s: f64,
     ) -> Result<Self, ControlError> {
         cfg.validate().map_err(ControlError::Config)?;
-        model.validate().map_err(ControlError::Model)?;
+        model.validate_pneumatic().map_err(ControlError::Model)?;
         check_sample_time(sample_time_s)?;
         Ok(Self {
             selector: ModeSelector::new(ModeConfig::Rate(cfg.mode)),
@@ -131,9 +134,9 @@ impl PressureLoop {
             return out;
         };
         let f = clamp_flow(
-            flow_kg_s(mode, pressure_kpa, supply_kpa, &self.model),
+            full_open_rate_kpa_s(mode, pressure_kpa, supply_kpa, &self.model),
             mode,
-            self.cfg.f_min_kg_s,
+            self.cfg.f_min_kpa_s,
         );
         let gains = StepTwoGains {
             k2: self.cfg.k2,
@@ -165,18 +168,19 @@ impl PressureLoop {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::tests::{a_priori_model, gamma4_truth};
+    use crate::model::tests::{a_priori_model, gamma4_truth, kappa_truth};
 
     #[test]
     fn feed_forward_alone_gives_the_hand_computed_duty() {
-        // S2 = 0, Ṗvd = 100 kPa/s charging from 250 kPa into 30 kPa gauge: choked flow
-        // f = 3.5e-7·0.0404184·351325/√293.15 = 2.9028e-4 kg/s, so
-        // uid = udz + Ṗvd/(γ4 f) = 0.09 + 100/(1.40223e6·2.9028e-4) = 0.09 + 0.24568 = 0.33568.
+        // S2 = 0, Ṗvd = 100 kPa/s charging from 250 kPa into 30 kPa gauge: choked, φ =
+        // 0.0404184·351325/√293.15 = 829.37 kg/(s·m²), f = κ·φ = 0.490782·829.37 = 407.04 kPa/s
+        // (the paper's 1.40223e6 kPa/kg × 2.9028e-4 kg/s), so
+        // uid = udz + Ṗvd/(γ4 f) = 0.09 + 100/407.04 = 0.09 + 0.24568 = 0.33568.
         let m = a_priori_model();
         let mut pl = PressureLoop::new(PressureLoopConfig::default(), m, 0.005).unwrap();
         let out = pl.step(30.0, 250.0, 30.0, 100.0);
         assert_eq!(out.mode, Mode::Charge);
-        let expected = 0.09 + 100.0 / (gamma4_truth() * 2.902_8e-4);
+        let expected = 0.09 + 100.0 / (gamma4_truth() * kappa_truth() * 2.902_8e-4 / 3.5e-7);
         assert!(
             (out.duty[0] - expected).abs() < 1e-4,
             "{} vs {expected}",

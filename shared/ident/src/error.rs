@@ -52,6 +52,14 @@ pub enum IdentError {
     /// A model file that would not pass its own validation.
     #[error("model file: {0}")]
     ModelInvalid(frsba_config::Invalid),
+    /// A model file from before the valve bench measured the valves' gains.
+    #[error(
+        "{}: no [pneumatic] section (each valve's lumped gain κ from the valve bench): the file \
+         was written before the bench measured it; identify again (frsba identify --input REC \
+         --model FILE, or frsba up) to write one",
+        path.display()
+    )]
+    ModelFileWithoutPneumatic { path: PathBuf },
     /// A model file could not be loaded (names file, field and value).
     #[error(transparent)]
     Config(#[from] frsba_config::ConfigError),

@@ -27,7 +27,7 @@ mod valve;
 
 pub use error::IdentError;
 pub use model_file::{
-    Bounded, DataRanges, Estimate, GammaBounds, GasNominal, ModelFile, ModelMeta, NamedFit,
+    Bounded, DataRanges, Estimate, GammaBounds, ModelFile, ModelMeta, NamedFit, PneumaticEntry,
     TransferFunctionEntry, ValveEntry,
 };
 pub use options::{PneumaticOptions, SignalHold, SrivcOptions, ValveFitOptions};

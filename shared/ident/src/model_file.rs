@@ -7,11 +7,13 @@
 //! `frsba_config::load`, so a hand-edited file with bounds that exclude their nominal value is
 //! rejected with the file, the field and the value named.
 //!
-//! γ = [a0, a1, b0, R·T·kv/(Sp·V), R·T·kv·udz/(Sp·V)] (Eq. 10). V is uncertain (the volume
-//! changes with bending and tubing is uncertain), so γ4's bounds are the nominal R·T/(Sp·V)
-//! times the caller's factors [low, high], applied to kv's own bounds:
-//! γ4 ∈ [low·R·T·kv_min/(Sp·V), high·R·T·kv_max/(Sp·V)]; γ5 = γ4·udz with the product of the
-//! (positive) bounds.
+//! γ = [a0, a1, b0, γ4, γ4·udz] (Eq. 10) in the form only identified quantities enter
+//! (`frsba_control::model` says why): the bench measures, per valve, the lumped gain
+//! κ = R·T·Cf·Av/(Sp·V) with its interval (`[pneumatic]`; Cf·Av and V cannot be told apart
+//! from pressure) and kv, udz (`[valve]`). The controller's flow term is f = κ̂·φ with κ̂ the
+//! nominal κ, so γ4 = kv·κ/κ̂: nominal kv, bounds kv's times κ's relative interval, the wider
+//! valve's, γ4 ∈ [kv_min·min_v(κ_min/κ̂), kv_max·max_v(κ_max/κ̂)]; γ5 = γ4·udz with the product
+//! of the (positive) bounds.
 //!
 //! a0, a1 and b0 are positive for every actuator (a stable second-order system with a positive
 //! gain), and the controller divides by them. Their ±kσ interval need not be: a wide one (many
@@ -31,7 +33,6 @@
 use std::path::Path;
 
 use frsba_config::{Invalid, Validate, bounds_contain, finite, in_range, non_negative, positive};
-use frsba_physics::{R_AIR, SP};
 use serde::{Deserialize, Serialize};
 
 use crate::IdentError;
@@ -60,6 +61,7 @@ pub struct ModelFile {
     pub transfer_function: TransferFunctionEntry,
     pub gamma: GammaBounds,
     pub valve: ValveEntry,
+    pub pneumatic: PneumaticEntry,
 }
 
 /// `[meta]`: provenance, fit figures and the range of the data the model is valid for.
@@ -81,12 +83,6 @@ pub struct ModelMeta {
     pub pressure_max_kpa: f64,
     pub angle_min_deg: f64,
     pub angle_max_deg: f64,
-    /// Nominal effective volume V used for γ4, m³.
-    pub volume_m3: f64,
-    /// Gas temperature T used for γ4, K.
-    pub temperature_k: f64,
-    /// Factors [low, high] on the nominal R·T/(Sp·V) that bound γ4 (volume uncertainty).
-    pub gamma4_factors: [f64; 2],
     /// What the identification changed to make the bounds physical (an interval end left out
     /// of Ωγ), with the settings that led there. Empty (and absent from the file) normally.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -183,6 +179,43 @@ pub struct ValveEntry {
     pub u_sat: Bounded,
 }
 
+/// `[pneumatic]`: each valve's lumped gain κ = R·T·Cf·Av/(Sp·V) from the bench's measured
+/// pressure, with its interval (the spread over the conditions, each widened by its noise),
+/// and the temperature its flow shape φ was evaluated at — the controller's f = κ̂·φ must use
+/// the same T (κ absorbs √(T/T_true)).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PneumaticEntry {
+    /// K.
+    pub temperature_k: f64,
+    /// κ of the charging valve, kPa·m²/kg.
+    pub charge_kappa_kpa_m2_kg: Bounded,
+    /// κ of the exhaust valve, kPa·m²/kg.
+    pub exhaust_kappa_kpa_m2_kg: Bounded,
+}
+
+impl PneumaticEntry {
+    /// The ratios [smallest, largest] of a valve's κ bound to its nominal, over both valves:
+    /// what γ4's bounds take from κ.
+    pub fn relative_bounds(&self) -> [f64; 2] {
+        let (c, e) = (&self.charge_kappa_kpa_m2_kg, &self.exhaust_kappa_kpa_m2_kg);
+        [
+            (c.min / c.nominal).min(e.min / e.nominal),
+            (c.max / c.nominal).max(e.max / e.nominal),
+        ]
+    }
+}
+
+impl From<&crate::pneumatic::KappaEstimate> for Bounded {
+    fn from(k: &crate::pneumatic::KappaEstimate) -> Self {
+        Self {
+            nominal: k.nominal,
+            min: k.min,
+            max: k.max,
+        }
+    }
+}
+
 /// The range of the identification data (the model's domain of validity).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DataRanges {
@@ -218,17 +251,6 @@ impl DataRanges {
     }
 }
 
-/// What the lead supplies for γ4: nominal volume, temperature and the bound factors.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct GasNominal {
-    /// Effective volume V (chamber + tubing), m³.
-    pub volume_m3: f64,
-    /// Temperature T, K.
-    pub temperature_k: f64,
-    /// Factors [low, high] on R·T/(Sp·V) (SPEC: [0.6, 1.4]).
-    pub gamma4_factors: [f64; 2],
-}
-
 impl ModelFile {
     /// Assemble the file from the identification pieces. Pure: `created` is the caller's.
     ///
@@ -236,7 +258,8 @@ impl ModelFile {
     /// hold `identified`'s own interval, but for an interval end at or below zero, which is left
     /// out with a warning in `meta.warnings` naming `interval_settings` (what set the
     /// intervals' width, e.g. `ident.toml srivc.interval_sigmas = 3`); γ4, γ5 and `[valve]`
-    /// follow from `valve` and `gas` (module docs). The result is validated like a loaded file.
+    /// follow from `valve` and `pneumatic` (module docs). The result is validated like a loaded
+    /// file.
     pub fn from_identification(
         created: &str,
         source: &str,
@@ -245,18 +268,17 @@ impl ModelFile {
         fit_validation_pct: &[NamedFit],
         ranges: &DataRanges,
         valve: &ValveCompensation,
-        gas: &GasNominal,
+        pneumatic: &PneumaticEntry,
         interval_settings: &str,
     ) -> Result<Self, IdentError> {
         let (b, mut warnings) = physical_bounds(bounds, identified, interval_settings);
         let m = &identified.model;
         let (kv, udz) = physical_valve(valve, &mut warnings);
-        let rt_over_spv = R_AIR * gas.temperature_k / (SP * gas.volume_m3);
-        let [f_low, f_high] = gas.gamma4_factors;
+        let [f_low, f_high] = pneumatic.relative_bounds();
         let gamma4 = Bounded {
-            nominal: rt_over_spv * kv.nominal,
-            min: f_low * rt_over_spv * kv.min,
-            max: f_high * rt_over_spv * kv.max,
+            nominal: kv.nominal,
+            min: f_low * kv.min,
+            max: f_high * kv.max,
         };
         let gamma5 = Bounded {
             nominal: gamma4.nominal * udz.nominal,
@@ -273,9 +295,6 @@ impl ModelFile {
                 pressure_max_kpa: ranges.pressure_max_kpa,
                 angle_min_deg: ranges.angle_min_deg,
                 angle_max_deg: ranges.angle_max_deg,
-                volume_m3: gas.volume_m3,
-                temperature_k: gas.temperature_k,
-                gamma4_factors: gas.gamma4_factors,
                 warnings,
                 fit_validation_pct: fit_validation_pct.to_vec(),
             },
@@ -310,6 +329,7 @@ impl ModelFile {
                 u_min: (&valve.u_min).into(),
                 u_sat: (&valve.u_sat).into(),
             },
+            pneumatic: *pneumatic,
         };
         file.validate().map_err(IdentError::ModelInvalid)?;
         Ok(file)
@@ -320,7 +340,8 @@ impl ModelFile {
         let body = toml::to_string(self)?;
         let text = format!(
             "# frsba model file, written by frsba-ident: the identified plant model and the\n\
-             # bounds the controller assumes. Units: deg, kPa gauge, s, kg, m³, K.\n\n{body}"
+             # bounds the controller assumes. Units: deg, kPa gauge, s, kg, m², K; γ4, γ5\n\
+             # dimensionless, κ in kPa·m²/kg.\n\n{body}"
         );
         frsba_config::private::write(path, text).map_err(|source| IdentError::Write {
             path: path.to_path_buf(),
@@ -328,8 +349,17 @@ impl ModelFile {
         })
     }
 
-    /// Read, parse and validate; errors name the file, the field and the value.
+    /// Read, parse and validate; errors name the file, the field and the value. A file
+    /// written before the valves' gains were measured (no `[pneumatic]`) is refused as such.
     pub fn load(path: &Path) -> Result<Self, IdentError> {
+        if let Ok(text) = std::fs::read_to_string(path)
+            && let Ok(table) = text.parse::<toml::Table>()
+            && !table.contains_key("pneumatic")
+        {
+            return Err(IdentError::ModelFileWithoutPneumatic {
+                path: path.to_path_buf(),
+            });
+        }
         Ok(frsba_config::load::<Self>(path)?)
     }
 
@@ -477,16 +507,6 @@ impl Validate for ModelMeta {
                 ));
             }
         }
-        positive("volume_m3", self.volume_m3)?;
-        positive("temperature_k", self.temperature_k)?;
-        let [lo, hi] = self.gamma4_factors;
-        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= 1.0 && 1.0 <= hi) {
-            return Err(Invalid::new(
-                "gamma4_factors",
-                format!("[{lo}, {hi}]"),
-                "must satisfy 0 < low <= 1 <= high",
-            ));
-        }
         Ok(())
     }
 }
@@ -564,6 +584,20 @@ impl Validate for ValveEntry {
     }
 }
 
+impl Validate for PneumaticEntry {
+    fn validate(&self) -> Result<(), Invalid> {
+        positive("temperature_k", self.temperature_k)?;
+        for (name, b) in [
+            ("charge_kappa_kpa_m2_kg", &self.charge_kappa_kpa_m2_kg),
+            ("exhaust_kappa_kpa_m2_kg", &self.exhaust_kappa_kpa_m2_kg),
+        ] {
+            bounded(name, b)?;
+            positive("min", b.min).map_err(|e| e.within(name))?;
+        }
+        Ok(())
+    }
+}
+
 impl Validate for ModelFile {
     fn validate(&self) -> Result<(), Invalid> {
         self.meta.validate().map_err(|e| e.within("meta"))?;
@@ -572,6 +606,17 @@ impl Validate for ModelFile {
             .map_err(|e| e.within("transfer_function"))?;
         self.gamma.validate().map_err(|e| e.within("gamma"))?;
         self.valve.validate().map_err(|e| e.within("valve"))?;
+        self.pneumatic
+            .validate()
+            .map_err(|e| e.within("pneumatic"))?;
+        // γ4 = kv·κ/κ̂ is kv at the nominal.
+        if self.gamma.gamma4.nominal != self.valve.kv.nominal {
+            return Err(Invalid::new(
+                "gamma.gamma4.nominal",
+                self.gamma.gamma4.nominal,
+                format!("must equal valve.kv.nominal = {}", self.valve.kv.nominal),
+            ));
+        }
         // The transfer function and γ1..γ3 are the same numbers.
         let tf = &self.transfer_function;
         for (name, g, v) in [
@@ -597,6 +642,23 @@ mod tests {
     use crate::tests::{TRUTH, TS, multisine, simulate_truth};
     use crate::valve::combine_conditions;
     use crate::{SrivcOptions, ValveCurve, identify};
+
+    /// κ of both valves: 0.49 kPa·m²/kg, within −5 % / +4 % (charge) and ±3 % (exhaust).
+    fn pneumatic() -> PneumaticEntry {
+        PneumaticEntry {
+            temperature_k: 293.15,
+            charge_kappa_kpa_m2_kg: Bounded {
+                nominal: 0.49,
+                min: 0.95 * 0.49,
+                max: 1.04 * 0.49,
+            },
+            exhaust_kappa_kpa_m2_kg: Bounded {
+                nominal: 0.49,
+                min: 0.97 * 0.49,
+                max: 1.03 * 0.49,
+            },
+        }
+    }
 
     fn temp_path(name: &str) -> std::path::PathBuf {
         std::env::temp_dir().join(format!("frsba-ident-{}-{name}", std::process::id()))
@@ -647,11 +709,7 @@ mod tests {
             }],
             &DataRanges::from_records(&u, &y).unwrap(),
             valve,
-            &GasNominal {
-                volume_m3: 60e-6,
-                temperature_k: 293.15,
-                gamma4_factors: [0.6, 1.4],
-            },
+            &pneumatic(),
             "srivc.interval_sigmas = 3",
         )
     }
@@ -761,12 +819,14 @@ mod tests {
     fn gammas_follow_eq_10() {
         let f = sample_file();
         let g = f.gamma_nominal();
-        // R·T/(Sp·V) = 287 · 293.15 / (1000 · 60e-6) = 1 402 234.1667 kPa/kg, kv mean 1.0.
-        assert!((g[3] - 1_402_234.166_666_7).abs() < 1e-3, "{}", g[3]);
-        assert!((g[4] - 1_402_234.166_666_7 * 0.09).abs() < 1e-3);
+        // γ4 = kv·κ/κ̂: kv's mean 1.0 at the nominal, bounded by kv's bounds times the wider
+        // relative κ bounds of the two valves (0.95 and 1.04).
+        assert!((g[3] - 1.0).abs() < 1e-12, "{}", g[3]);
+        assert!((g[4] - 0.09).abs() < 1e-12);
         let (lo, hi) = (f.gamma_min(), f.gamma_max());
-        assert!((lo[3] - 0.6 * 0.98 * 1_402_234.166_666_7).abs() < 1e-3);
-        assert!((hi[3] - 1.4 * 1.02 * 1_402_234.166_666_7).abs() < 1e-3);
+        assert!((lo[3] - 0.95 * 0.98).abs() < 1e-12, "{}", lo[3]);
+        assert!((hi[3] - 1.04 * 1.02).abs() < 1e-12, "{}", hi[3]);
+        assert_eq!(f.pneumatic, pneumatic());
         assert!((lo[4] - lo[3] * 0.08).abs() < 1e-6 && (hi[4] - hi[3] * 0.10).abs() < 1e-6);
         // γ1..γ3 = a0, a1, b0; the bounds hold the extra point and the estimate's interval.
         assert_eq!(g[0], f.transfer_function.a0.value);
@@ -782,6 +842,30 @@ mod tests {
         assert!((m.a0 - 400.0).abs() < 1e-3 && (m.offset_deg - 1.5).abs() < 1e-6);
     }
 
+    /// A file written before the valves' gains were measured: refused, saying what is missing
+    /// and what to do, before any complaint about its old fields.
+    #[test]
+    fn a_file_without_the_pneumatic_section_is_refused_as_such() {
+        let text = toml::to_string(&sample_file()).unwrap();
+        let mut old: toml::Table = toml::from_str(&text).unwrap();
+        old.remove("pneumatic");
+        let meta = old["meta"].as_table_mut().unwrap();
+        meta.insert("volume_m3".into(), toml::Value::Float(60e-6));
+        meta.insert(
+            "gamma4_factors".into(),
+            toml::Value::try_from([0.6, 1.4]).unwrap(),
+        );
+        let path = temp_path("old.toml");
+        std::fs::write(&path, toml::to_string(&old).unwrap()).unwrap();
+        let err = ModelFile::load(&path).unwrap_err().to_string();
+        std::fs::remove_file(&path).unwrap();
+        assert!(err.starts_with(&path.display().to_string()), "{err}");
+        assert!(
+            err.contains("[pneumatic]") && err.contains("identify"),
+            "{err}"
+        );
+    }
+
     #[test]
     fn save_load_round_trip() {
         let f = sample_file();
@@ -790,6 +874,10 @@ mod tests {
         let back = ModelFile::load(&path).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         assert!(text.contains("[gamma.gamma4]") && text.contains("[[meta.fit_validation_pct]]"));
+        assert!(
+            text.contains("[pneumatic.charge_kappa_kpa_m2_kg]"),
+            "{text}"
+        );
         std::fs::remove_file(&path).unwrap();
         assert_eq!(back, f);
     }
@@ -833,9 +921,15 @@ mod tests {
         let mut bad = f.clone();
         bad.gamma.gamma2.nominal = 26.0; // inside its bounds, but not the transfer function's a1
         assert_eq!(bad.validate().unwrap_err().field, "gamma.gamma2.nominal");
+        let mut bad = f.clone();
+        bad.pneumatic.exhaust_kappa_kpa_m2_kg.min = 0.0;
+        assert_eq!(
+            bad.validate().unwrap_err().field,
+            "pneumatic.exhaust_kappa_kpa_m2_kg.min"
+        );
         let mut bad = f;
-        bad.meta.gamma4_factors = [1.2, 1.4];
-        assert_eq!(bad.validate().unwrap_err().field, "meta.gamma4_factors");
+        bad.gamma.gamma4.nominal = 1.01;
+        assert_eq!(bad.validate().unwrap_err().field, "gamma.gamma4.nominal");
         // Unknown keys are refused at load time.
         let text = format!(
             "{}\n[extra]\nx = 1\n",

@@ -157,8 +157,8 @@ pub fn model_to_wire(m: &ControllerModel) -> ModelWire {
         udz: m.udz,
         u_min: m.u_min,
         u_sat: m.u_sat,
-        charge_cf_av_m2: m.charge_cf_av_m2,
-        exhaust_cf_av_m2: m.exhaust_cf_av_m2,
+        charge_kappa_kpa_m2_kg: m.charge_kappa_kpa_m2_kg,
+        exhaust_kappa_kpa_m2_kg: m.exhaust_kappa_kpa_m2_kg,
         temperature_k: m.temperature_k,
     }
 }
@@ -172,8 +172,8 @@ pub fn model_from_wire(w: &ModelWire) -> ControllerModel {
         udz: w.udz,
         u_min: w.u_min,
         u_sat: w.u_sat,
-        charge_cf_av_m2: w.charge_cf_av_m2,
-        exhaust_cf_av_m2: w.exhaust_cf_av_m2,
+        charge_kappa_kpa_m2_kg: w.charge_kappa_kpa_m2_kg,
+        exhaust_kappa_kpa_m2_kg: w.exhaust_kappa_kpa_m2_kg,
         temperature_k: w.temperature_k,
     }
 }

@@ -66,7 +66,7 @@ uint64 pub_seq         # running count of the publisher's samples on this topic
 ";
 
 const MODEL: &str = "\
-# The controller's plant model (gamma = a1, a0, b0, c, d of SPEC section 5).
+# The controller's plant model (gamma = a0, a1, b0, kv*kappa/kappa_hat, gamma4*udz; docs/model.md 1.7).
 float64[5] gamma_nominal
 float64[5] gamma_min
 float64[5] gamma_max
@@ -74,8 +74,8 @@ float64 offset_deg
 float64 udz
 float64 u_min
 float64 u_sat
-float64 charge_cf_av_m2
-float64 exhaust_cf_av_m2
+float64 charge_kappa_kpa_m2_kg   # kappa_hat = R*T*Cf*Av/(Sp*V) of the charging valve, kPa*m^2/kg
+float64 exhaust_kappa_kpa_m2_kg  # of the exhaust valve
 float64 temperature_k
 ";
 

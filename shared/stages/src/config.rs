@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use frsba_config::{ConfigError, Invalid, Validate, bounds_contain, in_range, positive};
+use frsba_config::{ConfigError, Invalid, Validate, in_range};
 use frsba_control::ControlConfig;
 use frsba_ident::{PneumaticOptions, SrivcOptions, ValveFitOptions};
 use frsba_plant::PlantConfig;
@@ -123,49 +123,23 @@ impl Validate for ValveBenchConfig {
     }
 }
 
-/// What is known of the plant before identification, and how identified values become the
-/// controller's parameter set Ωγ.
+/// What the lab knows before identification — facts of its bench, not of the actuator — and
+/// how identified values become the controller's parameter set Ωγ. Everything the model needs
+/// of the actuator, the valves and the chamber is measured (the valve bench, Data 1/Data 2);
+/// the a-priori model the pressure loop runs on for Data 1/Data 2 is the bench's.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PriorConfig {
-    /// Nominal (datasheet) effective chamber volume, mL; γ4 = R·T·kv/(SP·V).
-    pub volume_ml: f64,
-    /// Air temperature assumed by the model, K.
+    /// Temperature of the air, K: the one the flow shape φ of Eq. 6 is evaluated at, on the
+    /// bench and in the controller (a wrong value moves the identified κ, not κ·φ).
     pub temperature_k: f64,
-    /// Datasheet effective orifice areas Cf·Av of the two valves, m².
-    pub charge_cf_av_m2: f64,
-    pub exhaust_cf_av_m2: f64,
-    /// Multiplicative bounds of γ4 around its nominal value (V is uncertain).
-    pub gamma4_scale: [f64; 2],
-    /// A-priori bounds of the dead zone udz (SPEC §3 table).
-    pub udz_bounds: [f64; 2],
-    /// `[min, nominal, max]` of a0, a1, b0 before identification (SPEC §3 table).
-    pub a0: [f64; 3],
-    pub a1: [f64; 3],
-    pub b0: [f64; 3],
     /// Segments of each data set identified separately to widen the parameter bounds.
     pub bound_windows: usize,
 }
 
 impl Validate for PriorConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        positive("volume_ml", self.volume_ml)?;
-        positive("temperature_k", self.temperature_k)?;
-        positive("charge_cf_av_m2", self.charge_cf_av_m2)?;
-        positive("exhaust_cf_av_m2", self.exhaust_cf_av_m2)?;
-        bounds_contain(
-            "gamma4_scale",
-            self.gamma4_scale[0],
-            1.0,
-            self.gamma4_scale[1],
-        )?;
-        positive("gamma4_scale[0]", self.gamma4_scale[0])?;
-        in_range("udz_bounds[0]", self.udz_bounds[0], 0.0, 1.0)?;
-        in_range("udz_bounds[1]", self.udz_bounds[1], self.udz_bounds[0], 1.0)?;
-        for (name, v) in [("a0", self.a0), ("a1", self.a1), ("b0", self.b0)] {
-            positive(&format!("{name}[0]"), v[0])?;
-            bounds_contain(name, v[0], v[1], v[2])?;
-        }
+        in_range("temperature_k", self.temperature_k, 200.0, 400.0)?;
         if self.bound_windows > 64 {
             return Err(Invalid::new(
                 "bound_windows",

@@ -13,9 +13,9 @@
 
 use frsba_control::{BenchRun, BenchRunConfig, ControllerModel, PressureLoop};
 use frsba_ident::{
-    DataRanges, FlowRun, GasNominal, Identified, KappaEstimate, ModelFile, NamedFit, ParamBounds,
-    RunRate, Valve, ValveCompensation, ValveCurve, combine_conditions, combine_kappa,
-    condition_curve, fit_valve_curve_with, identify, identify_windows, run_rate,
+    DataRanges, FlowRun, Identified, KappaEstimate, ModelFile, NamedFit, ParamBounds,
+    PneumaticEntry, RunRate, Valve, ValveCompensation, ValveCurve, combine_conditions,
+    combine_kappa, condition_curve, fit_valve_curve_with, identify, identify_windows, run_rate,
 };
 use frsba_plant::PlantConfig;
 use frsba_sensor::SensorSheet;
@@ -24,7 +24,7 @@ use frsba_stages::ControllerStage;
 
 use crate::StudyError;
 use crate::closed_loop::{LogRow, excite, sample_count};
-use crate::config::{ConfigSet, ExcitationConfig, PriorConfig};
+use crate::config::{ConfigSet, ExcitationConfig};
 use crate::rig::SimulatedRig;
 use crate::runner::{InProcess, Runner};
 
@@ -230,50 +230,49 @@ pub fn valve_bench(
     })
 }
 
-fn rt_over_spv(prior: &PriorConfig) -> f64 {
-    frsba_physics::R_AIR * prior.temperature_k / (frsba_physics::SP * prior.volume_ml * 1e-6)
-}
-
-/// The model the pressure loop uses before anything is identified: a-priori a0, a1, b0 (SPEC
-/// §3 table) and γ4, γ5 from the nominal volume and the measured valve compensation.
-pub fn prior_model(prior: &PriorConfig, valve: &ValveCompensation) -> ControllerModel {
-    let gamma4 = rt_over_spv(prior) * valve.kv.mean;
-    let [low, high] = prior.gamma4_scale;
-    let udz = valve
-        .udz
-        .mean
-        .clamp(prior.udz_bounds[0], prior.udz_bounds[1]);
-    ControllerModel {
-        gamma_nominal: [prior.a0[1], prior.a1[1], prior.b0[1], gamma4, gamma4 * udz],
-        gamma_min: [
-            prior.a0[0],
-            prior.a1[0],
-            prior.b0[0],
-            low * gamma4,
-            low * gamma4 * prior.udz_bounds[0],
-        ],
-        gamma_max: [
-            prior.a0[2],
-            prior.a1[2],
-            prior.b0[2],
-            high * gamma4,
-            high * gamma4 * prior.udz_bounds[1],
-        ],
-        offset_deg: 0.0,
-        udz,
-        u_min: valve.u_min.max.max(udz),
-        u_sat: valve.u_sat.mean.max(valve.u_min.max.max(udz)),
-        charge_cf_av_m2: prior.charge_cf_av_m2,
-        exhaust_cf_av_m2: prior.exhaust_cf_av_m2,
-        temperature_k: prior.temperature_k,
+/// The bench's κ of both valves as the model file's `[pneumatic]`.
+pub fn pneumatic_entry(bench: &ValveBench) -> PneumaticEntry {
+    let p = &bench.pneumatic;
+    PneumaticEntry {
+        temperature_k: p.temperature_k,
+        charge_kappa_kpa_m2_kg: (&p.charge).into(),
+        exhaust_kappa_kpa_m2_kg: (&p.exhaust).into(),
     }
 }
 
-/// The controller's model from a model file: nominal γ, Ωγ, the offset and the valve
-/// compensation. The minimum pulse is the largest u_min seen on the bench, so a pulse the
-/// controller commands opens the valve under every condition.
-pub fn controller_model(file: &ModelFile, prior: &PriorConfig) -> ControllerModel {
+/// The model the pressure loop uses before anything else is identified: the valve bench's
+/// (docs/model.md §2.2). γ4 = kv·κ/κ̂ with kv's mean and bounds times κ's relative interval,
+/// γ5 = γ4·udz with udz's spread, κ̂ of each valve, the minimum pulse. The loop reads nothing
+/// else (its regressor is zero on γ1..γ3), so γ1..γ3 are 0: not known yet, and an ARC cannot
+/// be built on this model (its validation wants γ3min > 0).
+pub fn prior_model(bench: &ValveBench) -> ControllerModel {
+    let valve = &bench.compensation;
+    let pneumatic = pneumatic_entry(bench);
+    let [low, high] = pneumatic.relative_bounds();
+    let udz = valve.udz.mean.max(0.0);
+    let gamma4 = [low * valve.kv.min, valve.kv.mean, high * valve.kv.max];
+    let udz_range = [valve.udz.min.max(0.0), udz, valve.udz.max.max(udz)];
+    let u_min = valve.u_min.max.max(udz);
+    ControllerModel {
+        gamma_nominal: [0.0, 0.0, 0.0, gamma4[1], gamma4[1] * udz_range[1]],
+        gamma_min: [0.0, 0.0, 0.0, gamma4[0], gamma4[0] * udz_range[0]],
+        gamma_max: [0.0, 0.0, 0.0, gamma4[2], gamma4[2] * udz_range[2]],
+        offset_deg: 0.0,
+        udz,
+        u_min,
+        u_sat: valve.u_sat.mean.max(u_min),
+        charge_kappa_kpa_m2_kg: pneumatic.charge_kappa_kpa_m2_kg.nominal,
+        exhaust_kappa_kpa_m2_kg: pneumatic.exhaust_kappa_kpa_m2_kg.nominal,
+        temperature_k: pneumatic.temperature_k,
+    }
+}
+
+/// The controller's model from a model file: nominal γ, Ωγ, the offset, the valve
+/// compensation and the valves' gains κ̂. The minimum pulse is the largest u_min seen on the
+/// bench, so a pulse the controller commands opens the valve under every condition.
+pub fn controller_model(file: &ModelFile) -> ControllerModel {
     let valve = &file.valve;
+    let pneumatic = &file.pneumatic;
     let u_min = valve.u_min.max.max(valve.udz.nominal);
     ControllerModel {
         gamma_nominal: file.gamma_nominal(),
@@ -283,9 +282,9 @@ pub fn controller_model(file: &ModelFile, prior: &PriorConfig) -> ControllerMode
         udz: valve.udz.nominal,
         u_min,
         u_sat: valve.u_sat.nominal.max(u_min),
-        charge_cf_av_m2: prior.charge_cf_av_m2,
-        exhaust_cf_av_m2: prior.exhaust_cf_av_m2,
-        temperature_k: file.meta.temperature_k,
+        charge_kappa_kpa_m2_kg: pneumatic.charge_kappa_kpa_m2_kg.nominal,
+        exhaust_kappa_kpa_m2_kg: pneumatic.exhaust_kappa_kpa_m2_kg.nominal,
+        temperature_k: pneumatic.temperature_k,
     }
 }
 
@@ -462,7 +461,7 @@ pub fn identify_plant_with(
     let study = &configs.study;
     let ts = study.timing.sample_time_s();
     let opts = &configs.ident.srivc;
-    let prior = prior_model(&study.prior, &bench.compensation);
+    let prior = prior_model(bench);
     let data1 = runner.excite(configs, seed, &prior, &study.data1)?;
     let data2 = runner.excite(configs, seed, &prior, &study.data2)?;
     // The inclinometer reports the angle `latency` samples late relative to the pressure
@@ -506,11 +505,6 @@ pub fn identify_plant_with(
     }
     let ranges = DataRanges::from_records(&u1, &y1)
         .ok_or(StudyError::NonFiniteSample { record: "Data 1" })?;
-    let gas = GasNominal {
-        volume_m3: study.prior.volume_ml * 1e-6,
-        temperature_k: study.prior.temperature_k,
-        gamma4_factors: study.prior.gamma4_scale,
-    };
     let model_file = ModelFile::from_identification(
         created,
         &format!(
@@ -536,11 +530,11 @@ pub fn identify_plant_with(
         ],
         &ranges,
         &bench.compensation,
-        &gas,
+        &pneumatic_entry(bench),
         &interval_settings(configs),
     )
     .map_err(ident_error("model file"))?;
-    let model = controller_model(&model_file, &study.prior);
+    let model = controller_model(&model_file);
     Ok(Identification {
         data1,
         data2,

@@ -390,7 +390,7 @@ pub fn reach_of(
     bench: &crate::identification::ValveBench,
     trajectories: &[Trajectory],
 ) -> Result<ReachReport, StudyError> {
-    let model = crate::identification::prior_model(&configs.study.prior, &bench.compensation);
+    let model = crate::identification::prior_model(bench);
     let map = measure_static_map(configs, plant, &model, &Staircase::for_study(configs))?;
     Ok(check(
         &map,

@@ -299,6 +299,19 @@ pub fn table_i(r: &StudyResult) -> String {
             v.mean, v.min, v.max
         );
     }
+    let pn = &r.bench.pneumatic;
+    let _ = writeln!(
+        s,
+        "  valve gains κ = R·T·Cf·Av/(Sp·V) from measured pressure [kPa·m²/kg] (T = {} K):",
+        pn.temperature_k
+    );
+    for (name, k) in [("charge", &pn.charge), ("exhaust", &pn.exhaust)] {
+        let _ = writeln!(
+            s,
+            "    {name:<8} {:.5}  [{:.5}, {:.5}] over {} conditions",
+            k.nominal, k.min, k.max, k.conditions
+        );
+    }
     let g = &id.model;
     let _ = writeln!(
         s,

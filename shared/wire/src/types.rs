@@ -350,8 +350,10 @@ pub struct ModelWire {
     pub udz: f64,
     pub u_min: f64,
     pub u_sat: f64,
-    pub charge_cf_av_m2: f64,
-    pub exhaust_cf_av_m2: f64,
+    /// κ̂ = R·T·Cf·Av/(Sp·V) of the charging valve, kPa·m²/kg.
+    pub charge_kappa_kpa_m2_kg: f64,
+    /// κ̂ of the exhaust valve, kPa·m²/kg.
+    pub exhaust_kappa_kpa_m2_kg: f64,
     pub temperature_k: f64,
 }
 

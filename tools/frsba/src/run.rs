@@ -57,7 +57,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
             id.model_file
         }
     };
-    let model = identification::controller_model(&model_file, &study.prior);
+    let model = identification::controller_model(&model_file);
     let tuning = tuning::relay_tuning(&configs, &plant)?;
     let duration_s = args.duration_s.unwrap_or_else(|| trajectory.duration_s());
     if args.clock == Clock::Realtime && args.transport == Transport::InProcess {

@@ -109,17 +109,21 @@ fn negative_volume_names_file_field_and_value() {
 }
 
 #[test]
-fn bounds_excluding_the_nominal_name_file_field_and_value() {
-    let c = TempConfig::new("bounds");
+fn a_bad_sensor_data_sheet_names_file_field_and_value() {
+    let c = TempConfig::new("sensors");
     c.edit(
-        "study.toml",
-        "a0 = [280.0, 400.0, 520.0]",
-        "a0 = [410.0, 400.0, 520.0]",
+        "sensors.toml",
+        "latency_samples = 1 ",
+        "latency_samples = 40 ",
     );
     let out = run_with(&c);
     assert_fails_naming(
         &out,
-        &[c.path("study.toml").to_str().unwrap(), "prior.a0", "410"],
+        &[
+            c.path("sensors.toml").to_str().unwrap(),
+            "inclinometer.latency_samples",
+            "40",
+        ],
     );
 }
 
