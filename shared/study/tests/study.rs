@@ -4,9 +4,11 @@
 
 use std::path::Path;
 
+use frsba_physics::{R_AIR, SP};
+use frsba_plant::PlantConfig;
 use frsba_study::ConfigSet;
 use frsba_study::claims::ControllerKind;
-use frsba_study::identification::{identify_plant, valve_bench};
+use frsba_study::identification::{ValveBench, identify_plant, valve_bench};
 use frsba_study::report::StudyJson;
 use frsba_study::runner::InProcess;
 use frsba_study::study::{Quiet, plant_with_seed, run_study, tracking_run};
@@ -20,16 +22,34 @@ fn configs() -> ConfigSet {
     .unwrap()
 }
 
-#[test]
-fn linear_plant_with_noise_is_recovered_inside_the_intervals() {
-    let c = configs();
+/// The valve bench on `plant` (a linear one): κ of each valve within `tolerance` of
+/// R·T·Cf·Av/(Sp·V) and inside its interval; kv, udz, u_min, u_sat as the valve delays give
+/// them (kv = 1, udz = (t_open − t_close)/T, u_min = t_open/T, u_sat = 1 − t_close/T).
+fn check_bench(c: &ConfigSet, plant: &PlantConfig, tolerance: f64) -> ValveBench {
     let s = &c.study;
-    let linear = c.plant.linear();
-    assert!(linear.noise.enabled, "noise stays on");
-    let bench = valve_bench(&mut InProcess::new(linear.clone()), &c, 1).unwrap();
+    let bench = valve_bench(&mut InProcess::new(plant.clone()), c, 1).unwrap();
+    let rt_over_spv = R_AIR * plant.chamber.temperature_k / (SP * plant.chamber.volume_ml * 1e-6);
+    let valves = &plant.valves;
+    for (name, k, cf_av) in [
+        ("charge", &bench.pneumatic.charge, valves.charge_cf_av_m2),
+        ("exhaust", &bench.pneumatic.exhaust, valves.exhaust_cf_av_m2),
+    ] {
+        let truth = rt_over_spv * cf_av;
+        assert!(
+            (k.nominal - truth).abs() < tolerance * truth,
+            "{name} κ {} not within {tolerance} of {truth}",
+            k.nominal
+        );
+        assert!(
+            k.min <= truth && truth <= k.max,
+            "{name} κ interval [{}, {}] misses {truth}",
+            k.min,
+            k.max
+        );
+    }
     let comp = &bench.compensation;
     let period = 1.0 / s.timing.carrier_hz;
-    let (t_open, t_close) = (linear.valves.t_open_s, linear.valves.t_close_s);
+    let (t_open, t_close) = (valves.t_open_s, valves.t_close_s);
     let udz_truth = (t_open - t_close) / period;
     let step = s.valve_bench.duty_step;
     assert!((comp.kv.mean - 1.0).abs() < 0.05, "kv {}", comp.kv.mean);
@@ -48,6 +68,37 @@ fn linear_plant_with_noise_is_recovered_inside_the_intervals() {
         "u_sat {}",
         comp.u_sat.mean
     );
+    bench
+}
+
+/// Every nonlinear switch and the noise off: what the bench measures of the valves through
+/// the sensors is the truth, the lumped gains within 3 % (measured: < 0.1 %) and inside
+/// their intervals.
+#[test]
+fn noise_free_linear_plant_gives_the_valves_truth_inside_the_intervals() {
+    let c = configs();
+    let plant = c.plant.linear().without_noise();
+    let bench = check_bench(&c, &plant, 0.03);
+    // The identification writes them into the model file as measured.
+    let id = identify_plant(&c, &plant, &bench, "test").unwrap();
+    let p = &id.model_file.pneumatic;
+    assert_eq!(
+        p.charge_kappa_kpa_m2_kg.nominal,
+        bench.pneumatic.charge.nominal
+    );
+    assert_eq!(p.exhaust_kappa_kpa_m2_kg.max, bench.pneumatic.exhaust.max);
+    assert_eq!(
+        id.model.charge_kappa_kpa_m2_kg,
+        bench.pneumatic.charge.nominal
+    );
+}
+
+#[test]
+fn linear_plant_with_noise_is_recovered_inside_the_intervals() {
+    let c = configs();
+    let linear = c.plant.linear();
+    assert!(linear.noise.enabled, "noise stays on");
+    let bench = check_bench(&c, &linear, 0.03);
     for seed in [1, 2, 3] {
         let plant = plant_with_seed(&linear, seed);
         let id = identify_plant(&c, &plant, &bench, "test").unwrap();
