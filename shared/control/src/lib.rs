@@ -17,11 +17,13 @@
 //! - [`pid`] — the signed-duty PID of the paper's comparison (C1);
 //! - [`relay`] — Åström–Hägglund relay auto-tuning and the PID tuning rules;
 //! - [`projection`] — the discontinuous projection of the adaptation law (Eqs. 12–13);
-//! - [`valve`] — the valve flow term f of Eq. 10 and the minimum-pulse rule (§2.4);
+//! - [`valve`] — the valve flow term f of Eq. 10 (from the bench's κ) and the minimum-pulse rule
+//!   (§2.4);
 //! - [`model`] — [`ControllerModel`], what the controller knows of the plant;
 //! - [`config`] — [`ControlConfig`], the whole `config/control.toml`.
 //!
-//! Units: angle deg, rate deg/s, pressure kPa gauge, duty 0..=1, mass flow kg/s, time s.
+//! Units: angle deg, rate deg/s, pressure kPa gauge, duty 0..=1, the valves' flow term f in
+//! kPa/s (their full-open pressure rate, [`valve`]), time s.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod adaptation;
