@@ -22,13 +22,15 @@
 //! stays at the point estimates', and `meta.warnings` records why, with the settings that set
 //! the interval's width (the caller names them) — instead of a file its own validation refuses.
 //!
-//! Whatever else widened the bounds (a segment's estimate, bounds the caller passes), every
-//! lower bound of a quantity that is positive for every actuator — a0, a1, b0 and the valve
-//! gain kv that γ4 scales — is kept at or above a physical floor, [`PHYSICAL_FLOOR_FRACTION`]
-//! of its nominal value, and the dead zone udz (and with it γ5 = γ4·udz) at or above 0; each
-//! clip is a warning in `meta.warnings` naming the field, the value it replaced and the floor.
-//! γ4 = R·T·kv/(Sp·V) then stays > 0 with kv. A nominal value of the wrong sign is not clipped:
-//! that estimate is not an actuator, and the file is refused.
+//! Whatever else widened the bounds (a segment's estimate, bounds the caller passes, a noisy
+//! bench condition), every lower bound of a quantity that is positive for every actuator —
+//! a0, a1, b0, the valve gain kv and each valve's pneumatic gain κ — is kept at or above a
+//! physical floor, [`PHYSICAL_FLOOR_FRACTION`] of its nominal value, and the dead zone udz
+//! (and with it γ5 = γ4·udz) at or above 0; each clip is a warning in `meta.warnings` naming
+//! the field, the value it replaced and the floor. γ4 = kv·κ/κ̂ then stays > 0 with kv and κ,
+//! and is held at the same floor itself.
+//! A nominal value of the wrong sign is not clipped: that estimate is not an actuator, and the
+//! file is refused.
 
 use std::path::Path;
 
@@ -41,7 +43,8 @@ use crate::srivc::{Identified, Interval, ParamBounds};
 use crate::tf::TfModel;
 use crate::valve::{Spread, ValveCompensation};
 
-/// The lowest lower bound of a0, a1, b0 and kv, as a fraction of the nominal value.
+/// The lowest lower bound of a0, a1, b0, kv, each valve's κ and γ4, as a fraction of the
+/// nominal value.
 ///
 /// Only a bound the data leave open is clipped (an interval reaching below zero is already left
 /// out; this catches a segment estimate or a caller's bound near zero), so the floor decides how
@@ -274,12 +277,17 @@ impl ModelFile {
         let (b, mut warnings) = physical_bounds(bounds, identified, interval_settings);
         let m = &identified.model;
         let (kv, udz) = physical_valve(valve, &mut warnings);
+        let pneumatic = &physical_pneumatic(pneumatic, &mut warnings);
         let [f_low, f_high] = pneumatic.relative_bounds();
-        let gamma4 = Bounded {
+        let mut gamma4 = Bounded {
             nominal: kv.nominal,
             min: f_low * kv.min,
             max: f_high * kv.max,
         };
+        // Each factor at its floor would put γ4 at the floor squared.
+        if let Some(w) = clip_to_floor("gamma.gamma4", "γ4", gamma4.nominal, &mut gamma4.min) {
+            warnings.push(w);
+        }
         let gamma5 = Bounded {
             nominal: gamma4.nominal * udz.nominal,
             min: gamma4.min * udz.min,
@@ -455,6 +463,26 @@ fn clip_to_floor(field: &str, param: &str, nominal: f64, min: &mut f64) -> Optio
          {PHYSICAL_FLOOR_FRACTION} × nominal {nominal:.6} = {floor:.6} ({param} > 0 for every \
          actuator): clipped to {floor:.6}"
     ))
+}
+
+/// Each valve's κ with its lower bound at its physical floor, one warning per clip.
+fn physical_pneumatic(pneumatic: &PneumaticEntry, warnings: &mut Vec<String>) -> PneumaticEntry {
+    let mut p = *pneumatic;
+    for (field, kappa) in [
+        (
+            "pneumatic.charge_kappa_kpa_m2_kg",
+            &mut p.charge_kappa_kpa_m2_kg,
+        ),
+        (
+            "pneumatic.exhaust_kappa_kpa_m2_kg",
+            &mut p.exhaust_kappa_kpa_m2_kg,
+        ),
+    ] {
+        if let Some(w) = clip_to_floor(field, "κ", kappa.nominal, &mut kappa.min) {
+            warnings.push(w);
+        }
+    }
+    p
 }
 
 /// The valve gain and dead zone the model file keeps: kv's lower bound at its physical floor,
@@ -696,6 +724,15 @@ mod tests {
         bounds: &ParamBounds,
         valve: &ValveCompensation,
     ) -> Result<ModelFile, IdentError> {
+        file_with_pneumatic(id, bounds, valve, &pneumatic())
+    }
+
+    fn file_with_pneumatic(
+        id: &Identified,
+        bounds: &ParamBounds,
+        valve: &ValveCompensation,
+        pneumatic: &PneumaticEntry,
+    ) -> Result<ModelFile, IdentError> {
         let u = multisine(20, 30.0, 20.0, 90.0);
         let y = simulate_truth(TRUTH, &u);
         ModelFile::from_identification(
@@ -709,7 +746,7 @@ mod tests {
             }],
             &DataRanges::from_records(&u, &y).unwrap(),
             valve,
-            &pneumatic(),
+            pneumatic,
             "srivc.interval_sigmas = 3",
         )
     }
@@ -770,24 +807,38 @@ mod tests {
             curve(1.0, -0.01, 0.13, 0.90),
         ])
         .unwrap();
-        let f = file_with(&id, &bounds, &valve).unwrap();
+        // A noisy bench condition widened the exhaust valve's κ interval below zero.
+        let mut pn = pneumatic();
+        pn.exhaust_kappa_kpa_m2_kg.min = -0.05;
+        let f = file_with_pneumatic(&id, &bounds, &valve, &pn).unwrap();
         let floor = |nominal: f64| PHYSICAL_FLOOR_FRACTION * nominal;
+        assert_eq!(
+            f.pneumatic.exhaust_kappa_kpa_m2_kg.min,
+            floor(pn.exhaust_kappa_kpa_m2_kg.nominal)
+        );
+        assert_eq!(
+            f.pneumatic.charge_kappa_kpa_m2_kg,
+            pn.charge_kappa_kpa_m2_kg
+        );
         assert_eq!(f.gamma.gamma2.min, floor(id.model.a1));
         assert_eq!(f.gamma.gamma3.min, floor(id.model.b0));
         assert_eq!(f.gamma.gamma1.min, 380.0, "above its floor: kept");
         assert_eq!(f.valve.kv.min, floor(valve.kv.mean));
         assert_eq!((f.valve.udz.nominal, f.valve.udz.min), (0.0, 0.0));
-        assert!(f.gamma.gamma4.min > 0.0);
+        // kv's and κ's floors together would give γ4 a hundredth of its nominal: held at 0.1.
+        assert_eq!(f.gamma.gamma4.min, floor(f.gamma.gamma4.nominal));
         assert_eq!((f.gamma.gamma5.nominal, f.gamma.gamma5.min), (0.0, 0.0));
         assert!(f.gamma.gamma5.max >= 0.0);
         let w = &f.meta.warnings;
-        assert_eq!(w.len(), 5, "{w:#?}");
+        assert_eq!(w.len(), 7, "{w:#?}");
         for (field, was) in [
             ("gamma.gamma2.min", "-0.170000"),
             ("gamma.gamma3.min", "1.000000"),
             ("valve.kv.min", "0.020000"),
             ("valve.udz.nominal", "-0.020000"),
             ("valve.udz.min", "-0.030000"),
+            ("pneumatic.exhaust_kappa_kpa_m2_kg.min", "-0.050000"),
+            ("gamma.gamma4.min", "0.005100"),
         ] {
             assert!(
                 w.iter().any(|x| x.starts_with(field) && x.contains(was)),
