@@ -15,11 +15,13 @@
 //! [`StaticMap`] from its own samples and use the same [`check`].
 //!
 //! What the check does not know: the needed pressure is the **static** one; tracking needs a
-//! little more (a1·θ̇d + θ̈d over b0: ≈ 5 kPa at the peak rate of T3 on the default plant), and
-//! the up-going branch of the staircase is used (hysteresis makes it the higher-pressure one).
+//! little more (a1·θ̇d + θ̈d over b0: on the default plant at T3's peak rate 20π deg/s,
+//! 28·20π/360 ≈ 4.9 kPa), and the up-going branch of the staircase is used (hysteresis makes
+//! it the higher-pressure one).
 //! Beyond the map's largest angle the pressure is extrapolated linearly from its top three
 //! points; a stiffening spring curves the true map upward there, so the extrapolation
-//! understates the need — a trajectory it calls reachable may still not be, never the reverse.
+//! understates the need — a trajectory it calls reachable may still not be, but (up to the map's
+//! noise) not the reverse: the truth's spring is convex in θ everywhere.
 
 use frsba_control::{ControllerModel, PressureLoop};
 use frsba_signal::Trajectory;
@@ -298,9 +300,11 @@ pub struct Staircase {
 impl Staircase {
     /// Levels every 10 kPa from 0 up to the valve driver's release pressure (the highest the
     /// driver lets the chamber hold without cutting the charge and venting), 3 s each (the
-    /// pressure loop settles in ≈ 0.2 s, the slowest actuator of the family in ≈ 1.5 s, the
-    /// viscoelastic creep's τ is 0.5 s), the last second averaged; a level more than 2 kPa
-    /// short is not reached; stop beyond the trajectories' largest admissible angle.
+    /// pressure loop's K2 = 20 s⁻¹ is a 50 ms time constant; the slowest actuator of the
+    /// family's range, a0 = 200 s⁻², a1 = 40 s⁻¹, has its slow pole near a0/a1 = 5 s⁻¹, 0.2 s;
+    /// the viscoelastic creep's τ is 0.5 s: 2 s leave each below e⁻⁴), the last second
+    /// averaged; a level more than 2 kPa short is not reached; stop beyond the trajectories'
+    /// largest admissible angle.
     pub fn for_study(configs: &ConfigSet) -> Self {
         Self {
             step_kpa: 10.0,
