@@ -72,6 +72,12 @@ pub struct ArcConfig {
     pub f_min_kpa_s: f64,
     /// Apply the minimum-pulse rule (a duty in [udz, u_min) becomes u_min, below udz 0).
     pub min_pulse: bool,
+    /// Include ∂Pvd/∂γ̂·γ̂̇ in the computable Ṗvdc (SPEC §7.3: the exact derivative the
+    /// backstepping needs). `false` drops it: γ̂̇ is Γ·τ, and τ carries the sensors' noise
+    /// through S1 and S2, so the term feeds that noise, times 1/Ts, into ρ and the duty
+    /// (docs/tuning.md §4 measures both). Irrelevant for SMC (γ̂̇ = 0).
+    #[serde(default = "yes")]
+    pub adaptation_in_pvdc_rate: bool,
     /// Working-mode selection.
     pub mode: ModeConfig,
     /// What keeps γ̂ from drifting besides the projection (`[arc.drift]`, all off by default:
@@ -97,10 +103,15 @@ impl Default for ArcConfig {
             // SPEC's 1e-7 kg/s of mass flow, at the default plant's R·T/(Sp·V) = 1.40e6 kPa/kg.
             f_min_kpa_s: 0.14,
             min_pulse: true,
+            adaptation_in_pvdc_rate: true,
             mode: ModeConfig::default(),
             drift: DriftConfig::default(),
         }
     }
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl ArcConfig {
@@ -448,8 +459,10 @@ impl Arc {
         // Ṗvdc with the model's velocity derivative x̂̇2.
         let x2_hat_dot = -g[0] * x1m - g[1] * x2 + g[2] * pv;
         let mut pvdc_rate = dp.dpvd_dx1 * x2 + dp.dpvd_dx2 * x2_hat_dot + dp.dpvd_dt;
-        for j in 0..3 {
-            pvdc_rate += dp.dpvd_dgamma[j] * (next123[j] - g[j]) / ts;
+        if cfg.adaptation_in_pvdc_rate {
+            for j in 0..3 {
+                pvdc_rate += dp.dpvd_dgamma[j] * (next123[j] - g[j]) / ts;
+            }
         }
         let rate_demand = pvdc_rate - g[2] * dp.s1 / cfg.w2;
         let rho = rate_demand - cfg.k2 * s2;
@@ -803,6 +816,56 @@ mod tests {
             smc.step(&input(30.0 + k as f64, 5.0, 30.0, still(40.0)));
         }
         assert_eq!(smc.gamma_hat(), m.gamma_nominal);
+    }
+
+    #[test]
+    fn pvdc_rate_carries_the_estimate_rate_only_when_configured() {
+        // Two controllers in the same state, one without ∂Pvd/∂γ̂·γ̂̇ in Ṗvdc: their Ṗvdc differs
+        // by exactly that term, computed from the step's own γ̂ change, and the first step's
+        // desired pressure (which Ṗvdc does not enter) is the same.
+        let m = a_priori_model();
+        let cfg = ArcConfig {
+            adaptation_rate: [1e-2, 1e-3, 1e-2, 0.0, 0.0],
+            ..ArcConfig::default()
+        };
+        let off = ArcConfig {
+            adaptation_in_pvdc_rate: false,
+            ..cfg.clone()
+        };
+        let mut with = Arc::new(cfg, m.clone(), 0.005).unwrap();
+        let mut without = Arc::new(off, m, 0.005).unwrap();
+        let mut differed = false;
+        for k in 0..40 {
+            let g = with.gamma_hat();
+            let (out, a) = with.step_traced(&wandering(k));
+            let (_, b) = without.step_traced(&wandering(k));
+            assert_eq!(a.desired.pvd, b.desired.pvd, "step {k}");
+            let next = [
+                with.gamma_hat()[0],
+                with.gamma_hat()[1],
+                with.gamma_hat()[2],
+            ];
+            let term: f64 = (0..3)
+                .map(|j| a.desired.dpvd_dgamma[j] * (next[j] - g[j]) / 0.005)
+                .sum();
+            // In Hold γ̂ is frozen but Ṗvdc (which chose Hold) saw the step-1 update: compare
+            // where the update was kept.
+            if out.mode == Mode::Hold {
+                assert_eq!(with.gamma_hat(), g);
+                without.gamma_hat = with.gamma_hat;
+                continue;
+            }
+            let expected = b.pvdc_rate_kpa_s + term;
+            assert!(
+                (a.pvdc_rate_kpa_s - expected).abs() <= 1e-9 * expected.abs().max(1.0),
+                "step {k}: {} vs {expected}",
+                a.pvdc_rate_kpa_s
+            );
+            differed |= term.abs() > 1e-6;
+            // Keep both in the same state: copy the estimate over.
+            without.gamma_hat = with.gamma_hat;
+        }
+        assert!(differed, "the estimate never moved: the test shows nothing");
     }
 
     /// A wandering angle around a still reference: the valves work, the error is never 0.
