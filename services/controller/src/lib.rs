@@ -77,7 +77,9 @@ fn episode_stage(
             ControllerStage::track(kind, configs, &model, gains, e.trajectory_name())
         }
         EpisodeKind::Excitation => {
-            ControllerStage::excite(configs, &model, e.signal, e.precharge_samples)
+            // [0, 0]: an episode that names no range runs study.toml's.
+            let range = (e.signal_range_kpa != [0.0; 2]).then_some(e.signal_range_kpa);
+            ControllerStage::excite(configs, &model, e.signal, range, e.precharge_samples)
         }
         EpisodeKind::Relay => Ok(ControllerStage::relay(configs)),
         EpisodeKind::Idle => return Ok(None),

@@ -149,16 +149,19 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
         study.valve_bench.conditions_kpa.len()
     );
     let bench = valve_bench(&mut runner, configs, job.seed)?;
+    let (_, placement) = frsba_study::placement::measure(&mut runner, configs, job.seed, &bench)?;
     tracing::info!(
-        "Data 1 ({} s) and Data 2 ({} s) through the pipeline",
+        "Data 1 ({} s) and Data 2 ({} s) through the pipeline: {}",
         study.data1.duration_s,
-        study.data2.duration_s
+        study.data2.duration_s,
+        placement.message()
     );
     let identification = identify_plant_with(
         &mut runner,
         configs,
         job.seed,
         &bench,
+        &placement,
         &outputs::timestamp(),
     )?;
     frsba_wire::say_stdout!("ident: {}", identification.summary());

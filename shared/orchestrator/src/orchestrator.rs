@@ -526,12 +526,14 @@ impl<S: Service> Orchestrator<S> {
         })
     }
 
-    /// The pressure loop tracking Data `signal` (1 or 2): the same rows as
-    /// `frsba_study::closed_loop::excite` (precharge not logged, time from the record start).
+    /// The pressure loop tracking Data `signal` (1 or 2) over `range_kpa` (the multi-sine's
+    /// min and max, kPa): the same rows as `frsba_study::closed_loop::excite` (precharge not
+    /// logged, time from the record start).
     pub fn excite(
         &mut self,
         model: &ControllerModel,
         signal: u8,
+        range_kpa: [f64; 2],
         precharge_s: f64,
         duration_s: f64,
         seed: u64,
@@ -543,6 +545,7 @@ impl<S: Service> Orchestrator<S> {
             let mut e = me.next_episode(EpisodeKind::Excitation, seed, n_pre + n);
             e.model = model_to_wire(model);
             e.signal = signal;
+            e.signal_range_kpa = range_kpa;
             e.precharge_samples = n_pre as u64;
             let mut log = Vec::with_capacity(n);
             Ok(me

@@ -10,6 +10,7 @@ use frsba_stages::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_study::config::ExcitationConfig;
 use frsba_study::identification::{BenchRecord, Excitation, PRECHARGE_S, bench_run_on};
+use frsba_study::reach::{Staircase, StaticMap, measure_static_map};
 use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
 use frsba_study::{ConfigSet, StudyError};
@@ -25,8 +26,9 @@ use frsba_pipeline::local::{LocalPipeline, OwnedDomain};
 #[derive(Debug)]
 pub struct IpcRunner {
     orchestrator: Orchestrator<ipc::Service>,
-    /// The plant the services simulate (their configuration): the valve bench has no episode
-    /// on the pipeline yet and runs on an in-process rig of it.
+    /// The plant the services simulate (their configuration): the valve bench and the
+    /// reachability staircase have no episode on the pipeline yet and run on an in-process rig
+    /// of it.
     plant: PlantConfig,
     /// Tracking runs in real time (identification and relay stay in lockstep).
     realtime: bool,
@@ -145,9 +147,15 @@ impl IpcRunner {
     }
 }
 
-/// Which of study.toml's excitations `data` is: 1 (Data 1), 2 (Data 2), or None.
+/// Which of study.toml's excitations `data` is: 1 (Data 1), 2 (Data 2), or None. The
+/// multi-sine's `min`/`max` are not compared: the study places them
+/// (`frsba_study::placement`), and the episode carries them.
 pub fn excitation_selector(configs: &ConfigSet, data: &ExcitationConfig) -> Option<u8> {
-    let is = |d: &ExcitationConfig| d.signal == data.signal && d.duration_s == data.duration_s;
+    let is = |d: &ExcitationConfig| {
+        let mut placed = d.signal.clone();
+        (placed.min, placed.max) = (data.signal.min, data.signal.max);
+        placed == data.signal && d.duration_s == data.duration_s
+    };
     if is(&configs.study.data1) {
         Some(1)
     } else if is(&configs.study.data2) {
@@ -171,10 +179,28 @@ impl Runner for IpcRunner {
             return Err(OrchestratorError::ExcitationNotInStudy.into());
         };
         let signal = Multisine::design(&data.signal)?;
-        let log = self
-            .orchestrator
-            .excite(model, selector, PRECHARGE_S, data.duration_s, seed)?;
+        let range = [data.signal.min, data.signal.max];
+        let log =
+            self.orchestrator
+                .excite(model, selector, range, PRECHARGE_S, data.duration_s, seed)?;
         Ok(Excitation { signal, log })
+    }
+
+    /// In process, on a rig of the plant the services simulate: no staircase episode crosses
+    /// the pipeline yet (as for the valve bench).
+    fn static_map(
+        &mut self,
+        configs: &ConfigSet,
+        seed: u64,
+        model: &ControllerModel,
+        staircase: &Staircase,
+    ) -> Result<StaticMap, StudyError> {
+        measure_static_map(
+            configs,
+            &frsba_stages::plant_with_seed(&self.plant, seed),
+            model,
+            staircase,
+        )
     }
 
     fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {

@@ -216,6 +216,7 @@ uint8 signal                   # excitation: 1 Data 1, 2 Data 2
 uint64 precharge_samples
 uint8 clock                    # 0 lockstep, 1 real time
 uint64 start_ns
+float64[2] signal_range_kpa    # excitation: the multi-sine's min, max (kPa); 0, 0: study.toml's
 ",
             true,
         ),

@@ -15,6 +15,8 @@ use frsba_study::StudyError;
 use frsba_study::closed_loop::{LogRow, TrackingRun};
 use frsba_study::config::ExcitationConfig;
 use frsba_study::identification::{BenchRecord, Excitation};
+use frsba_study::placement::{Placement, PlacementSource};
+use frsba_study::reach::{Staircase, StaticMap};
 use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
 use frsba_wire::{ControllerCode, EpisodeKind, EpisodeSample};
@@ -36,6 +38,11 @@ pub enum ReplayError {
     NoRelay,
     #[error("a recording holds no valve bench runs (the bench runs in process)")]
     NoBench,
+    #[error(
+        "a recording holds no reachability staircase (it runs in process); the excitation's \
+         placement travels in the recorded episodes"
+    )]
+    NoStaticMap,
     #[error("a recording cannot run a new tracking experiment")]
     NoTracking,
     #[error(
@@ -174,6 +181,28 @@ pub fn excitation_log(topics: &Topics, e: &EpisodeSample, sample_hz: f64) -> Opt
     Some(log)
 }
 
+/// Where the recorded Data 1 and Data 2 lay in pressure: the range each one's last excitation
+/// episode carries (source [`PlacementSource::Recorded`]); study.toml's for a record whose
+/// episode names none (an episode of `[0, 0]`, or none recorded), and
+/// [`PlacementSource::Fixed`] when neither names one.
+pub fn recorded_placement(topics: &Topics, configs: &ConfigSet) -> Placement {
+    let mut placement = Placement::fixed(configs);
+    let all = episodes(topics);
+    for (record, range) in [(1, &mut placement.data1_kpa), (2, &mut placement.data2_kpa)] {
+        let recorded = all
+            .iter()
+            .rev()
+            .find(|e| e.is(EpisodeKind::Excitation) && e.signal == record)
+            .map(|e| e.signal_range_kpa)
+            .filter(|r| *r != [0.0; 2]);
+        if let Some(r) = recorded {
+            *range = r;
+            placement.source = PlacementSource::Recorded;
+        }
+    }
+    placement
+}
+
 /// A [`Runner`] that answers the identification's excitations from a recording: with it,
 /// `identify_plant_with` repeats the live identification on the recorded records.
 #[derive(Debug)]
@@ -216,6 +245,16 @@ impl Runner for RecordedRunner<'_> {
             signal: Multisine::design(&data.signal)?,
             log,
         })
+    }
+
+    fn static_map(
+        &mut self,
+        _: &ConfigSet,
+        _: u64,
+        _: &ControllerModel,
+        _: &Staircase,
+    ) -> Result<StaticMap, StudyError> {
+        Err(ReplayError::NoStaticMap.into())
     }
 
     fn relay(&mut self, _: &ConfigSet, _: u64) -> Result<RelayTuning, StudyError> {

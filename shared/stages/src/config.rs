@@ -181,6 +181,57 @@ impl Validate for ComparisonConfig {
     }
 }
 
+/// Where Data 1 and Data 2's multi-sines are placed in pressure (`[excitation_placement]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlacementMode {
+    /// From the measured static map: the pressures of the comparison trajectories' angle
+    /// range widened by `margin_deg` on each side.
+    Measured,
+    /// `[data1.signal]` and `[data2.signal]` `min`/`max` as written (a lab pins the range).
+    Fixed,
+}
+
+/// How the identification's excitation is placed over the actuator's pressures: measured from
+/// the reachability staircase's static map, or fixed by hand.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlacementConfig {
+    pub mode: PlacementMode,
+    /// Measured: the angle added below the trajectories' smallest angle and above their
+    /// largest before the map is inverted, deg.
+    pub margin_deg: f64,
+    /// Measured: the placed range stays this far below `valve_safety.pressure_limit_kpa`
+    /// (and at or above 0 kPa gauge), kPa.
+    pub headroom_kpa: f64,
+}
+
+impl Default for PlacementConfig {
+    /// A study.toml written before the placement existed keeps its fixed range.
+    fn default() -> Self {
+        Self {
+            mode: PlacementMode::Fixed,
+            margin_deg: 2.0,
+            headroom_kpa: 10.0,
+        }
+    }
+}
+
+impl Validate for PlacementConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        in_range("margin_deg", self.margin_deg, 0.0, 45.0)?;
+        if !(self.headroom_kpa.is_finite() && self.headroom_kpa > 0.0) {
+            return Err(Invalid::new(
+                "headroom_kpa",
+                self.headroom_kpa,
+                "must be a finite number > 0 kPa: the multi-sine must stay below the valve \
+                 driver's pressure limit",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// `config/study.toml`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -190,6 +241,10 @@ pub struct StudyConfig {
     pub estimation_s: f64,
     pub data1: ExcitationConfig,
     pub data2: ExcitationConfig,
+    /// Where Data 1 and Data 2 lie in pressure: measured from the static map, or their own
+    /// `min`/`max` (the default of a file without the section).
+    #[serde(default)]
+    pub excitation_placement: PlacementConfig,
     pub valve_bench: ValveBenchConfig,
     pub prior: PriorConfig,
     pub comparison: ComparisonConfig,
@@ -249,6 +304,21 @@ impl Validate for StudyConfig {
                     ),
                 ));
             }
+        }
+        self.excitation_placement
+            .validate()
+            .map_err(|e| e.within("excitation_placement"))?;
+        let limit = self.valve_safety.pressure_limit_kpa;
+        let headroom = self.excitation_placement.headroom_kpa;
+        if headroom >= limit {
+            return Err(Invalid::new(
+                "excitation_placement.headroom_kpa",
+                headroom,
+                format!(
+                    "must be below valve_safety.pressure_limit_kpa = {limit}: the placed \
+                     multi-sine's ceiling is the limit less the headroom"
+                ),
+            ));
         }
         self.valve_bench
             .validate()
@@ -449,6 +519,21 @@ mod tests {
             &|s| s.study.data1.signal.f0_hz = 0.01,
             "estimation_s",
             "1/data1.signal.f0_hz = 100 s",
+        );
+        check(
+            &|s| s.study.excitation_placement.headroom_kpa = 150.0,
+            "excitation_placement.headroom_kpa",
+            "valve_safety.pressure_limit_kpa = 150",
+        );
+        check(
+            &|s| s.study.excitation_placement.headroom_kpa = 0.0,
+            "excitation_placement.headroom_kpa",
+            "> 0 kPa",
+        );
+        check(
+            &|s| s.study.excitation_placement.margin_deg = -1.0,
+            "excitation_placement.margin_deg",
+            "[0, 45]",
         );
         check(
             &|s| s.study.data1.signal.min = -20.0,

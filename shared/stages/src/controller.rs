@@ -95,12 +95,14 @@ impl ControllerStage {
         Self::with(Task::Track(controller, trajectory), configs)
     }
 
-    /// The inner pressure loop tracking record `record`'s multi-sine (1: Data 1, 2: Data 2),
-    /// holding its initial value for the first `precharge` samples.
+    /// The inner pressure loop tracking record `record`'s multi-sine (1: Data 1, 2: Data 2)
+    /// over `range_kpa` (where the study placed it; `None`: study.toml's `min`/`max`), holding
+    /// its initial value for the first `precharge` samples.
     pub fn excite(
         configs: &ConfigSet,
         model: &ControllerModel,
         record: u8,
+        range_kpa: Option<[f64; 2]>,
         precharge: u64,
     ) -> Result<Self, StageError> {
         let data = match record {
@@ -108,7 +110,11 @@ impl ControllerStage {
             2 => &configs.study.data2,
             other => return Err(StageError::UnknownRecord(other)),
         };
-        let signal = Multisine::design(&data.signal)?;
+        let mut spec = data.signal.clone();
+        if let Some([min, max]) = range_kpa {
+            (spec.min, spec.max) = (min, max);
+        }
+        let signal = Multisine::design(&spec)?;
         let ts = configs.study.timing.sample_time_s();
         let pressure_loop =
             PressureLoop::new(configs.control.pressure_loop.clone(), model.clone(), ts)?;

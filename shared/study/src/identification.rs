@@ -5,7 +5,9 @@
 //!    the runner ([`Runner::bench_run`]); from the measured chamber and supply pressure, κ·v(u)
 //!    per run, κ = R·T·Cf·Av/(Sp·V) per valve with its interval, v(u) → kv, udz, u_min, u_sat
 //!    with their spread over the conditions (paper Fig. 4);
-//! 2. Data 1 and Data 2: the inner pressure loop (built on the bench's valve model) tracks a
+//! 2. Data 1 and Data 2: placed over the pressures the trajectories need
+//!    ([`crate::placement`], from the reachability staircase's measured static map), the inner
+//!    pressure loop (built on the bench's valve model) tracks a
 //!    crest-factor-minimized multi-sine; measured Pv and θ are logged;
 //! 3. SRIVC (+ output-error refinement) on Data 1's first 60 s, validation on its second 60 s
 //!    and on Data 2, window estimates for the bounds Ωγ;
@@ -25,6 +27,7 @@ use frsba_stages::ControllerStage;
 use crate::StudyError;
 use crate::closed_loop::{LogRow, excite, sample_count};
 use crate::config::{ConfigSet, ExcitationConfig};
+use crate::placement::{Placement, PlacementSource};
 use crate::rig::SimulatedRig;
 use crate::runner::{InProcess, Runner};
 
@@ -350,6 +353,8 @@ pub fn excitation_run(
 /// Everything the identification produced.
 #[derive(Debug, Clone)]
 pub struct Identification {
+    /// The pressure range of Data 1 and Data 2 and where it came from.
+    pub placement: Placement,
     pub data1: Excitation,
     pub data2: Excitation,
     /// The estimate on Data 1's first `estimation_s`.
@@ -414,56 +419,60 @@ fn plausible(id: &Identified) -> bool {
 /// The settings that set the width of the estimate's intervals, as a model-file warning names
 /// them when an interval end is left out of Ωγ: the multiplier k of ±kσ, and what σ grows with
 /// (a shorter estimation record, a longer lag window, a weaker or slower excitation).
-fn interval_settings(configs: &ConfigSet) -> String {
+fn interval_settings(configs: &ConfigSet, placement: &Placement) -> String {
     let (srivc, study) = (&configs.ident.srivc, &configs.study);
     let signal = &study.data1.signal;
+    let [min, max] = placement.data1_kpa;
+    let range = match placement.source {
+        PlacementSource::Fixed => {
+            format!("study.toml data1.signal min = {min} kPa, max = {max} kPa")
+        }
+        source => format!(
+            "Data 1 over {min:.1}–{max:.1} kPa ({}, study.toml excitation_placement)",
+            source.label()
+        ),
+    };
     format!(
         "the interval is ±k·σ with ident.toml srivc.interval_sigmas = k = {}; σ grows as the \
          estimation record shortens or excites less: study.toml estimation_s = {} s less \
-         ident.toml srivc.discard_s = {} s, srivc.nw_lag_s = {} s, study.toml data1.signal \
-         min = {} kPa, max = {} kPa, f0_hz = {}",
-        srivc.interval_sigmas,
-        study.estimation_s,
-        srivc.discard_s,
-        srivc.nw_lag_s,
-        signal.min,
-        signal.max,
-        signal.f0_hz
+         ident.toml srivc.discard_s = {} s, srivc.nw_lag_s = {} s, {range}, data1.signal \
+         f0_hz = {}",
+        srivc.interval_sigmas, study.estimation_s, srivc.discard_s, srivc.nw_lag_s, signal.f0_hz
     )
 }
 
 /// Identify `plant` in process (a [`crate::runner::InProcess`] runner of it, on its noise
-/// seed): Data 1/Data 2 with the pressure loop, SRIVC, the model file.
+/// seed): the staircase and the excitation's placement ([`crate::placement::measure`]), Data
+/// 1/Data 2 with the pressure loop, SRIVC, the model file.
 pub fn identify_plant(
     configs: &ConfigSet,
     plant: &PlantConfig,
     bench: &ValveBench,
     created: &str,
 ) -> Result<Identification, StudyError> {
-    identify_plant_with(
-        &mut crate::runner::InProcess::new(plant.clone()),
-        configs,
-        plant.noise.seed,
-        bench,
-        created,
-    )
+    let mut runner = crate::runner::InProcess::new(plant.clone());
+    let seed = plant.noise.seed;
+    let (_, placement) = crate::placement::measure(&mut runner, configs, seed, bench)?;
+    identify_plant_with(&mut runner, configs, seed, bench, &placement, created)
 }
 
 /// Identify the plant of `runner` (the hardware; `seed` is the noise seed of the simulated
-/// sensors): Data 1/Data 2 with the pressure loop, SRIVC, the model file.
+/// sensors): Data 1/Data 2 with the pressure loop over `placement`'s ranges, SRIVC, the model
+/// file.
 pub fn identify_plant_with(
     runner: &mut dyn crate::runner::Runner,
     configs: &ConfigSet,
     seed: u64,
     bench: &ValveBench,
+    placement: &Placement,
     created: &str,
 ) -> Result<Identification, StudyError> {
     let study = &configs.study;
     let ts = study.timing.sample_time_s();
     let opts = &configs.ident.srivc;
     let prior = prior_model(bench);
-    let data1 = runner.excite(configs, seed, &prior, &study.data1)?;
-    let data2 = runner.excite(configs, seed, &prior, &study.data2)?;
+    let data1 = runner.excite(configs, seed, &prior, &placement.data1(configs))?;
+    let data2 = runner.excite(configs, seed, &prior, &placement.data2(configs))?;
     // The inclinometer reports the angle `latency` samples late relative to the pressure
     // sensor (a known property of the sensors, in their data sheet): align the records so the
     // model is identified between simultaneous pressure and angle.
@@ -508,13 +517,19 @@ pub fn identify_plant_with(
     let model_file = ModelFile::from_identification(
         created,
         &format!(
-            "simulated plant {} (noise seed {}): Data 1 {} s [0, {}] Hz, Data 2 {} s [0, {}] Hz",
+            "simulated plant {} (noise seed {}): Data 1 {} s [0, {}] Hz {:.1}–{:.1} kPa, Data 2 \
+             {} s [0, {}] Hz {:.1}–{:.1} kPa ({})",
             configs.plant_path.display(),
             seed,
             study.data1.duration_s,
             study.data1.signal.band_hz[1],
+            placement.data1_kpa[0],
+            placement.data1_kpa[1],
             study.data2.duration_s,
             study.data2.signal.band_hz[1],
+            placement.data2_kpa[0],
+            placement.data2_kpa[1],
+            placement.source.label(),
         ),
         &estimate,
         &bounds,
@@ -531,11 +546,12 @@ pub fn identify_plant_with(
         &ranges,
         &bench.compensation,
         &pneumatic_entry(bench),
-        &interval_settings(configs),
+        &interval_settings(configs, placement),
     )
     .map_err(ident_error("model file"))?;
     let model = controller_model(&model_file);
     Ok(Identification {
+        placement: placement.clone(),
         data1,
         data2,
         estimate,

@@ -22,6 +22,7 @@ pub mod config {
 pub mod figures;
 pub mod identification;
 pub mod outputs;
+pub mod placement;
 pub mod progress;
 pub mod reach;
 pub mod report;
@@ -73,6 +74,22 @@ pub enum StudyError {
          ({cycles} cycles completed)"
     )]
     RelayTimeout { timeout_s: f64, cycles: u32 },
+    #[error(
+        "excitation placement: the static map gives {lo_kpa:.1}–{hi_kpa:.1} kPa for the \
+         trajectories' angles widened to {:.1}–{:.1}° (study.toml excitation_placement.margin_deg \
+         = {margin_deg}), narrower than {} kPa within [0, valve_safety.pressure_limit_kpa − \
+         excitation_placement.headroom_kpa]; set mode = \"fixed\" with [data1.signal] and \
+         [data2.signal] min/max to pin the range",
+        angle_range_deg[0] - margin_deg,
+        angle_range_deg[1] + margin_deg,
+        crate::placement::MIN_WIDTH_KPA
+    )]
+    Placement {
+        lo_kpa: f64,
+        hi_kpa: f64,
+        angle_range_deg: [f64; 2],
+        margin_deg: f64,
+    },
     #[error("{record} holds a non-finite sample")]
     NonFiniteSample { record: &'static str },
     #[error("the study ran no seed")]

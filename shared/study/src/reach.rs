@@ -404,6 +404,26 @@ pub fn reach_of(
     ))
 }
 
+/// The study's check through `runner` (the hardware; `seed` the noise seed of its simulated
+/// sensors): the staircase with the pressure loop on the a-priori model of the measured valve
+/// compensation, then [`check`] of `trajectories` against the driver's limit.
+pub fn reach_through(
+    runner: &mut dyn crate::runner::Runner,
+    configs: &ConfigSet,
+    seed: u64,
+    bench: &crate::identification::ValveBench,
+    trajectories: &[Trajectory],
+) -> Result<ReachReport, StudyError> {
+    let model = crate::identification::prior_model(bench);
+    let map = runner.static_map(configs, seed, &model, &Staircase::for_study(configs))?;
+    Ok(check(
+        &map,
+        trajectories,
+        configs.study.timing.sample_hz,
+        configs.study.valve_safety.pressure_limit_kpa,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -126,6 +126,9 @@ pub struct StudyJson {
     pub failures: Vec<crate::study::SeedFailure>,
     /// The static map and what each trajectory needs; unreachable ones were not run.
     pub reach: crate::reach::ReachReport,
+    /// Data 1's and Data 2's pressure range and where it came from (`source`: measured from
+    /// the static map, or fixed by study.toml).
+    pub excitation_placement: crate::placement::Placement,
     pub identification: StudyIdentificationJson,
     pub relay: RelayJson,
     /// One run object per controller × trajectory; indexes are the means over the seeds.
@@ -168,6 +171,7 @@ impl StudyJson {
             seeds_failed: r.failures.len(),
             failures: r.failures.clone(),
             reach: r.reach.clone(),
+            excitation_placement: r.placement.clone(),
             identification: StudyIdentificationJson {
                 a0: (&id.a0).into(),
                 a1: (&id.a1).into(),
@@ -232,6 +236,7 @@ pub fn table_i(r: &StudyResult) -> String {
         "  θ = b0/(s² + a1 s + a0)·Pv + d     method {:?}, {} SRIVC + {} refinement iterations",
         e.method, e.srivc_iterations, e.refine_iterations
     );
+    let _ = writeln!(s, "  excitation    {}", r.placement.message());
     let _ = writeln!(s, "  a0 [1/s²]     {}", ci(&e.a0));
     let _ = writeln!(s, "  a1 [1/s]      {}", ci(&e.a1));
     let _ = writeln!(s, "  b0 [deg/kPa/s²]{}", ci(&e.b0));
@@ -494,6 +499,12 @@ pub fn reach_text(reach: &crate::reach::ReachReport) -> String {
         let _ = writeln!(s, "  {}{skipped}", t.message());
     }
     s
+}
+
+/// Where Data 1 and Data 2 lie in pressure and where that came from; the study prints it
+/// after [`reach_text`].
+pub fn placement_text(placement: &crate::placement::Placement) -> String {
+    format!("EXCITATION  {}\n", placement.message())
 }
 
 /// The seeds the study went on without.

@@ -1,4 +1,5 @@
-//! The transport seam of the study: every experiment (excitation, relay, tracking) goes through
+//! The transport seam of the study: every experiment (valve bench, reachability staircase,
+//! excitation, relay, tracking) goes through
 //! a [`Runner`]. [`InProcess`] calls the cores directly through the [`SimulatedRig`]; the
 //! pipeline crate implements the same trait over iceoryx2, so `frsba study --transport ipc`
 //! runs exactly this study's logic with every sample crossing processes.
@@ -21,6 +22,7 @@ use crate::claims::ControllerKind;
 use crate::closed_loop::TrackingRun;
 use crate::config::{ConfigSet, ExcitationConfig};
 use crate::identification::{BenchRecord, Excitation, bench_run_on, excitation_run};
+use crate::reach::{Staircase, StaticMap, measure_static_map};
 use crate::study::tracking_run;
 use crate::tuning::{RelayTuning, relay_tuning};
 
@@ -35,6 +37,16 @@ pub trait Runner {
         model: &ControllerModel,
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError>;
+
+    /// The reachability staircase ([`crate::reach::Staircase`]): the inner pressure loop on
+    /// `model` holding each level in turn; the measured static map pressure → angle.
+    fn static_map(
+        &mut self,
+        configs: &ConfigSet,
+        seed: u64,
+        model: &ControllerModel,
+        staircase: &Staircase,
+    ) -> Result<StaticMap, StudyError>;
 
     /// The relay experiment and the PID gains it gives.
     fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError>;
@@ -96,6 +108,16 @@ impl Runner for InProcess {
         data: &ExcitationConfig,
     ) -> Result<Excitation, StudyError> {
         excitation_run(configs, &self.seeded(seed), model, data)
+    }
+
+    fn static_map(
+        &mut self,
+        configs: &ConfigSet,
+        seed: u64,
+        model: &ControllerModel,
+        staircase: &Staircase,
+    ) -> Result<StaticMap, StudyError> {
+        measure_static_map(configs, &self.seeded(seed), model, staircase)
     }
 
     fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {

@@ -22,7 +22,8 @@ use crate::claims::{ClaimResult, ControllerKind, Triple, judge};
 use crate::closed_loop::{TrackingRun, track};
 use crate::config::ConfigSet;
 use crate::identification::{Identification, ValveBench, identify_plant_with, valve_bench};
-use crate::reach::{ReachReport, reach_of};
+use crate::placement::Placement;
+use crate::reach::ReachReport;
 use crate::rig::SimulatedRig;
 use crate::runner::{InProcess, Runner, RunnerFactory};
 use crate::tuning::RelayTuning;
@@ -138,6 +139,8 @@ pub struct StudyResult {
     /// What the actuator can reach, measured before the runs; unreachable trajectories are not
     /// in `seeds[..].runs`, `table_iv` or `claims`.
     pub reach: ReachReport,
+    /// Where Data 1 and Data 2 lay in pressure, and where that came from.
+    pub placement: Placement,
     pub tuning: RelayTuning,
     /// The seeds that succeeded, in seed order.
     pub seeds: Vec<SeedResult>,
@@ -208,14 +211,15 @@ fn run_seed(
     runner: &mut dyn Runner,
     configs: &ConfigSet,
     bench: &ValveBench,
+    placement: &Placement,
     tuning: &RelayTuning,
     trajectories: &[Trajectory],
     seed: u64,
     keep_logs: bool,
     created: &str,
 ) -> Result<SeedResult, StageError> {
-    let mut identification =
-        identify_plant_with(runner, configs, seed, bench, created).map_err(|e| {
+    let mut identification = identify_plant_with(runner, configs, seed, bench, placement, created)
+        .map_err(|e| {
             let stage = match &e {
                 StudyError::Ident { stage, .. } => format!("identification ({stage})"),
                 _ => "identification".to_string(),
@@ -276,6 +280,8 @@ fn is_machinery(e: &StudyError) -> bool {
 pub struct Prelude {
     pub bench: ValveBench,
     pub reach: ReachReport,
+    /// Where Data 1 and Data 2 lie in pressure (from `reach`'s map, or study.toml's).
+    pub placement: Placement,
     pub tuning: RelayTuning,
 }
 
@@ -291,16 +297,17 @@ pub fn comparison_trajectories(configs: &ConfigSet) -> Vec<Trajectory> {
 }
 
 impl Prelude {
-    /// The valve bench, the reachability staircase (in process, on seed `first_seed`'s plant)
-    /// and the relay experiment through `runner`.
+    /// The valve bench, the reachability staircase, the excitation's placement from its map,
+    /// and the relay experiment, through `runner` on seed `first_seed`.
     pub fn measure(configs: &ConfigSet, runner: &mut dyn Runner) -> Result<Self, StudyError> {
-        let bench = valve_bench(runner, configs, configs.study.comparison.first_seed)?;
-        let plant = plant_with_seed(&configs.plant, configs.study.comparison.first_seed);
-        let reach = reach_of(configs, &plant, &bench, &comparison_trajectories(configs))?;
-        let tuning = runner.relay(configs, configs.study.comparison.first_seed)?;
+        let seed = configs.study.comparison.first_seed;
+        let bench = valve_bench(runner, configs, seed)?;
+        let (reach, placement) = crate::placement::measure(runner, configs, seed, &bench)?;
+        let tuning = runner.relay(configs, seed)?;
         Ok(Self {
             bench,
             reach,
+            placement,
             tuning,
         })
     }
@@ -363,6 +370,7 @@ pub fn run_seeds(
     let Prelude {
         bench,
         reach,
+        placement,
         tuning,
     } = prelude;
     let first_seed = configs.study.comparison.first_seed;
@@ -378,8 +386,14 @@ pub fn run_seeds(
     let results: Vec<Result<Vec<Outcome>, StudyError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
-                let (bench, tuning, trajectories, seed_list, done) =
-                    (&bench, &tuning, &trajectories, &seed_list, &done);
+                let (bench, placement, tuning, trajectories, seed_list, done) = (
+                    &bench,
+                    &placement,
+                    &tuning,
+                    &trajectories,
+                    &seed_list,
+                    &done,
+                );
                 scope.spawn(move || -> Result<Vec<Outcome>, StudyError> {
                     let mut out = Vec::new();
                     let mut runner = make_runner(t)?;
@@ -388,6 +402,7 @@ pub fn run_seeds(
                             runner.as_mut(),
                             configs,
                             bench,
+                            placement,
                             tuning,
                             trajectories,
                             seed,
@@ -478,6 +493,7 @@ pub fn run_seeds(
     Ok(StudyResult {
         bench,
         reach,
+        placement,
         tuning,
         seeds,
         failures,
@@ -546,6 +562,16 @@ mod tests {
                 e.log[100].pressure_kpa = f64::NAN;
             }
             Ok(e)
+        }
+
+        fn static_map(
+            &mut self,
+            configs: &ConfigSet,
+            seed: u64,
+            model: &frsba_control::ControllerModel,
+            staircase: &crate::reach::Staircase,
+        ) -> Result<crate::reach::StaticMap, StudyError> {
+            self.inner.static_map(configs, seed, model, staircase)
         }
 
         fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {

@@ -34,11 +34,12 @@ use crate::StudyError;
 use crate::claims::{ClaimResult, ControllerKind, Triple};
 use crate::config::ConfigSet;
 use crate::identification::valve_bench_of;
-use crate::reach::{ReachReport, reach_of};
+use crate::placement::Placement;
+use crate::reach::{ReachReport, reach_through};
 use crate::runner::{InProcess, Runner};
 use crate::study::{
     Prelude, Quiet, SeedFailure, StudyResult, TableRow, comparison_trajectories, error_chain,
-    plant_with_seed, run_seeds,
+    run_seeds,
 };
 
 /// What `frsba sweep` runs.
@@ -467,21 +468,28 @@ pub fn study_plant(
         Ok(b) => b,
         Err(e) => return Ok(failed("valve bench", &e)),
     };
-    let plant = plant_with_seed(&configs.plant, configs.study.comparison.first_seed);
-    let reach = match reach_of(configs, &plant, &bench, &comparison_trajectories(configs)) {
+    let seed = configs.study.comparison.first_seed;
+    let mut runner = InProcess::new(configs.plant.clone());
+    let trajectories = comparison_trajectories(configs);
+    let reach = match reach_through(&mut runner, configs, seed, &bench, &trajectories) {
         Ok(r) => r,
         Err(e) => return Ok(failed("reachability staircase", &e)),
     };
     if !reach.all_reachable() {
         return Ok(PlantOutcome::Unreachable { reach });
     }
-    let tuning = match InProcess::new(configs.plant.clone()).relay(configs, plant.noise.seed) {
+    let placement = match Placement::for_study(configs, &reach) {
+        Ok(p) => p,
+        Err(e) => return Ok(failed("excitation placement", &e)),
+    };
+    let tuning = match runner.relay(configs, seed) {
         Ok(t) => t,
         Err(e) => return Ok(failed("relay tuning", &e)),
     };
     let prelude = Prelude {
         bench,
         reach,
+        placement,
         tuning,
     };
     let in_process = |_: usize| -> Result<Box<dyn Runner>, StudyError> {

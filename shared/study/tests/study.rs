@@ -208,3 +208,57 @@ fn study_json_has_the_documented_shape() {
         assert!(claim["share_of_runs"].as_f64().unwrap() <= 1.0);
     }
 }
+
+/// Issue 10: Data 1 and Data 2 follow the actuator. On an actuator 1.5× stiffer (a0) the
+/// staircase measures a map that needs more pressure for the same angles, so the placed range
+/// moves up at both ends, and the identification's desired pressure spans it; with
+/// `mode = "fixed"` both actuators get study.toml's range.
+#[test]
+fn a_stiffer_actuator_gets_its_excitation_placed_higher() {
+    use frsba_study::config::PlacementMode;
+    use frsba_study::placement::PlacementSource;
+    use frsba_study::study::Prelude;
+
+    let c = configs();
+    let mut stiff = c.clone();
+    stiff.plant.actuator.a0 *= 1.5;
+    let measure = |c: &ConfigSet| {
+        Prelude::measure(c, &mut InProcess::new(c.plant.clone()))
+            .unwrap()
+            .placement
+    };
+    let (soft, hard) = (measure(&c), measure(&stiff));
+    assert_eq!(soft.source, PlacementSource::Measured);
+    assert_eq!(hard.source, PlacementSource::Measured);
+    // The default plant: close to the 10–75 kPa that was hand-placed for it.
+    assert!((8.0..13.0).contains(&soft.data1_kpa[0]), "{soft:?}");
+    assert!((68.0..80.0).contains(&soft.data1_kpa[1]), "{soft:?}");
+    assert!(hard.data1_kpa[0] > soft.data1_kpa[0] + 2.0, "{hard:?}");
+    assert!(hard.data1_kpa[1] > soft.data1_kpa[1] + 20.0, "{hard:?}");
+    assert!(hard.data1_kpa[1] < c.study.valve_safety.pressure_limit_kpa);
+
+    // The identification runs over the placed range: the multi-sine's desired pressure fills it.
+    let plant = plant_with_seed(&stiff.plant, 1);
+    let bench = valve_bench(&mut InProcess::new(plant.clone()), &stiff, 1).unwrap();
+    let id = identify_plant(&stiff, &plant, &bench, "test").unwrap();
+    assert_eq!(id.placement.data1_kpa, hard.data1_kpa);
+    for (data, range) in [(&id.data1, hard.data1_kpa), (&id.data2, hard.data2_kpa)] {
+        let desired = data.log.iter().map(|r| r.desired_pressure_kpa);
+        let lo = desired.clone().fold(f64::INFINITY, f64::min);
+        let hi = desired.fold(f64::NEG_INFINITY, f64::max);
+        assert!(
+            (lo - range[0]).abs() < 0.5 && (hi - range[1]).abs() < 0.5,
+            "{lo}–{hi}"
+        );
+    }
+
+    let fixed = |c: &ConfigSet| {
+        let mut c = c.clone();
+        c.study.excitation_placement.mode = PlacementMode::Fixed;
+        measure(&c)
+    };
+    let (a, b) = (fixed(&c), fixed(&stiff));
+    assert_eq!(a.source, PlacementSource::Fixed);
+    let written = [c.study.data1.signal.min, c.study.data1.signal.max];
+    assert_eq!((a.data1_kpa, b.data1_kpa), (written, written));
+}

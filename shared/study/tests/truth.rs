@@ -65,6 +65,8 @@ fn bits(x: &[f64]) -> Vec<u64> {
 #[derive(Debug, PartialEq)]
 struct Pass {
     bench: Vec<u64>,
+    /// The staircase's static map and the excitation's placed ranges.
+    placement: Vec<u64>,
     model_file: String,
     model: Vec<u64>,
     relay: Vec<u64>,
@@ -75,7 +77,9 @@ fn pass(configs: &ConfigSet, hardware: &PlantConfig) -> Pass {
     let seed = 5;
     let mut runner = InProcess::new(hardware.clone());
     let bench = valve_bench(&mut runner, configs, seed).unwrap();
-    let id = identify_plant_with(&mut runner, configs, seed, &bench, "test").unwrap();
+    let (reach, placement) =
+        frsba_study::placement::measure(&mut runner, configs, seed, &bench).unwrap();
+    let id = identify_plant_with(&mut runner, configs, seed, &bench, &placement, "test").unwrap();
     let tuning = runner.relay(configs, seed).unwrap();
     let t3 = configs.trajectories.get("T3").unwrap();
     let runs = ControllerKind::ALL
@@ -112,8 +116,17 @@ fn pass(configs: &ConfigSet, hardware: &PlantConfig) -> Pass {
         m.charge_kappa_kpa_m2_kg,
         m.exhaust_kappa_kpa_m2_kg,
     ]);
+    let mut placed: Vec<f64> = reach
+        .map
+        .points
+        .iter()
+        .flat_map(|p| [p.pressure_kpa, p.angle_deg])
+        .collect();
+    placed.extend(placement.data1_kpa);
+    placed.extend(placement.data2_kpa);
     Pass {
         bench: bits(&bench_numbers),
+        placement: bits(&placed),
         model_file: toml::to_string(&id.model_file).unwrap(),
         model: bits(&model),
         relay: bits(&[tuning.result.ku, tuning.result.tu_s]),
@@ -135,6 +148,10 @@ fn identification_and_control_read_nothing_of_the_plants_configuration() {
     let a = pass(&real, &real.plant);
     let b = pass(&blind, &real.plant);
     assert_eq!(a.bench, b.bench, "valve bench");
+    assert_eq!(
+        a.placement, b.placement,
+        "static map and excitation placement"
+    );
     assert_eq!(a.model_file, b.model_file, "model file");
     assert_eq!(a.model, b.model, "controller model");
     assert_eq!(a.relay, b.relay, "relay");

@@ -388,6 +388,9 @@ pub struct EpisodeSample {
     pub _pad2: [u8; 7],
     /// Real time: CLOCK_MONOTONIC of sample 0, ns.
     pub start_ns: u64,
+    /// Excitation: `[min, max]` of the multi-sine, kPa gauge (where the study placed it);
+    /// `[0, 0]`: study.toml's `min`/`max` of the record.
+    pub signal_range_kpa: [f64; 2],
 }
 
 /// `EpisodeSample::clock` values.
@@ -455,7 +458,7 @@ const _: () = {
     assert!(core::mem::size_of::<CommandSample>() == 176);
     assert!(core::mem::size_of::<CoilSample>() == 240);
     assert!(core::mem::size_of::<ModelWire>() == 176);
-    assert!(core::mem::size_of::<EpisodeSample>() == 312);
+    assert!(core::mem::size_of::<EpisodeSample>() == 328);
     assert!(core::mem::size_of::<FitSample>() == 96);
     assert!(core::mem::size_of::<LogSample>() == 536);
 };

@@ -272,7 +272,16 @@ pub fn identify(
     // again on the recording's plant with the recorded seed, so the model file is the same.
     let bench = valve_bench(&mut InProcess::new(configs.plant.clone()), &configs, seed)?;
     let mut runner = RecordedRunner::new(&rec);
-    let id = identify_plant_with(&mut runner, &configs, seed, &bench, &outputs::timestamp())?;
+    // Data 1 and Data 2 over the ranges their episodes carry (the live placement).
+    let placement = frsba_replay::recorded_placement(&rec.topics, &configs);
+    let id = identify_plant_with(
+        &mut runner,
+        &configs,
+        seed,
+        &bench,
+        &placement,
+        &outputs::timestamp(),
+    )?;
     println!("{}: {}", input.display(), id.summary());
     for w in id.warnings() {
         eprintln!("frsba identify: warning: {w}");

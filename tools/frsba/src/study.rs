@@ -97,6 +97,7 @@ pub(crate) fn study(args: &StudyArgs) -> Result<()> {
     // skipped, not run into the valve driver's limit.
     let prelude = Prelude::measure(&configs, make_runner(0)?.as_mut())?;
     print!("{}", report::reach_text(&prelude.reach));
+    print!("{}", report::placement_text(&prelude.placement));
     let mut result = run_seeds(
         &configs,
         prelude,
