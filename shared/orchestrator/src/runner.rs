@@ -258,3 +258,32 @@ impl Runner for IpcRunner {
         )?)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use frsba_study::placement::with_range;
+
+    /// A placed Data 1 or Data 2 (its min/max moved by the study) is still that record; another
+    /// signal or duration is none of study.toml's.
+    #[test]
+    fn a_placed_excitation_is_still_its_record_and_another_signal_is_none() {
+        let c = frsba_pipeline::testing::repository_configs();
+        let (d1, d2) = (&c.study.data1, &c.study.data2);
+        assert_eq!(excitation_selector(&c, d1), Some(1));
+        assert_eq!(
+            excitation_selector(&c, &with_range(d1, [15.1, 110.0])),
+            Some(1)
+        );
+        assert_eq!(
+            excitation_selector(&c, &with_range(d2, [3.0, 40.0])),
+            Some(2)
+        );
+        let mut other = with_range(d1, [15.1, 110.0]);
+        other.signal.seed += 1;
+        assert_eq!(excitation_selector(&c, &other), None);
+        let mut longer = d2.clone();
+        longer.duration_s += 1.0;
+        assert_eq!(excitation_selector(&c, &longer), None);
+    }
+}
