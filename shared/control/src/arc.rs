@@ -78,6 +78,13 @@ pub struct ArcConfig {
     /// (docs/tuning.md §4 measures both). Irrelevant for SMC (γ̂̇ = 0).
     #[serde(default = "yes")]
     pub adaptation_in_pvdc_rate: bool,
+    /// Where Ṗvdc's ẋ2 comes from: at 0 the model's x̂̇2 = −γ̂1·x1m − γ̂2·x2 + γ̂3·Pv (SPEC
+    /// §7.3); above 0 the measured rate differentiated through a first-order low-pass with
+    /// this corner, Hz (below the Nyquist frequency). A difference of large model terms, x̂̇2
+    /// takes the sign of the model's error on an actuator the linear model fits poorly, and the
+    /// mode rule follows it (docs/tuning.md §6).
+    #[serde(default)]
+    pub acceleration_lowpass_hz: f64,
     /// Working-mode selection.
     pub mode: ModeConfig,
     /// What keeps γ̂ from drifting besides the projection (`[arc.drift]`, all off by default:
@@ -104,6 +111,7 @@ impl Default for ArcConfig {
             f_min_kpa_s: 0.14,
             min_pulse: true,
             adaptation_in_pvdc_rate: true,
+            acceleration_lowpass_hz: 0.0,
             mode: ModeConfig::default(),
             drift: DriftConfig::default(),
         }
@@ -151,6 +159,7 @@ impl Validate for ArcConfig {
             non_negative(&format!("adaptation_rate[{j}]"), g)?;
         }
         positive("f_min_kpa_s", self.f_min_kpa_s)?;
+        non_negative("acceleration_lowpass_hz", self.acceleration_lowpass_hz)?;
         self.drift.validate().map_err(|e| e.within("drift"))?;
         self.mode.validate().map_err(|e| e.within("mode"))
     }
@@ -328,7 +337,42 @@ pub struct Arc {
     gamma_hat: [f64; 5],
     selector: ModeSelector,
     excitation: ExcitationMonitor,
+    acceleration: RateDerivative,
     name: &'static str,
+}
+
+/// The measured rate's derivative through a first-order low-pass (`acceleration_lowpass_hz`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RateDerivative {
+    /// Low-pass coefficient per sample, 1 − exp(−2π·fc·Ts).
+    alpha: f64,
+    previous_rate_dps: Option<f64>,
+    value_dps2: f64,
+}
+
+impl RateDerivative {
+    fn new(corner_hz: f64, sample_time_s: f64) -> Self {
+        Self {
+            alpha: 1.0 - (-2.0 * std::f64::consts::PI * corner_hz * sample_time_s).exp(),
+            previous_rate_dps: None,
+            value_dps2: 0.0,
+        }
+    }
+
+    /// One sample of a finite rate; the first sample gives 0 (no difference yet).
+    fn step(&mut self, rate_dps: f64, sample_time_s: f64) -> f64 {
+        let raw = self
+            .previous_rate_dps
+            .map_or(0.0, |p| (rate_dps - p) / sample_time_s);
+        self.previous_rate_dps = Some(rate_dps);
+        self.value_dps2 += self.alpha * (raw - self.value_dps2);
+        self.value_dps2
+    }
+
+    fn reset(&mut self) {
+        self.previous_rate_dps = None;
+        self.value_dps2 = 0.0;
+    }
 }
 
 impl Arc {
@@ -341,10 +385,19 @@ impl Arc {
         cfg.validate().map_err(ControlError::Config)?;
         model.validate().map_err(ControlError::Model)?;
         check_sample_time(sample_time_s)?;
+        let nyquist_hz = 0.5 / sample_time_s;
+        if cfg.acceleration_lowpass_hz >= nyquist_hz {
+            return Err(ControlError::Config(Invalid::new(
+                "acceleration_lowpass_hz",
+                cfg.acceleration_lowpass_hz,
+                format!("must be below the Nyquist frequency, {nyquist_hz} Hz (0 = the model's)"),
+            )));
+        }
         let name = if cfg.is_smc() { "SMC" } else { "ARC" };
         Ok(Self {
             selector: ModeSelector::new(cfg.mode),
             excitation: ExcitationMonitor::new(cfg.drift.excitation_window_s, sample_time_s),
+            acceleration: RateDerivative::new(cfg.acceleration_lowpass_hz, sample_time_s),
             gamma_hat: model.gamma_nominal,
             cfg,
             model,
@@ -387,6 +440,7 @@ impl Arc {
         self.gamma_hat = self.model.gamma_nominal;
         self.selector.reset();
         self.excitation.reset();
+        self.acceleration.reset();
     }
 
     fn safe_output(&mut self) -> ControlOutput {
@@ -456,8 +510,17 @@ impl Arc {
         rate123[4] = 0.0;
         let step123 = adaptation_step(&g, gamma0, &tau, &rate123, &adaptation, ts);
         let next123 = project(&g, &step123, gmin, gmax);
-        // Ṗvdc with the model's velocity derivative x̂̇2.
-        let x2_hat_dot = -g[0] * x1m - g[1] * x2 + g[2] * pv;
+        // Ṗvdc with the model's velocity derivative x̂̇2, or the measured one.
+        let measured_accel = if finite {
+            self.acceleration.step(x2, ts)
+        } else {
+            self.acceleration.value_dps2
+        };
+        let x2_hat_dot = if cfg.acceleration_lowpass_hz > 0.0 {
+            measured_accel
+        } else {
+            -g[0] * x1m - g[1] * x2 + g[2] * pv
+        };
         let mut pvdc_rate = dp.dpvd_dx1 * x2 + dp.dpvd_dx2 * x2_hat_dot + dp.dpvd_dt;
         if cfg.adaptation_in_pvdc_rate {
             for j in 0..3 {
@@ -866,6 +929,78 @@ mod tests {
             without.gamma_hat = with.gamma_hat;
         }
         assert!(differed, "the estimate never moved: the test shows nothing");
+    }
+
+    #[test]
+    fn the_rate_derivative_filter_starts_at_zero_and_settles_on_a_constant_acceleration() {
+        let ts = 0.005;
+        let mut d = RateDerivative::new(10.0, ts);
+        assert_eq!(d.step(3.0, ts), 0.0, "no difference on the first sample");
+        // Rate ramping at 100 deg/s²: the first-order filter approaches 100 geometrically.
+        let mut last = 0.0;
+        for k in 1..400 {
+            last = d.step(3.0 + 100.0 * ts * k as f64, ts);
+        }
+        assert!((last - 100.0).abs() < 1e-6, "{last}");
+        d.reset();
+        assert_eq!(d.step(50.0, ts), 0.0);
+    }
+
+    #[test]
+    fn pvdc_rate_takes_the_measured_acceleration_when_configured() {
+        // SMC (no γ̂ term): Ṗvdc = ∂Pvd/∂x1·x2 + ∂Pvd/∂x2·ẋ2 + ∂Pvd/∂t, with ẋ2 the filtered
+        // difference of the measured rate instead of the model's x̂̇2.
+        let m = a_priori_model();
+        let ts = 0.005;
+        let cfg = ArcConfig {
+            acceleration_lowpass_hz: 8.0,
+            ..ArcConfig::smc_default()
+        };
+        let mut smc = Arc::new(cfg, m.clone(), ts).unwrap();
+        let mut filter = RateDerivative::new(8.0, ts);
+        let mut model_based = Arc::new(ArcConfig::smc_default(), m.clone(), ts).unwrap();
+        let mut differed = false;
+        for k in 0..60 {
+            let input = wandering(k);
+            let (_, trace) = smc.step_traced(&input);
+            let accel = filter.step(input.rate_dps, ts);
+            let dp = &trace.desired;
+            let expected = dp.dpvd_dx1 * input.rate_dps + dp.dpvd_dx2 * accel + dp.dpvd_dt;
+            assert!(
+                (trace.pvdc_rate_kpa_s - expected).abs() <= 1e-9 * expected.abs().max(1.0),
+                "sample {k}: {} vs {expected}",
+                trace.pvdc_rate_kpa_s
+            );
+            let (_, base) = model_based.step_traced(&input);
+            differed |= (base.pvdc_rate_kpa_s - trace.pvdc_rate_kpa_s).abs() > 1e-6;
+        }
+        assert!(
+            differed,
+            "the measured and the model's acceleration never differed"
+        );
+    }
+
+    #[test]
+    fn the_acceleration_corner_must_be_below_nyquist() {
+        let m = a_priori_model();
+        for (hz, field) in [
+            (100.0, "acceleration_lowpass_hz"),
+            (-1.0, "acceleration_lowpass_hz"),
+        ] {
+            let cfg = ArcConfig {
+                acceleration_lowpass_hz: hz,
+                ..ArcConfig::default()
+            };
+            match Arc::new(cfg, m.clone(), 0.005) {
+                Err(ControlError::Config(e)) => assert_eq!(e.field, field, "{hz}"),
+                other => panic!("{hz} Hz accepted: {other:?}"),
+            }
+        }
+        let ok = ArcConfig {
+            acceleration_lowpass_hz: 99.0,
+            ..ArcConfig::default()
+        };
+        assert!(Arc::new(ok, m, 0.005).is_ok());
     }
 
     /// A wandering angle around a still reference: the valves work, the error is never 0.
