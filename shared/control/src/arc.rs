@@ -511,15 +511,12 @@ impl Arc {
         let step123 = adaptation_step(&g, gamma0, &tau, &rate123, &adaptation, ts);
         let next123 = project(&g, &step123, gmin, gmax);
         // Ṗvdc with the model's velocity derivative x̂̇2, or the measured one.
-        let measured_accel = if finite {
+        let x2_hat_dot = if cfg.acceleration_lowpass_hz == 0.0 {
+            -g[0] * x1m - g[1] * x2 + g[2] * pv
+        } else if finite {
             self.acceleration.step(x2, ts)
         } else {
             self.acceleration.value_dps2
-        };
-        let x2_hat_dot = if cfg.acceleration_lowpass_hz > 0.0 {
-            measured_accel
-        } else {
-            -g[0] * x1m - g[1] * x2 + g[2] * pv
         };
         let mut pvdc_rate = dp.dpvd_dx1 * x2 + dp.dpvd_dx2 * x2_hat_dot + dp.dpvd_dt;
         if cfg.adaptation_in_pvdc_rate {

@@ -62,19 +62,24 @@ impl ControllerModel {
 }
 
 impl ControllerModel {
+    /// γj's nominal finite and inside [γj min, γj max], γj min ≥ 0.
+    fn validate_gamma(&self, j: usize) -> Result<(), Invalid> {
+        finite(&format!("gamma_nominal[{j}]"), self.gamma_nominal[j])?;
+        bounds_contain(
+            &format!("gamma_min[{j}], gamma_max[{j}]"),
+            self.gamma_min[j],
+            self.gamma_nominal[j],
+            self.gamma_max[j],
+        )?;
+        non_negative(&format!("gamma_min[{j}]"), self.gamma_min[j])
+    }
+
     /// What the inner pressure loop uses: γ4, γ5 and their bounds, the dead zone, the minimum
     /// pulse, saturation, κ̂ and T. The a-priori model of the identification has no γ1..γ3
     /// yet (the loop's regressor has zeros there, so it never reads them).
     pub fn validate_pneumatic(&self) -> Result<(), Invalid> {
         for j in 3..5 {
-            finite(&format!("gamma_nominal[{j}]"), self.gamma_nominal[j])?;
-            bounds_contain(
-                &format!("gamma_min[{j}], gamma_max[{j}]"),
-                self.gamma_min[j],
-                self.gamma_nominal[j],
-                self.gamma_max[j],
-            )?;
-            non_negative(&format!("gamma_min[{j}]"), self.gamma_min[j])?;
+            self.validate_gamma(j)?;
         }
         for j in 0..3 {
             finite(&format!("gamma_min[{j}]"), self.gamma_min[j])?;
@@ -95,15 +100,7 @@ impl ControllerModel {
 impl Validate for ControllerModel {
     fn validate(&self) -> Result<(), Invalid> {
         for j in 0..5 {
-            let field = format!("gamma_nominal[{j}]");
-            finite(&field, self.gamma_nominal[j])?;
-            bounds_contain(
-                &format!("gamma_min[{j}], gamma_max[{j}]"),
-                self.gamma_min[j],
-                self.gamma_nominal[j],
-                self.gamma_max[j],
-            )?;
-            non_negative(&format!("gamma_min[{j}]"), self.gamma_min[j])?;
+            self.validate_gamma(j)?;
         }
         // γ3 and γ4 divide in the control law: their lower bounds must be strictly positive.
         positive("gamma_min[2]", self.gamma_min[2])?;

@@ -9,9 +9,9 @@ use frsba_signal::{Multisine, Trajectory};
 use frsba_stages::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_study::config::ExcitationConfig;
-use frsba_study::identification::{BenchRecord, Excitation, PRECHARGE_S, bench_run_on};
-use frsba_study::reach::{Staircase, StaticMap, measure_static_map};
-use frsba_study::runner::Runner;
+use frsba_study::identification::{BenchRecord, Excitation, PRECHARGE_S};
+use frsba_study::reach::{Staircase, StaticMap};
+use frsba_study::runner::{InProcess, Runner};
 use frsba_study::tuning::RelayTuning;
 use frsba_study::{ConfigSet, StudyError};
 use frsba_wire::Bus;
@@ -27,9 +27,8 @@ use frsba_pipeline::local::{LocalPipeline, OwnedDomain};
 pub struct IpcRunner {
     orchestrator: Orchestrator<ipc::Service>,
     /// The plant the services simulate (their configuration): the valve bench and the
-    /// reachability staircase have no episode on the pipeline yet and run on an in-process rig
-    /// of it.
-    plant: PlantConfig,
+    /// reachability staircase have no episode on the pipeline yet and run in process on it.
+    local: InProcess,
     /// Tracking runs in real time (identification and relay stay in lockstep).
     realtime: bool,
     _bus: Option<Bus<ipc::Service>>,
@@ -60,7 +59,7 @@ impl IpcRunner {
         let orchestrator = Orchestrator::new(&bus, sample_hz)?;
         Ok(Self {
             orchestrator,
-            plant: plant_config,
+            local: InProcess::new(plant_config),
             realtime: false,
             _bus: Some(bus),
             _services: Some(services),
@@ -92,7 +91,7 @@ impl IpcRunner {
     ) -> Result<Self, OrchestratorError> {
         Ok(Self {
             orchestrator: Orchestrator::new(bus, sample_hz)?,
-            plant: plant.clone(),
+            local: InProcess::new(plant.clone()),
             realtime: false,
             _bus: None,
             _services: None,
@@ -195,12 +194,7 @@ impl Runner for IpcRunner {
         model: &ControllerModel,
         staircase: &Staircase,
     ) -> Result<StaticMap, StudyError> {
-        measure_static_map(
-            configs,
-            &frsba_stages::plant_with_seed(&self.plant, seed),
-            model,
-            staircase,
-        )
+        self.local.static_map(configs, seed, model, staircase)
     }
 
     fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {
@@ -216,11 +210,7 @@ impl Runner for IpcRunner {
         seed: u64,
         run: &BenchRunConfig,
     ) -> Result<BenchRecord, StudyError> {
-        bench_run_on(
-            configs,
-            &frsba_stages::plant_with_seed(&self.plant, seed),
-            run,
-        )
+        self.local.bench_run(configs, seed, run)
     }
 
     fn track(

@@ -239,20 +239,9 @@ pub fn with_range(data: &ExcitationConfig, range_kpa: [f64; 2]) -> ExcitationCon
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::reach::StaticPoint;
 
     fn map(points: &[(f64, f64)]) -> StaticMap {
-        StaticMap {
-            points: points
-                .iter()
-                .map(|&(pressure_kpa, angle_deg)| StaticPoint {
-                    pressure_kpa,
-                    angle_deg,
-                })
-                .collect(),
-            supply_kpa: 250.0,
-            unreached_level_kpa: None,
-        }
+        crate::reach::tests::map(points, 250.0)
     }
 
     /// 1 deg/kPa to 40 kPa, then 0.5 deg/kPa.

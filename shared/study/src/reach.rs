@@ -425,11 +425,12 @@ pub fn reach_through(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use std::path::Path;
 
-    fn map(points: &[(f64, f64)], supply_kpa: f64) -> StaticMap {
+    /// A measured map of (pressure kPa, angle deg) points.
+    pub(crate) fn map(points: &[(f64, f64)], supply_kpa: f64) -> StaticMap {
         StaticMap {
             points: points
                 .iter()
