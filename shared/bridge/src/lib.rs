@@ -1,0 +1,1 @@
+//! The valve-and-pressure bridge board (docs/hardware.md): protocol v1, the board's rules, the host's link.

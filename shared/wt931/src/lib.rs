@@ -1,0 +1,1 @@
+//! The WT931 inclinometer on a serial port.
