@@ -89,6 +89,32 @@ pub enum Frame {
     Angles(Angles),
 }
 
+impl Frame {
+    /// The frame's TYPE byte.
+    pub fn type_code(&self) -> u8 {
+        match self {
+            Frame::Acceleration(_) => TYPE_ACCELERATION,
+            Frame::AngularRate(_) => TYPE_ANGULAR_RATE,
+            Frame::Angles(_) => TYPE_ANGLES,
+        }
+    }
+
+    /// The four data words as they travel (the fourth is temperature, extra or version).
+    pub fn words(&self) -> [i16; 4] {
+        match *self {
+            Frame::Acceleration(a) => [a.raw[0], a.raw[1], a.raw[2], a.temperature_raw],
+            Frame::AngularRate(r) => [r.raw[0], r.raw[1], r.raw[2], r.extra_raw],
+            Frame::Angles(a) => [a.raw[0], a.raw[1], a.raw[2], a.version],
+        }
+    }
+
+    /// The 11 bytes the device sends for this frame: what an emulated device writes, so a
+    /// test compares decoded frames with the very values it generated.
+    pub fn encode(&self) -> [u8; FRAME_LEN] {
+        encode(self.type_code(), self.words())
+    }
+}
+
 /// What the parser has seen so far.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct ParserStats {
@@ -234,6 +260,30 @@ mod tests {
         assert_eq!(a.deg(), [11.25, -45.0, 180.0 / 32768.0]);
         assert_eq!(a.counts(Axis::Pitch), -8192);
         assert_eq!(p.stats().frames, 1);
+    }
+
+    #[test]
+    fn a_frame_encodes_to_what_the_parser_decodes() {
+        let frames = [
+            Frame::Acceleration(Acceleration {
+                raw: [1, -2, 3],
+                temperature_raw: 2512,
+            }),
+            Frame::AngularRate(AngularRate {
+                raw: [i16::MIN, 0, i16::MAX],
+                extra_raw: -1,
+            }),
+            Frame::Angles(Angles {
+                raw: [2048, -8192, 1],
+                version: 0x1234,
+            }),
+        ];
+        let mut p = Parser::new();
+        for frame in frames {
+            assert_eq!(frame.encode(), encode(frame.type_code(), frame.words()));
+            assert_eq!(feed(&mut p, &frame.encode()), vec![frame]);
+        }
+        assert_eq!(frames[2].encode()[10], 0xD7);
     }
 
     #[test]
