@@ -1,1 +1,5 @@
 //! The valve-and-pressure bridge board (docs/hardware.md): protocol v1, the board's rules, the host's link.
+
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod protocol;
