@@ -361,8 +361,11 @@ fn closed_while_the_watchdog_holds(o: &Outcome, what: &str) -> f64 {
     run.len() as f64 * PERIOD_MS
 }
 
-/// Real time, valve driver gone: at the plant (the simulated board), no valve is open from two
-/// periods after the driver's last schedule until its next one. Returns (closure ms, outage ms).
+/// Real time, valve driver gone: at the plant, the simulated board keeps the coils as the
+/// driver's last schedule left them for one period and its watchdog switches them off at the
+/// start of the second (plant.toml `board_watchdog_periods = 2`); the valves close one closing
+/// delay (1.5 ms) later, so no valve is open at a sample from three periods after the driver's
+/// last window until its next one. Returns (closure ms, outage ms).
 fn plant_closed_while_schedules_are_missing(o: &Outcome, what: &str) -> (f64, f64) {
     let t = o.tracking();
     let windows: Vec<u64> = t.coils.iter().map(|c| c.0).collect();
@@ -377,16 +380,16 @@ fn plant_closed_while_schedules_are_missing(o: &Outcome, what: &str) -> (f64, f6
     // After a stall the plant publishes only its newest sample, so a sample may be missing:
     // the rule is on the ones there are (none open from two periods on, below).
     assert!(
-        closed_from <= last + 2
+        closed_from <= last + 3
             || t.valves
                 .iter()
                 .all(|(k, _)| *k <= last || *k >= closed_from),
-        "{what}: valves closed at sample {closed_from}, more than two periods after window {last}"
+        "{what}: valves closed at sample {closed_from}, later than the board's watchdog after window {last}"
     );
     let open: Vec<u64> = t
         .valves
         .iter()
-        .filter(|(k, open)| *k >= last + 2 && *k <= next && *open)
+        .filter(|(k, open)| *k >= last + 3 && *k <= next && *open)
         .map(|(k, _)| *k)
         .collect();
     assert!(

@@ -12,6 +12,7 @@ use frsba_pipeline::chain::{
 };
 use frsba_pipeline::convert::{coils_from_wire, header, raw_to_wire, truth_to_wire};
 use frsba_pipeline::names::{PLANT_SIM, SENSOR};
+use frsba_plant::{BoardWindow, SimulatedBoard};
 use frsba_stages::{ConfigSet, PlantStage, plant_with_seed};
 use frsba_wire::fault::Injector;
 use frsba_wire::{Bus, CoilSample, EpisodeSample, RawSample, SourceId, TruthSample, topic};
@@ -19,7 +20,8 @@ use iceoryx2::service::Service;
 
 /// `plant-sim`: the simulated hardware. Time master of the chain: in lockstep it advances when
 /// the coils of the current window arrive; in real time at every 5 ms tick of CLOCK_MONOTONIC,
-/// with whatever coil schedule arrived for the window (none: a deadline miss, both coils off).
+/// with whatever coil schedule arrived for the window (none: a deadline miss; the coils keep
+/// their state until the simulated board's watchdog switches them off, [`SimulatedBoard`]).
 pub fn run<S: Service>(
     bus: &Bus<S>,
     configs: &ConfigSet,
@@ -45,6 +47,11 @@ pub fn run<S: Service>(
         /// Real time: schedules received for windows ≥ k (early ones after a stall).
         pending: std::collections::BTreeMap<u64, CoilSample>,
         misses: u32,
+        /// Real time: the valves' board — a missing window keeps the coils as they were until
+        /// its watchdog switches them off.
+        board: SimulatedBoard,
+        /// Windows the board's watchdog switched off.
+        watchdog: u32,
         /// Lockstep: sample k as published, and when: published again while the chain stalls.
         last: Option<(TruthSample, RawSample)>,
         published_at: Instant,
@@ -63,6 +70,8 @@ pub fn run<S: Service>(
             start_ns: e.start_ns,
             pending: std::collections::BTreeMap::new(),
             misses: 0,
+            board: SimulatedBoard::new(configs.plant.valves.board_watchdog_periods),
+            watchdog: 0,
             last: None,
             published_at: Instant::now(),
         })
@@ -146,18 +155,18 @@ pub fn run<S: Service>(
             if frsba_wire::monotonic_ns() < tick {
                 break;
             }
-            let schedule = match r.pending.remove(&r.k) {
-                Some(c) => coils_from_wire(&c),
-                None => {
+            let came = r.pending.remove(&r.k).map(|c| coils_from_wire(&c));
+            let (schedule, what) =
+                r.board
+                    .window(r.k as f64 / sample_hz, (r.k + 1) as f64 / sample_hz, came);
+            match what {
+                BoardWindow::Scheduled => {}
+                BoardWindow::Held => r.misses += 1,
+                BoardWindow::Watchdog => {
                     r.misses += 1;
-                    let t0 = r.k as f64 / sample_hz;
-                    frsba_valve::CoilSchedule::constant(
-                        t0,
-                        (r.k + 1) as f64 / sample_hz,
-                        [false; 2],
-                    )
+                    r.watchdog += 1;
                 }
-            };
+            }
             let k = r.k;
             r.pending.retain(|&w, _| w > k);
             r.plant.advance(&schedule);
@@ -168,9 +177,12 @@ pub fn run<S: Service>(
                     let _e = r.span.enter();
                     tracing::warn!(
                         misses = r.misses,
-                        "real-time episode ended: {} of {} windows had no coil schedule in time",
+                        watchdog = r.watchdog,
+                        "real-time episode ended: {} of {} windows had no coil schedule in time; \
+                         the board's watchdog switched the coils off in {} of them",
                         r.misses,
-                        r.n
+                        r.n,
+                        r.watchdog
                     );
                 }
                 run = None;
@@ -269,5 +281,70 @@ mod tests {
             },
         );
         result.unwrap();
+    }
+
+    /// Real time, the valve driver gone after window 29 with the charging coil on: the
+    /// simulated board keeps the coil on for `board_watchdog_periods − 1` windows and then
+    /// switches it off, so the valve (closing delay 1.5 ms) is open at every sample up to
+    /// `29 + periods` and closed from one sample later — whatever the machine's timing, since
+    /// every schedule is there before its tick and a stall only drops published samples.
+    #[test]
+    fn a_missing_schedule_holds_the_coils_until_the_board_watchdog() {
+        for periods in [2u32, 5] {
+            let mut configs = repository_configs();
+            configs.plant.valves.board_watchdog_periods = periods;
+            let hz = configs.study.timing.sample_hz;
+            let domain = OwnedDomain::new("plant-board");
+            let bus = test_bus(domain.name());
+            let episodes = bus
+                .outbox::<EpisodeSample>(topic::EPISODE, &[PLANT_SIM])
+                .unwrap();
+            let coils = bus
+                .outbox::<CoilSample>(topic::COILS, &[PLANT_SIM])
+                .unwrap();
+            let truth = bus.inbox::<TruthSample>(topic::TRUTH).unwrap();
+            let n = 60;
+            let last = 29;
+            let ((), result) = with_loop(
+                domain.name(),
+                PLANT_SIM,
+                |b| run(b, &configs, &mut Injector::new(None)),
+                || {
+                    // Idle (lockstep) first, until the loop is subscribed and answers.
+                    episodes.send(episode(1, EpisodeKind::Tracking, 2)).unwrap();
+                    first_answer(&episodes, || {}, || truth.receive().unwrap());
+                    let mut e = episode(2, EpisodeKind::Tracking, n);
+                    e.clock = frsba_wire::CLOCK_REALTIME;
+                    e.start_ns = frsba_wire::monotonic_ns() + 200_000_000;
+                    episodes.send(e).unwrap();
+                    for k in 0..=last {
+                        let (t0, t1) = (k as f64 / hz, (k + 1) as f64 / hz);
+                        let w = CoilSchedule::constant(t0, t1, [true, false]);
+                        let h = header(k, 2, hz, SourceId::ValveDriver);
+                        coils.send(coils_to_wire(h, &w, [1.0, 0.0], 0)).unwrap();
+                    }
+                    let mut open = std::collections::BTreeMap::new();
+                    let deadline = Instant::now() + WAIT;
+                    while open.keys().next_back() != Some(&(n - 1)) && Instant::now() < deadline {
+                        while let Some(t) = truth.receive().unwrap() {
+                            if t.header.episode == 2 {
+                                open.insert(t.header.seq, t.valve_open[0] != 0);
+                            }
+                        }
+                        std::thread::sleep(core::time::Duration::from_millis(2));
+                    }
+                    let held = last + u64::from(periods);
+                    for (&k, &is_open) in &open {
+                        let want = (1..=held).contains(&k);
+                        assert_eq!(is_open, want, "periods {periods}: sample {k}");
+                    }
+                    assert!(
+                        open.contains_key(&(held + 1)) || open.contains_key(&(held + 2)),
+                        "periods {periods}: no sample after the watchdog: {open:?}"
+                    );
+                },
+            );
+            result.unwrap();
+        }
     }
 }

@@ -11,6 +11,8 @@ use std::path::Path;
 use frsba_config::{ConfigError, Invalid, Validate, finite, in_range, non_negative, positive};
 use serde::{Deserialize, Serialize};
 
+use crate::board;
+
 /// Longest sensor latency the fixed-size delay lines hold, samples (the data sheet's limit).
 pub const MAX_LATENCY_SAMPLES: u32 = frsba_sensor::MAX_LATENCY_SAMPLES;
 
@@ -107,6 +109,15 @@ pub struct ValvesConfig {
     pub t_open_s: f64,
     /// Delay from coil off to the valve closed, s.
     pub t_close_s: f64,
+    /// The simulated valve-driver board's watchdog: both coils off after this many control
+    /// periods without a coil schedule (1..=50; `board::SimulatedBoard`). Until then a coil
+    /// keeps its last state, as a real coil does when nobody refreshes it.
+    #[serde(default = "default_board_watchdog_periods")]
+    pub board_watchdog_periods: u32,
+}
+
+fn default_board_watchdog_periods() -> u32 {
+    2
 }
 
 /// Regulated supply: Ps(t) = pressure_kpa + ripple_kpa·sin(2π·ripple_hz·t).
@@ -252,6 +263,7 @@ impl Default for ValvesConfig {
             exhaust_cf_av_m2: 3.5e-7,
             t_open_s: 0.003,
             t_close_s: 0.0015,
+            board_watchdog_periods: default_board_watchdog_periods(),
         }
     }
 }
@@ -400,7 +412,18 @@ impl Validate for ValvesConfig {
         positive("charge_cf_av_m2", self.charge_cf_av_m2)?;
         positive("exhaust_cf_av_m2", self.exhaust_cf_av_m2)?;
         in_range("t_open_s", self.t_open_s, 0.0, 1.0)?;
-        in_range("t_close_s", self.t_close_s, 0.0, 1.0)
+        in_range("t_close_s", self.t_close_s, 0.0, 1.0)?;
+        if !(1..=board::MAX_WATCHDOG_PERIODS).contains(&self.board_watchdog_periods) {
+            return Err(Invalid::new(
+                "board_watchdog_periods",
+                self.board_watchdog_periods,
+                format!(
+                    "must be 1..={} control periods",
+                    board::MAX_WATCHDOG_PERIODS
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -514,6 +537,13 @@ mod tests {
         let e = c.validate().unwrap_err();
         assert_eq!(e.field, "sensors.supply_pressure.noise_kpa");
         assert_eq!(e.value, "-0.2");
+        for periods in [0, board::MAX_WATCHDOG_PERIODS + 1] {
+            let mut c = PlantConfig::default();
+            c.valves.board_watchdog_periods = periods;
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.field, "valves.board_watchdog_periods");
+            assert_eq!(e.value, periods.to_string());
+        }
         let mut c = PlantConfig::default();
         c.actuator.stiffening.cs = 2.0;
         assert_eq!(c.validate().unwrap_err().field, "actuator.stiffening.cs");

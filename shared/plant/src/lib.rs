@@ -16,6 +16,7 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod board;
 pub mod config;
 pub mod family;
 pub mod model;
@@ -24,6 +25,7 @@ pub mod rig;
 pub mod sensors;
 pub mod valve;
 
+pub use board::{BoardWindow, SimulatedBoard};
 pub use config::{
     ActuatorConfig, ChamberConfig, HysteresisConfig, InclinometerConfig, IntegratorConfig,
     MAX_LATENCY_SAMPLES, NoiseConfig, PlantConfig, PressureSensorConfig, SensorConfig,
