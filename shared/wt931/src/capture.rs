@@ -53,19 +53,21 @@ pub struct Capture {
 }
 
 /// Errors of decoding a file or a port, and of writing the CSV; each names the file or port.
+/// The OS's error is the [`std::error::Error::source`], not repeated in the message (a
+/// caller printing the chain would print it twice).
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureError {
-    #[error("{}: cannot read: {source}", path.display())]
+    #[error("{}: cannot read", path.display())]
     ReadFile { path: PathBuf, source: io::Error },
-    #[error("{port}: cannot open at {baud} baud: {source}")]
+    #[error("{port}: cannot open at {baud} baud")]
     OpenPort {
         port: String,
         baud: u32,
         source: serialport::Error,
     },
-    #[error("{port}: cannot read: {source}")]
+    #[error("{port}: cannot read")]
     ReadPort { port: String, source: io::Error },
-    #[error("{}: cannot write the CSV: {source}", path.display())]
+    #[error("{}: cannot write the CSV", path.display())]
     WriteCsv { path: PathBuf, source: csv::Error },
 }
 
@@ -499,11 +501,12 @@ mod tests {
     #[test]
     fn a_missing_file_is_named() {
         let err = decode_file(Path::new("/nonexistent/frsba/capture.bin")).unwrap_err();
-        let text = err.to_string();
-        assert!(
-            text.starts_with("/nonexistent/frsba/capture.bin: cannot read: "),
-            "{text}"
+        assert_eq!(
+            err.to_string(),
+            "/nonexistent/frsba/capture.bin: cannot read"
         );
+        let os = std::error::Error::source(&err).unwrap().to_string();
+        assert!(os.contains("No such file"), "{os}");
     }
 
     /// One piece of a random stream.

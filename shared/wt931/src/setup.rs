@@ -228,6 +228,15 @@ impl Content {
     }
 }
 
+impl fmt::Display for Content {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Content::Angle => "angles only",
+            Content::All => "angles, rates and accelerations",
+        })
+    }
+}
+
 /// The commands, in order, that set `content`, `rate` and then `baud`, each write unlocked
 /// first, content and rate saved before the baud change (sent at the device's current baud;
 /// [`SAVE_AT_NEW_BAUD`] follows at the new one).
@@ -333,10 +342,12 @@ impl SetupReport {
 }
 
 /// Why [`apply`] could not set the device up.
+/// The OS's error is the [`std::error::Error::source`], not repeated in the message (a
+/// caller printing the chain would print it twice).
 #[derive(Debug, thiserror::Error)]
 pub enum SetupError {
     #[error(
-        "{content:?} at {rate} needs {share_percent:.0} % of {baud} (at most {max_percent:.0} %): \
+        "{content} at {rate} need {share_percent:.0} % of {baud} (at most {max_percent:.0} %): \
          choose a higher baud, a lower rate, or angles only"
     )]
     LineTooSlow {
@@ -346,20 +357,20 @@ pub enum SetupError {
         share_percent: f64,
         max_percent: f64,
     },
-    #[error("{port}: cannot open at {baud} baud: {source}")]
+    #[error("{port}: cannot open at {baud} baud")]
     Open {
         port: String,
         baud: u32,
         source: serialport::Error,
     },
-    #[error("{port}: cannot write {command} at {baud} baud: {source}")]
+    #[error("{port}: cannot write {command} at {baud} baud")]
     Write {
         port: String,
         baud: u32,
         command: Hex,
         source: io::Error,
     },
-    #[error("{port}: cannot read at {baud} baud: {source}")]
+    #[error("{port}: cannot read at {baud} baud")]
     Read {
         port: String,
         baud: u32,

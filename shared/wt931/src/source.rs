@@ -99,15 +99,17 @@ pub struct Counters {
 }
 
 /// Errors of [`Wt931Source`] construction.
+/// The OS's error is the [`std::error::Error::source`], not repeated in the message (a
+/// caller printing the chain would print it twice).
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
-    #[error("{port}: cannot open at {baud} baud: {source}")]
+    #[error("{port}: cannot open at {baud} baud")]
     Open {
         port: String,
         baud: u32,
         source: serialport::Error,
     },
-    #[error("{name}: cannot start the reader thread: {source}")]
+    #[error("{name}: cannot start the reader thread")]
     Spawn { name: String, source: io::Error },
 }
 
@@ -513,12 +515,12 @@ mod tests {
             ArrivalClock::since(Instant::now()),
         )
         .unwrap_err();
-        let text = err.to_string();
-        assert!(
-            text.starts_with("/dev/frsba-no-such-port: cannot open at 115200 baud: "),
-            "{text}"
+        assert_eq!(
+            err.to_string(),
+            "/dev/frsba-no-such-port: cannot open at 115200 baud"
         );
-        assert!(text.to_lowercase().contains("no such file"), "{text}");
+        let os = std::error::Error::source(&err).unwrap().to_string();
+        assert!(os.to_lowercase().contains("no such file"), "{os}");
     }
 
     #[test]

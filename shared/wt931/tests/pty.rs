@@ -224,11 +224,11 @@ fn the_setup_names_a_missing_port_and_refuses_a_line_too_slow_before_writing() {
         Duration::from_secs(1),
     )
     .unwrap_err();
-    let text = err.to_string();
-    assert!(
-        text.starts_with("/dev/frsba-no-such-port: cannot open at 9600 baud: "),
-        "{text}"
+    assert_eq!(
+        err.to_string(),
+        "/dev/frsba-no-such-port: cannot open at 9600 baud"
     );
+    assert!(std::error::Error::source(&err).is_some());
     let err = setup::apply(
         "/dev/frsba-no-such-port",
         9600,
