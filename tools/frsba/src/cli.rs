@@ -37,6 +37,10 @@ pub(crate) enum Command {
     Report(ReportArgs),
     /// One CSV per topic of a recording.
     Export(ExportArgs),
+    /// The WT931 inclinometer on its serial port: set it up (content, rate, baud, checked by
+    /// measuring its stream), or decode a captured stream or the port into a CSV with the
+    /// parser's counters.
+    Wt931(crate::wt931::Wt931Args),
     /// The main job on the pipeline: start the services of process-compose.yaml, identify the
     /// plant through them, track a trajectory (default T3 with ARC), print the indexes.
     Up(UpArgs),

@@ -14,6 +14,7 @@ mod run;
 mod study;
 mod sweep;
 mod up;
+mod wt931;
 
 use clap::Parser;
 use std::process::ExitCode;
@@ -54,6 +55,7 @@ fn main() -> ExitCode {
         ),
         Command::Export(a) => recordings::export(&a.input, &a.csv),
         Command::Bench(a) => bench(a),
+        Command::Wt931(a) => wt931::wt931(a),
         Command::IpcPong { domain } => ipc_pong(domain),
     };
     match result {
