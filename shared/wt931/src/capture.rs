@@ -579,5 +579,48 @@ mod tests {
             decoder.push(rest, None, &mut rows);
             e.check(&Capture { rows, stats: decoder.stats() });
         }
+
+        /// Any corruption, start bytes inside bad frames included (where the parser
+        /// resynchronizes mid-frame): each row's frame is the very bytes at its offset, the
+        /// rows are in stream order without overlap, and every byte is accounted for.
+        #[test]
+        fn rows_are_the_bytes_at_their_offsets_whatever_the_corruption(
+            frames in proptest::collection::vec(frame_strategy(), 0..40),
+            flips in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..30),
+            inserts in proptest::collection::vec((any::<prop::sample::Index>(), prop_oneof![Just(HEADER), any::<u8>()]), 0..30),
+            cut in 1usize..64,
+        ) {
+            let mut bytes: Vec<u8> = frames.iter().flat_map(|f| f.encode()).collect();
+            for (at, value) in inserts {
+                let at = at.index(bytes.len() + 1);
+                bytes.insert(at, value);
+            }
+            if !bytes.is_empty() {
+                for (at, value) in flips {
+                    let at = at.index(bytes.len());
+                    bytes[at] = value;
+                }
+            }
+            let mut decoder = Decoder::new();
+            let mut rows = Vec::new();
+            for chunk in bytes.chunks(cut) {
+                decoder.push(chunk, None, &mut rows);
+            }
+            let mut next_free = 0u64;
+            for row in &rows {
+                let at = row.byte_offset as usize;
+                let encoded = row.frame.encode();
+                prop_assert_eq!(&bytes[at..at + FRAME_LEN], encoded.as_slice());
+                prop_assert!(row.byte_offset >= next_free, "{:?} overlaps", row);
+                next_free = row.byte_offset + FRAME_LEN as u64;
+            }
+            let s = decoder.stats();
+            prop_assert_eq!(s.frames, rows.len() as u64);
+            prop_assert!(s.pending_bytes < FRAME_LEN as u64);
+            prop_assert_eq!(
+                s.bytes,
+                s.skipped_bytes + FRAME_LEN as u64 * (s.frames + s.ignored_frames) + s.pending_bytes
+            );
+        }
     }
 }
