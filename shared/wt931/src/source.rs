@@ -16,6 +16,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use frsba_sensor::wt931::{Axis, Frame, Parser};
+use serialport::SerialPort as _;
 
 /// Read timeout on the port: how long the reader thread waits for a byte before it looks at the
 /// stop flag again, so dropping the source takes at most about this long.
@@ -124,19 +125,26 @@ pub struct Wt931Source {
 
 impl Wt931Source {
     /// Open `port` at `baud` (8N1) and read `axis` of every angle frame.
+    ///
+    /// Bytes the OS buffered before the open are discarded: stamped on arrival at the reader,
+    /// they would pass for a fresh reading.
     pub fn open(
         port: &str,
         baud: u32,
         axis: Axis,
         clock: ArrivalClock,
     ) -> Result<Self, SourceError> {
+        let error = |source| SourceError::Open {
+            port: port.to_string(),
+            baud,
+            source,
+        };
         let serial = crate::port_builder(port, baud, READ_TIMEOUT)
             .open_native()
-            .map_err(|source| SourceError::Open {
-                port: port.to_string(),
-                baud,
-                source,
-            })?;
+            .map_err(error)?;
+        serial
+            .clear(serialport::ClearBuffer::Input)
+            .map_err(error)?;
         Self::from_reader(port, serial, axis, clock)
     }
 
