@@ -67,7 +67,11 @@ fn ipc_lockstep_equals_in_process_for_every_controller_and_trajectory() {
                         kind.name(),
                         a.time_s
                     );
-                    assert_eq!(a.angle_true_deg.to_bits(), b.angle_true_deg.to_bits());
+                    assert_eq!(
+                        a.angle_true_deg.map(f64::to_bits),
+                        b.angle_true_deg.map(f64::to_bits)
+                    );
+                    assert!(a.angle_true_deg.is_some(), "a simulated run has truth");
                     assert_eq!(a.duty_charge.to_bits(), b.duty_charge.to_bits());
                     assert_eq!(a.duty_exhaust.to_bits(), b.duty_exhaust.to_bits());
                     assert_eq!(a.gamma1.to_bits(), b.gamma1.to_bits());

@@ -126,6 +126,81 @@ fn assert_contiguous_pub_seq<T: WireSample>(name: &str, samples: &[T]) {
     }
 }
 
+/// The same recording without its truth channel — what real hardware records — still gives
+/// `frsba report` the live indexes exactly, exports, and `frsba identify --input` identifies
+/// from it the model the live run identified (the fit sees only measured signals).
+fn no_truth_reports_exports_and_identifies_as_with_it(
+    out: &Path,
+    path: &Path,
+    run: &serde_json::Value,
+) {
+    let blind = out.join("no-truth.mcap");
+    let strip = Command::new(python())
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("py/strip_topic.py"))
+        .args([path, &blind])
+        .arg(topic::TRUTH)
+        .output()
+        .unwrap();
+    assert!(
+        strip.status.success(),
+        "{}",
+        String::from_utf8_lossy(&strip.stderr)
+    );
+    let dropped: u64 = String::from_utf8_lossy(&strip.stdout)
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(dropped > 24_000, "only {dropped} truth messages dropped");
+    let rec = Recording::open(&blind).unwrap();
+    assert!(rec.topics.truth.is_empty());
+    let json = out.join("no-truth-report.json");
+    let (ok, stdout, stderr) = frsba(
+        "rec120-no-truth-report",
+        &[
+            "report",
+            blind.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ],
+    );
+    assert!(ok, "{stdout}\n{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["runs"][0]["indexes"], run["indexes"]);
+    assert_eq!(report["runs"][0]["missing_samples"], 0);
+    let csv_dir = out.join("no-truth-export");
+    let (ok, stdout, stderr) = frsba(
+        "rec120-no-truth-export",
+        &[
+            "export",
+            blind.to_str().unwrap(),
+            "--csv",
+            csv_dir.to_str().unwrap(),
+        ],
+    );
+    assert!(ok, "{stdout}\n{stderr}");
+    let rows = |name: &str| {
+        let file = csv_dir.join(format!("{}.csv", name.replace('/', "_")));
+        std::fs::read_to_string(&file).unwrap().lines().count() - 1
+    };
+    assert_eq!(rows(topic::TRUTH), 0, "truth rows out of nothing");
+    assert_eq!(rows(topic::MEASUREMENT), rec.topics.measurements.len());
+    let identify = |rec: &Path, tag: &str| {
+        let (ok, stdout, stderr) = frsba(tag, &["identify", "--input", rec.to_str().unwrap()]);
+        assert!(ok, "{stdout}\n{stderr}");
+        // The numbers, after the line's `PATH: `.
+        stdout
+            .split_once(": ")
+            .map(|(_, numbers)| numbers.to_string())
+            .unwrap()
+    };
+    assert_eq!(
+        identify(&blind, "rec120-no-truth-identify"),
+        identify(path, "rec120-identify"),
+        "the identification from the recording without truth differs"
+    );
+}
+
 #[test]
 fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() {
     let out = up("rec120", 120.0);
@@ -216,6 +291,7 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
         out.join("report").read_dir().unwrap().count() >= 2,
         "PNG and CSV"
     );
+    no_truth_reports_exports_and_identifies_as_with_it(&out, &path, &run);
 
     // An independent reader: channels, schemas, counts, and the decoded fields.
     let py = Command::new(python())

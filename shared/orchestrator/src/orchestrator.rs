@@ -508,7 +508,7 @@ impl<S: Service> Orchestrator<S> {
         let mut log = Vec::with_capacity(n);
         let mut indexes = IndexAccumulator::new(skip_s);
         self.run_episode(e, n, |_, t, m, c| {
-            let (sample, row) = tracking_sample(trajectory, t, m, c);
+            let (sample, row) = tracking_sample(trajectory, Some(t), m, c);
             indexes.push(&sample);
             log.push(row);
             true
@@ -550,7 +550,7 @@ impl<S: Service> Orchestrator<S> {
             let mut log = Vec::with_capacity(n);
             Ok(me
                 .run_episode(e, n_pre + n, |k, t, m, c| {
-                    log.extend(excitation_row(k, n_pre as u64, sample_hz, t, m, c));
+                    log.extend(excitation_row(k, n_pre as u64, sample_hz, Some(t), m, c));
                     true
                 })?
                 .map(|()| log))
@@ -577,7 +577,7 @@ impl<S: Service> Orchestrator<S> {
             let mut outcome = None;
             let run = me.run_episode(e, n, |_, t, m, c| {
                 replica.step(&control_input(&measurement_from_wire(m), reference));
-                log.push(row(m.time_s, relay.setpoint_deg, t, m, c));
+                log.push(row(m.time_s, relay.setpoint_deg, Some(t), m, c));
                 if let Some(r) = replica.result() {
                     outcome = Some(r);
                     return false;
@@ -716,7 +716,7 @@ impl<S: Service> Orchestrator<S> {
                 missing += 1;
                 continue;
             };
-            let (sample, row) = tracking_sample(trajectory, t, m, c);
+            let (sample, row) = tracking_sample(trajectory, Some(t), m, c);
             indexes.push(&sample);
             log.push(row);
         }
@@ -752,7 +752,7 @@ impl<S: Service> Orchestrator<S> {
 /// live run and for the run rebuilt from its recording (`frsba report`), so both agree exactly.
 pub fn tracking_sample(
     trajectory: &Trajectory,
-    t: &TruthSample,
+    t: Option<&TruthSample>,
     m: &MeasurementSample,
     c: &CommandSample,
 ) -> (IndexSample, LogRow) {
@@ -772,18 +772,19 @@ pub fn excitation_row(
     k: u64,
     precharge_samples: u64,
     sample_hz: f64,
-    t: &TruthSample,
+    t: Option<&TruthSample>,
     m: &MeasurementSample,
     c: &CommandSample,
 ) -> Option<LogRow> {
     (k >= precharge_samples).then(|| row((k - precharge_samples) as f64 / sample_hz, 0.0, t, m, c))
 }
 
-/// A log row as the in-process loops write it.
+/// A log row as the in-process loops write it; the truth columns empty without a truth sample
+/// (a rig of real hardware has none).
 pub fn row(
     time_s: f64,
     reference_deg: f64,
-    t: &TruthSample,
+    t: Option<&TruthSample>,
     m: &MeasurementSample,
     c: &CommandSample,
 ) -> LogRow {
@@ -791,10 +792,10 @@ pub fn row(
         time_s,
         reference_deg,
         angle_deg: m.angle_deg,
-        angle_true_deg: t.angle_deg,
+        angle_true_deg: t.map(|t| t.angle_deg),
         rate_dps: m.rate_dps,
         pressure_kpa: m.chamber_kpa,
-        pressure_true_kpa: t.pressure_kpa,
+        pressure_true_kpa: t.map(|t| t.pressure_kpa),
         supply_kpa: m.supply_kpa,
         desired_pressure_kpa: c.desired_pressure_kpa,
         duty_charge: c.duty[0],

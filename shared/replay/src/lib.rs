@@ -96,12 +96,13 @@ pub struct ReplayedRun {
     pub run: TrackingRun,
     /// Samples the episode was to run.
     pub expected: u64,
-    /// Samples k < expected the recording has no complete (truth, measurement, command) for.
+    /// Samples k < expected the recording has no complete (measurement, command) for.
     pub missing: u64,
 }
 
-/// Rebuild tracking episode `e`: every sample k < n with truth, measurement and command, in
-/// order — the rows and indexes the live run computed.
+/// Rebuild tracking episode `e`: every sample k < n with a measurement and a command, in order
+/// — the rows and indexes the live run computed; the truth columns where the recording has
+/// truth (a simulated rig), empty where not (real hardware).
 pub fn tracking_run(
     topics: &Topics,
     e: &EpisodeSample,
@@ -124,11 +125,13 @@ pub fn tracking_run(
     let mut indexes = IndexAccumulator::new(configs.study.comparison.skip_s);
     // The samples the file holds, not the count its episode claims: a damaged episode record
     // may claim 2^63 of them.
-    let mut log = Vec::with_capacity(s.truth.len());
-    for (&k, t) in s.truth.range(..e.n_samples) {
-        let (Some(m), Some(c)) = (s.measurements.get(&k), s.commands.get(&k)) else {
+    // Truth only fills the log's truth columns: a recording of real hardware has none.
+    let mut log = Vec::with_capacity(s.measurements.len());
+    for (&k, m) in s.measurements.range(..e.n_samples) {
+        let Some(c) = s.commands.get(&k) else {
             continue;
         };
+        let t = s.truth.get(&k);
         let (sample, row) = frsba_orchestrator::orchestrator::tracking_sample(trajectory, t, m, c);
         indexes.push(&sample);
         log.push(row);
@@ -159,21 +162,17 @@ pub fn tracking_run(
 pub fn excitation_log(topics: &Topics, e: &EpisodeSample, sample_hz: f64) -> Option<Vec<LogRow>> {
     let s = samples_of(topics, e.header.episode);
     // Every sample must be there; a damaged episode record may claim more than the file holds.
-    if (s.truth.len() as u64) < e.n_samples {
+    if (s.measurements.len() as u64) < e.n_samples {
         return None;
     }
-    let mut log = Vec::with_capacity(s.truth.len());
+    let mut log = Vec::with_capacity(s.measurements.len());
     for k in 0..e.n_samples {
-        let (t, m, c) = (
-            s.truth.get(&k)?,
-            s.measurements.get(&k)?,
-            s.commands.get(&k)?,
-        );
+        let (m, c) = (s.measurements.get(&k)?, s.commands.get(&k)?);
         log.extend(frsba_orchestrator::orchestrator::excitation_row(
             k,
             e.precharge_samples,
             sample_hz,
-            t,
+            s.truth.get(&k),
             m,
             c,
         ));
@@ -327,4 +326,103 @@ pub fn configs_of(
     })();
     let _ = std::fs::remove_dir_all(&dir);
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use frsba_wire::{CommandSample, Header, MeasurementSample, TruthSample};
+
+    use super::*;
+
+    fn configs() -> ConfigSet {
+        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config"));
+        ConfigSet::load(dir, None).unwrap()
+    }
+
+    /// A tracking episode of `n` samples on T1 with ARC, its measurements and commands, and
+    /// (when `truth`) the truth of every sample.
+    fn recorded(n: u64, truth: bool) -> (Topics, EpisodeSample) {
+        let mut e = EpisodeSample {
+            header: Header {
+                episode: 7,
+                ..Header::default()
+            },
+            n_samples: n,
+            kind: EpisodeKind::Tracking.into(),
+            controller: ControllerCode::Arc.into(),
+            ..EpisodeSample::default()
+        };
+        e.set_trajectory_name("T1");
+        let mut topics = Topics {
+            episodes: vec![e],
+            ..Topics::default()
+        };
+        for k in 0..n {
+            let header = Header {
+                seq: k,
+                episode: 7,
+                ..Header::default()
+            };
+            let time_s = k as f64 / 200.0;
+            topics.measurements.push(MeasurementSample {
+                header,
+                time_s,
+                angle_deg: 10.0 + (k as f64 * 0.1).sin(),
+                ..MeasurementSample::default()
+            });
+            topics.commands.push(CommandSample {
+                header,
+                reference: [10.0, 0.0, 0.0, 0.0],
+                duty: [0.2, 0.0],
+                ..CommandSample::default()
+            });
+            if truth {
+                topics.truth.push(TruthSample {
+                    header,
+                    angle_deg: 10.5,
+                    pressure_kpa: 40.0,
+                    ..TruthSample::default()
+                });
+            }
+        }
+        (topics, e)
+    }
+
+    /// A recording without truth (real hardware) gives the same run, indexes and all, as one
+    /// with it; only the log's truth columns are empty.
+    #[test]
+    fn a_recording_without_truth_gives_the_same_run() {
+        let configs = configs();
+        let (with, e) = recorded(400, true);
+        let (without, _) = recorded(400, false);
+        let a = tracking_run(&with, &e, &configs).unwrap();
+        let b = tracking_run(&without, &e, &configs).unwrap();
+        assert_eq!((a.missing, b.missing), (0, 0));
+        assert_eq!(
+            format!("{:?}", a.run.indexes),
+            format!("{:?}", b.run.indexes)
+        );
+        assert_eq!(a.run.log.len(), 400);
+        assert_eq!(b.run.log.len(), 400);
+        assert!(a.run.log.iter().all(|r| r.angle_true_deg == Some(10.5)));
+        assert!(b.run.log.iter().all(|r| r.angle_true_deg.is_none()));
+        assert!(b.run.log.iter().all(|r| r.pressure_true_kpa.is_none()));
+        for (x, y) in a.run.log.iter().zip(&b.run.log) {
+            assert_eq!(x.angle_deg.to_bits(), y.angle_deg.to_bits());
+        }
+    }
+
+    /// An excitation record without truth is whole; one sample without a measurement is not.
+    #[test]
+    fn an_excitation_record_needs_measurements_and_commands_not_truth() {
+        let (mut topics, mut e) = recorded(100, false);
+        e.kind = EpisodeKind::Excitation.into();
+        e.precharge_samples = 20;
+        topics.episodes[0] = e;
+        let log = excitation_log(&topics, &e, 200.0).unwrap();
+        assert_eq!(log.len(), 80);
+        assert!(log.iter().all(|r| r.angle_true_deg.is_none()));
+        topics.measurements.remove(50);
+        assert!(excitation_log(&topics, &e, 200.0).is_none());
+    }
 }
