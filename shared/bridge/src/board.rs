@@ -13,7 +13,7 @@
 
 use crate::protocol::{
     BoardMessage, CHARGING, EXHAUST, Faults, Hello, HelloAck, HostMessage, MAX_EDGES,
-    PRESSURE_LIMIT_OFF, PROTOCOL_VERSION, Schedule, Status, UNCONFIGURED_PERIOD_US,
+    PRESSURE_LIMIT_OFF, PROTOCOL_VERSION, RejectReason, Schedule, Status, UNCONFIGURED_PERIOD_US,
 };
 
 /// Who the board says it is in `HELLO_ACK`.
@@ -107,14 +107,31 @@ pub struct BoardCounters {
     pub schedules_late: u64,
     /// Schedules for a window beyond the next one.
     pub schedules_far: u64,
-    /// Schedules with an edge at or beyond the period.
+    /// Schedules for the current or next window with an edge at or beyond the period or a
+    /// malformed field.
     pub schedules_invalid: u64,
     /// Schedules refused because the board was stopped or unconfigured.
     pub schedules_refused: u64,
-    /// Frames the receiver rejected ([`BoardCore::on_bad_frame`]).
+    /// Frames the receiver rejected for their framing or a field ([`BoardCore::on_rejected`]),
+    /// malformed schedules excepted (counted by their window's verdict).
     pub frames_rejected: u64,
     /// `STOP`s received.
     pub stops: u64,
+}
+
+/// Where a received schedule goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Slot {
+    /// Unconfigured or stopped: refused whatever its window.
+    Refused,
+    /// For a window before the current tick.
+    Late,
+    /// For a window after the next one.
+    Far,
+    /// For the current tick's window.
+    Current,
+    /// For the next tick's window.
+    Next,
 }
 
 /// What the current window's coils follow after the last replan.
@@ -199,8 +216,8 @@ impl BoardCore {
         u32::from(self.config.map_or(UNCONFIGURED_PERIOD_US, |c| c.period_us))
     }
 
-    /// The current tick, `None` while unconfigured and between an accepted `HELLO` and the
-    /// tick 0 that follows it.
+    /// The current tick: since power-up while unconfigured, since the last accepted `HELLO`
+    /// after it; `None` before the first tick and between an accepted `HELLO` and its tick 0.
     pub fn tick(&self) -> Option<u32> {
         self.tick
     }
@@ -256,7 +273,17 @@ impl BoardCore {
     }
 
     /// A frame the receiver rejected: counted in `bad_frames`, `RX_ERROR` in the next status.
-    pub fn on_bad_frame(&mut self) {
+    /// A well-framed but malformed `SCHEDULE` is judged on its window first, like one with an
+    /// edge beyond the period, so a late one also reports `LATE`.
+    pub fn on_rejected(&mut self, reason: &RejectReason) {
+        if let RejectReason::Field {
+            window: Some(window),
+            ..
+        } = reason
+        {
+            let slot = self.classify(*window);
+            return self.refuse(slot);
+        }
         self.counters.frames_rejected += 1;
         self.reject();
     }
@@ -264,6 +291,10 @@ impl BoardCore {
     /// A valid frame from the host, received `at_us` into the current tick (clamped to the
     /// period, and to no earlier than a previous frame's receipt in the same tick). Returns the
     /// board's answer, if any (only a `HELLO` has one).
+    ///
+    /// An accepted `HELLO` starts tick 0 at its receipt, as the firmware restarts its timer:
+    /// the caller calls [`BoardCore::on_tick`] at once (its `STATUS` is tick 0's) and then every
+    /// [`BoardCore::period_us`] from there.
     pub fn on_frame(&mut self, message: &HostMessage, at_us: u32) -> Option<BoardMessage> {
         match message {
             HostMessage::Hello(hello) => Some(BoardMessage::HelloAck(self.on_hello(hello, at_us))),
@@ -295,10 +326,12 @@ impl BoardCore {
         let mut faults = self.pending;
         self.pending = Faults::NONE;
         faults = faults.with(Faults::STOPPED, self.stopped);
+        let t = self.tick.map_or(0, |t| t.wrapping_add(1));
+        self.tick = Some(t);
         let Some(config) = self.config else {
             self.start_window([false; 2], Plan::Off);
             return Status {
-                tick: 0,
+                tick: t,
                 board_time_us,
                 chamber_counts,
                 supply_counts,
@@ -309,8 +342,6 @@ impl BoardCore {
             };
         };
         let end = self.coils_at(u32::MAX);
-        let t = self.tick.map_or(0, |t| t.wrapping_add(1));
-        self.tick = Some(t);
         self.current = self.next.take().filter(|s| s.window == t);
         if self.current.is_some() {
             self.fed_window = Some(t);
@@ -372,50 +403,62 @@ impl BoardCore {
         }
     }
 
-    fn on_schedule(&mut self, schedule: &Schedule, at_us: u32) {
-        let Some(config) = self.config.filter(|_| !self.stopped) else {
-            self.counters.schedules_refused += 1;
-            return self.reject();
-        };
-        if u32::from(schedule.max_offset_us()) >= u32::from(config.period_us) {
-            self.counters.schedules_invalid += 1;
-            return self.reject();
+    /// Where a schedule for `window` stands, checked in the firmware's order: refused
+    /// (unconfigured or stopped), late, too far ahead, else for the current or next window.
+    /// Windows compare modulo 2^32, a difference in the upper half being the past, so the
+    /// rule holds across the tick's wrap (after 49 days at 1 kHz).
+    fn classify(&self, window: u32) -> Slot {
+        if self.config.is_none() || self.stopped {
+            return Slot::Refused;
         }
-        let w = schedule.window;
-        match self.tick {
-            Some(t) if w == t => {
-                self.accept(w);
-                self.fed_window = Some(t);
-                self.watchdog = false;
-                if self.over_pressure {
-                    self.current = Some(*schedule);
-                } else {
-                    self.replan(at_us, Plan::Follow, Some(*schedule));
-                }
-            }
-            Some(t) if w == t.wrapping_add(1) => {
-                self.accept(w);
-                self.next = Some(*schedule);
-            }
-            None if w == 0 => {
-                self.accept(w);
-                self.next = Some(*schedule);
-            }
-            Some(t) if w < t => {
-                self.counters.schedules_late += 1;
-                self.pending.insert(Faults::LATE);
-                self.reject();
-            }
-            _ => {
-                self.counters.schedules_far += 1;
-                self.reject();
-            }
+        // Before tick 0 (between an accepted HELLO and its first tick) the tick is "-1".
+        let ahead = match self.tick {
+            Some(t) => window.wrapping_sub(t),
+            None => window.wrapping_add(1),
+        };
+        match ahead {
+            0 if self.tick.is_some() => Slot::Current,
+            1 => Slot::Next,
+            a if a >= 0x8000_0000 => Slot::Late,
+            _ => Slot::Far,
         }
     }
 
-    fn accept(&mut self, window: u32) {
+    /// Counts a schedule that is not accepted, by why.
+    fn refuse(&mut self, slot: Slot) {
+        match slot {
+            Slot::Refused => self.counters.schedules_refused += 1,
+            Slot::Late => {
+                self.counters.schedules_late += 1;
+                self.pending.insert(Faults::LATE);
+            }
+            Slot::Far => self.counters.schedules_far += 1,
+            Slot::Current | Slot::Next => self.counters.schedules_invalid += 1,
+        }
+        self.reject();
+    }
+
+    fn on_schedule(&mut self, schedule: &Schedule, at_us: u32) {
+        let slot = self.classify(schedule.window);
+        if !matches!(slot, Slot::Current | Slot::Next) {
+            return self.refuse(slot);
+        }
+        if u32::from(schedule.max_offset_us()) >= self.period_us() {
+            return self.refuse(slot);
+        }
         self.counters.schedules_accepted += 1;
-        self.last_window = Some(window);
+        self.last_window = Some(schedule.window);
+        if slot == Slot::Next {
+            self.next = Some(*schedule);
+            return;
+        }
+        self.fed_window = Some(schedule.window);
+        self.watchdog = false;
+        if self.over_pressure {
+            self.current = Some(*schedule);
+        } else {
+            self.replan(at_us, Plan::Follow, Some(*schedule));
+        }
     }
 
     fn reject(&mut self) {
@@ -978,10 +1021,71 @@ mod tests {
     }
 
     #[test]
+    fn a_late_malformed_schedule_reports_late_like_the_firmware() {
+        let mut b = configured(2, 0xFFFF);
+        tick(&mut b);
+        tick(&mut b);
+        let malformed = |window| RejectReason::Field {
+            seq: 0,
+            error: crate::protocol::FieldError::InitialBits(4),
+            window: Some(window),
+        };
+        b.on_rejected(&malformed(0));
+        assert_eq!(
+            tick(&mut b).faults,
+            Faults::LATE | Faults::RX_ERROR | Faults::WATCHDOG
+        );
+        b.on_rejected(&malformed(4));
+        let s = tick(&mut b);
+        assert_eq!(
+            (s.faults, s.bad_frames),
+            (Faults::RX_ERROR | Faults::WATCHDOG, 2)
+        );
+        let c = b.counters();
+        assert_eq!(
+            (c.schedules_late, c.schedules_invalid, c.frames_rejected),
+            (1, 1, 0)
+        );
+    }
+
+    #[test]
+    fn windows_compare_across_the_wrap_of_the_tick() {
+        let mut b = configured(2, 0xFFFF);
+        b.tick = Some(u32::MAX - 1);
+        b.on_frame(&schedule(u32::MAX, [true, false], &[], &[]), 0);
+        let s = tick(&mut b);
+        assert_eq!(
+            (s.tick, s.faults, s.coils),
+            (u32::MAX, Faults::NONE, [true, false])
+        );
+        b.on_frame(&schedule(0, [false, true], &[], &[]), 0);
+        b.on_frame(&schedule(u32::MAX - 1, [true, true], &[], &[]), 0);
+        let s = tick(&mut b);
+        assert_eq!(
+            (s.tick, s.faults, s.coils),
+            (0, Faults::LATE | Faults::RX_ERROR, [false, true])
+        );
+        b.on_frame(&schedule(2, [true, true], &[], &[]), 0);
+        assert_eq!(b.counters().schedules_far, 1);
+    }
+
+    #[test]
+    fn unconfigured_ticks_count_from_power_up() {
+        let mut b = BoardCore::new(FirmwareInfo::REFERENCE);
+        let ticks: Vec<u32> = (0..3).map(|_| tick(&mut b).tick).collect();
+        assert_eq!(ticks, [0, 1, 2]);
+        b.on_frame(&hello(2, 5000, 0xFFFF), 0);
+        assert_eq!(tick(&mut b).tick, 0, "an accepted HELLO restarts the count");
+    }
+
+    #[test]
     fn bad_frames_set_rx_error_once_and_count_with_wrap() {
         let mut b = configured(2, 0xFFFF);
         for _ in 0..65537 {
-            b.on_bad_frame();
+            b.on_rejected(&RejectReason::Crc {
+                computed: 0,
+                received: 1,
+            });
         }
         let s = tick(&mut b);
         assert_eq!(
@@ -1035,7 +1139,7 @@ mod tests {
                         b.on_frame(&HostMessage::Schedule(s), at);
                     }
                     Event::Frame(m, at) => { b.on_frame(&m, at); }
-                    Event::Bad => b.on_bad_frame(),
+                    Event::Bad => b.on_rejected(&RejectReason::Length(49)),
                 }
                 let applied = b.applied_coils();
                 prop_assert!(applied.changes.windows(2).all(|c| c[0].offset_us <= c[1].offset_us));

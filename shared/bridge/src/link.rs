@@ -668,7 +668,7 @@ mod tests {
                             sent.push(status);
                         }
                     }
-                    Err(_) => core.on_bad_frame(),
+                    Err(reason) => core.on_rejected(&reason),
                 }
             }
         }

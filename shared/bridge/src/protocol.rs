@@ -741,6 +741,9 @@ pub enum RejectReason {
         seq: u16,
         /// The field.
         error: FieldError,
+        /// A malformed `SCHEDULE`'s window: the board checks a schedule's window before its
+        /// fields, so a late malformed schedule still reports `LATE` (as the firmware does).
+        window: Option<u32>,
     },
 }
 
@@ -1070,7 +1073,9 @@ impl<D: Direction> Receiver<D> {
                         }
                         Err(error) => {
                             self.counters.bad_field += 1;
-                            Err(RejectReason::Field { seq, error })
+                            let window =
+                                (ty == TYPE_SCHEDULE).then(|| u32_at(&self.buf[HEADER_LEN..], 0));
+                            Err(RejectReason::Field { seq, error, window })
                         }
                     });
                 }
@@ -1475,7 +1480,14 @@ mod tests {
         assert!(events[0].is_ok(), "the unpatched schedule is valid");
         for (patch, error) in cases {
             let (events, rx) = decode_all::<HostToBoard>(&schedule_bytes(patch));
-            assert_eq!(events, vec![Err(RejectReason::Field { seq: 0, error })]);
+            assert_eq!(
+                events,
+                vec![Err(RejectReason::Field {
+                    seq: 0,
+                    error,
+                    window: Some(7)
+                })]
+            );
             assert_eq!(rx.counters().bad_field, 1);
             assert_eq!(rx.buffered(), 0, "a well-framed frame is consumed");
         }
@@ -1494,14 +1506,16 @@ mod tests {
             decode_all::<BoardToHost>(&status(4, 0)).0[0],
             Err(RejectReason::Field {
                 seq: 0,
-                error: FieldError::CoilBits(4)
+                error: FieldError::CoilBits(4),
+                window: None
             })
         );
         assert_eq!(
             decode_all::<BoardToHost>(&status(0, 0x40)).0[0],
             Err(RejectReason::Field {
                 seq: 0,
-                error: FieldError::FaultBits(0x40)
+                error: FieldError::FaultBits(0x40),
+                window: None
             })
         );
         let mut ack = [0u8; HELLO_ACK_LEN];
@@ -1511,7 +1525,8 @@ mod tests {
             decode_all::<BoardToHost>(ack.as_bytes()).0[0],
             Err(RejectReason::Field {
                 seq: 0,
-                error: FieldError::Accepted(2)
+                error: FieldError::Accepted(2),
+                window: None
             })
         );
     }
