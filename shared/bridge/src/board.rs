@@ -6,7 +6,7 @@
 //! ADC readings. It is the Rust mirror of the C firmware (both are checked against the same
 //! specification) and the heart of the hardware-in-the-loop emulator, which integrates a
 //! simulated actuator over each window with the coil edges the core reports it applied
-//! ([`BoardCore::coils_at`], [`BoardCore::applied_coils`]), so a late schedule's edges act at
+//! ([`BoardCore::coils_at`], [`BoardCore::edges_in_window`]), so a late schedule's edges act at
 //! its receipt exactly as they would on the board.
 //!
 //! The core reads no clock and allocates nothing; every input is accepted without panic.
@@ -153,7 +153,8 @@ pub struct BoardCore {
     /// `None` until a `HELLO` is accepted.
     config: Option<BoardConfig>,
     stopped: bool,
-    /// The current tick; `None` after an accepted `HELLO` until its tick 0.
+    /// The current tick; `None` before the first tick and after an accepted `HELLO` until its
+    /// tick 0.
     tick: Option<u32>,
     current: Option<Schedule>,
     next: Option<Schedule>,
@@ -222,6 +223,16 @@ impl BoardCore {
         self.tick
     }
 
+    /// The schedule in force for the current window, if one was accepted for it.
+    pub fn current_schedule(&self) -> Option<&Schedule> {
+        self.current.as_ref()
+    }
+
+    /// The schedule kept for the next window, if one was accepted for it.
+    pub fn next_schedule(&self) -> Option<&Schedule> {
+        self.next.as_ref()
+    }
+
     /// Whether a `STOP` is in force.
     pub fn is_stopped(&self) -> bool {
         self.stopped
@@ -264,7 +275,7 @@ impl BoardCore {
     }
 
     /// The current window's coils: start state and every change, as applied and planned.
-    pub fn applied_coils(&self) -> AppliedCoils<'_> {
+    pub fn edges_in_window(&self) -> AppliedCoils<'_> {
         AppliedCoils {
             start: self.window_start,
             changes: &self.record[..self.record_len],
@@ -776,7 +787,7 @@ mod tests {
         assert_eq!(b.coils_at(1199), [true, false]);
         assert_eq!(b.coils_at(1200), [false, false]);
         assert_eq!(b.coils_at(3000), [false, true]);
-        let applied = b.applied_coils();
+        let applied = b.edges_in_window();
         assert_eq!(applied.start, [true, false]);
         assert_eq!(
             applied.changes,
@@ -827,7 +838,7 @@ mod tests {
             on,
         };
         assert_eq!(
-            b.applied_coils().changes,
+            b.edges_in_window().changes,
             &[
                 c(2000, 0, true),
                 c(2000, 1, true),
@@ -1079,6 +1090,41 @@ mod tests {
     }
 
     #[test]
+    fn after_an_over_pressure_window_a_window_without_schedule_holds_the_coils_closed() {
+        // The window's state held into a window without a schedule is the state the coils
+        // had, closed by the limit, not the state the schedule commanded (valves closed).
+        let mut b = configured(2, 800);
+        b.on_frame(&schedule(1, [true, true], &[], &[]), 100);
+        let s = b.on_tick(900, 0, 0);
+        assert_eq!((s.faults, s.coils), (Faults::OVER_PRESSURE, [false; 2]));
+        let s = b.on_tick(100, 0, 0);
+        assert_eq!((s.tick, s.faults, s.coils), (2, Faults::NONE, [false; 2]));
+    }
+
+    #[test]
+    fn the_record_says_when_it_is_incomplete_and_the_coils_stay_exact() {
+        let mut b = configured(2, 0xFFFF);
+        // 40 replacements in one window, each switching both coils: 80 changes.
+        for k in 0..40u32 {
+            let on = k % 2 == 0;
+            b.on_frame(&schedule(0, [on, on], &[], &[(4900, !on)]), 100 + 100 * k);
+        }
+        let applied = b.edges_in_window();
+        assert!(!applied.complete);
+        assert_eq!(applied.changes.len(), MAX_RECORDED_CHANGES);
+        // The last replacement (k = 39, at 4000: both off, the exhaust on at 4900) is exact from
+        // its receipt on, the window's end included.
+        assert_eq!(b.coils_at(4000), [false, false]);
+        assert_eq!(b.coils_at(4899), [false, false]);
+        assert_eq!(b.coils_at(4900), [false, true]);
+        assert_eq!(tick(&mut b).coils, [false, true]);
+        assert!(
+            b.edges_in_window().complete,
+            "a new window starts a new record"
+        );
+    }
+
+    #[test]
     fn bad_frames_set_rx_error_once_and_count_with_wrap() {
         let mut b = configured(2, 0xFFFF);
         for _ in 0..65537 {
@@ -1132,7 +1178,7 @@ mod tests {
                         if s.faults.bits() & closing.bits() != 0 {
                             prop_assert_eq!(s.coils, [false, false], "{}", s.faults);
                         }
-                        prop_assert_eq!(s.coils, b.applied_coils().start);
+                        prop_assert_eq!(s.coils, b.edges_in_window().start);
                     }
                     Event::Frame(HostMessage::Schedule(mut s), at) => {
                         s.window = (b.tick().map_or(0, |t| t + 1) + s.window).saturating_sub(6);
@@ -1141,7 +1187,7 @@ mod tests {
                     Event::Frame(m, at) => { b.on_frame(&m, at); }
                     Event::Bad => b.on_rejected(&RejectReason::Length(49)),
                 }
-                let applied = b.applied_coils();
+                let applied = b.edges_in_window();
                 prop_assert!(applied.changes.windows(2).all(|c| c[0].offset_us <= c[1].offset_us));
                 if applied.complete {
                     for offset_us in [0, 1, 999, 2500, 4999, 5000, 20000] {
