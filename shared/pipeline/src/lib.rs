@@ -142,10 +142,11 @@ pub fn start<A: clap::Args>(
         name,
         role,
         |args, _| {
-            Ok(frsba_stages::ConfigSet::load(
-                &args.config,
-                args.plant.as_deref(),
-            )?)
+            let configs = frsba_stages::ConfigSet::load(&args.config, args.plant.as_deref())?;
+            Ok(match &args.rig {
+                Some(rig) => configs.with_rig(rig)?,
+                None => configs,
+            })
         },
         |joined, configs| {
             run(Started {

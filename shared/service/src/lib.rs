@@ -38,6 +38,10 @@ pub struct ServiceArgs {
     /// Plant file replacing <config>/plant.toml.
     #[arg(long, env = "FRSBA_PLANT", value_name = "FILE")]
     pub plant: Option<std::path::PathBuf>,
+    /// Rig file (config/rigs/*.toml): the device behind the angle, the valves and the
+    /// pressures; without it, the simulated rig.
+    #[arg(long, env = "FRSBA_RIG", value_name = "FILE")]
+    pub rig: Option<std::path::PathBuf>,
     /// iceoryx2 domain (resource prefix): every process of one run uses the same one.
     #[arg(long, env = "FRSBA_DOMAIN", default_value = "frsba")]
     pub domain: String,

@@ -11,6 +11,7 @@ use frsba_config::{ConfigError, Invalid, Validate, in_range};
 use frsba_control::ControlConfig;
 use frsba_ident::{PneumaticOptions, SrivcOptions, ValveFitOptions};
 use frsba_plant::PlantConfig;
+use frsba_rig::RigConfig;
 use frsba_sensor::{RateEstimatorConfig, SensorSheet};
 use frsba_signal::{MultisineSpec, TrajectorySet};
 use frsba_valve::SafetyConfig;
@@ -395,6 +396,9 @@ pub struct ConfigSet {
     pub ident: IdentConfig,
     pub trajectories: TrajectorySet,
     pub study: StudyConfig,
+    /// The rig (`--rig`, `config/rigs/*.toml`): which device backs each signal; the simulated
+    /// rig unless a rig file is given.
+    pub rig: RigConfig,
 }
 
 impl ConfigSet {
@@ -425,12 +429,42 @@ impl ConfigSet {
             ident: frsba_config::load(&dir.join("ident.toml"))?,
             trajectories,
             study,
+            rig: RigConfig::simulated(),
         };
         set.check_across().map_err(|invalid| ConfigError::Invalid {
             path: dir.join("study.toml"),
             invalid,
         })?;
         Ok(set)
+    }
+
+    /// The same set on the rig of the file `path` (validated, and checked against the sensors'
+    /// data sheet: an emulated board's ADC must be the pressure sensors' ADC).
+    pub fn with_rig(mut self, path: &Path) -> Result<Self, ConfigError> {
+        let rig = RigConfig::load(path)?;
+        if let Some(e) = &rig.emulator {
+            for (name, sensor) in [
+                ("chamber_pressure", &self.sensors.chamber_pressure),
+                ("supply_pressure", &self.sensors.supply_pressure),
+            ] {
+                if u32::from(e.adc_bits) != sensor.bits {
+                    return Err(ConfigError::Invalid {
+                        path: path.to_path_buf(),
+                        invalid: Invalid::new(
+                            "emulator.adc_bits",
+                            e.adc_bits,
+                            format!(
+                                "must be the pressure sensors' ADC resolution: {SENSORS_FILE} \
+                                 {name}.bits = {}",
+                                sensor.bits
+                            ),
+                        ),
+                    });
+                }
+            }
+        }
+        self.rig = rig;
+        Ok(self)
     }
 
     /// The rules between `study.toml` and the other files, each of which is valid alone; the
@@ -485,6 +519,33 @@ mod tests {
     fn repo() -> ConfigSet {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
         ConfigSet::load(&dir, None).unwrap()
+    }
+
+    /// A rig file replaces the simulated rig; an emulated board whose ADC is not the pressure
+    /// sensors' is refused by name, before anything runs.
+    #[test]
+    fn a_rig_file_is_loaded_and_checked_against_the_sensors() {
+        let rigs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/rigs");
+        assert!(repo().rig.is_simulated());
+        let hil = repo().with_rig(&rigs.join("hil.toml")).unwrap();
+        assert!(hil.rig.emulator.is_some());
+        let mut ten_bits = repo();
+        ten_bits.sensors.chamber_pressure.bits = 10;
+        match ten_bits.with_rig(&rigs.join("hil.toml")).unwrap_err() {
+            ConfigError::Invalid { path, invalid } => {
+                assert!(path.ends_with("hil.toml"));
+                assert_eq!(
+                    (invalid.field.as_str(), invalid.value.as_str()),
+                    ("emulator.adc_bits", "14")
+                );
+                assert!(
+                    invalid.reason.contains("chamber_pressure.bits = 10"),
+                    "{}",
+                    invalid.reason
+                );
+            }
+            e => panic!("{e}"),
+        }
     }
 
     /// Each value below passes its own field's check but stopped the study later with an

@@ -27,7 +27,7 @@ pub use types::*;
 /// Topic names (iceoryx2 service names). Each topic is a publish–subscribe service and an event
 /// service of the same name; publishers notify the event after each sample.
 pub mod topic {
-    /// `plant-sim` → `sensor`: raw sensor readings of sample k.
+    /// `plant-sim` (on hardware: `sensor`) → `sensor`, recorder: raw sensor readings of sample k.
     pub const RAW: &str = "frsba/plant/raw";
     /// `plant-sim` → recorder, orchestrator: the simulator's true state at sample k (sim only).
     pub const TRUTH: &str = "frsba/plant/truth";
@@ -37,6 +37,11 @@ pub mod topic {
     pub const COMMAND: &str = "frsba/controller/command";
     /// `valve-driver` → `plant-sim`, recorder: the coil schedule actually applied in window k.
     pub const COILS: &str = "frsba/valve/coils";
+    /// `valve-driver` → `sensor`, on a bridge-board rig only: the board's ADC counts of sample k
+    /// (a `RawSample` whose angle is 0), from the board's STATUS of that tick; the board's
+    /// clock is the chain's time master there. Not recorded: the sensor's complete `RawSample`
+    /// of the same k, with the WT931's angle, is ([`RAW`]).
+    pub const BOARD_RAW: &str = "frsba/board/raw";
     /// orchestrator (`frsba run`, `ident`) → every service: what the next episode is.
     pub const EPISODE: &str = "frsba/run/episode";
     /// `ident` → recorder, viewer: the identification records with the model's output.
