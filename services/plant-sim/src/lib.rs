@@ -3,6 +3,8 @@
 //! runs. It is the chain's time master (see [`run`]).
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod emulator;
+
 use std::time::Instant;
 
 use frsba_pipeline::PipelineError;
@@ -27,6 +29,12 @@ pub fn run<S: Service>(
     configs: &ConfigSet,
     faults: &mut Injector,
 ) -> Result<(), PipelineError> {
+    // A hardware-in-the-loop rig: the simulated actuator is presented as its devices on
+    // pseudo-terminals, and plant-sim is no time master of the chain.
+    if configs.rig.emulator.is_some() {
+        return emulator::run(bus, configs, faults)
+            .map_err(|e| PipelineError::device(e.device(), e));
+    }
     let sample_hz = configs.study.timing.sample_hz;
     let period_ns = (1e9 / sample_hz).round() as u64;
     let episodes = Episodes::new(bus)?;
