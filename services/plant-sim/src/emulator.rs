@@ -48,6 +48,12 @@ pub const WT931_VERSION: i16 = 0x0125;
 /// the stop request at least this often, whatever the next tick is.
 pub const MAX_WAIT: Duration = Duration::from_millis(1);
 
+/// The last stretch before an event that the loop spins through (reading the host without
+/// waiting) instead of sleeping in `ppoll`, whose wake-up comes 50–150 µs late: so a tick is
+/// handled within a few µs of its instant unless the process is preempted. Costs about
+/// `SPIN / period` of a core (3 % at 5 ms).
+pub const SPIN: Duration = Duration::from_micros(150);
+
 /// How often the stop request (SIGINT/SIGTERM) is looked at.
 pub const STOP_CHECK: Duration = Duration::from_millis(5);
 
@@ -135,6 +141,9 @@ pub struct BenchCounters {
     pub late_ticks: u64,
     /// The latest a tick was handled after it was due, ns.
     pub worst_late_ns: u64,
+    /// Ticks by how late they were handled: at most [`LATENESS_BOUNDS_US`]`[i]` µs, the last
+    /// bucket above the last bound.
+    pub lateness: [u64; LATENESS_BOUNDS_US.len() + 1],
     /// Ticks whose `STATUS` reports `WATCHDOG`.
     pub watchdog_ticks: u64,
     /// Accepted `HELLO`s (each restarts the board's tick).
@@ -149,6 +158,29 @@ pub struct BenchCounters {
     /// Windows in which the board core recorded only part of its coil changes (more than
     /// `frsba_bridge::board::MAX_RECORDED_CHANGES` replacement edges).
     pub windows_incomplete: u64,
+}
+
+/// The upper bounds of [`BenchCounters::lateness`]'s buckets, µs.
+pub const LATENESS_BOUNDS_US: [u64; 7] = [50, 100, 200, 500, 1000, 2000, 5000];
+
+impl BenchCounters {
+    /// The lateness buckets as text, `≤50 µs: n, …, >5000 µs: n` (for the exit log).
+    pub fn lateness_text(&self) -> String {
+        let mut text = String::new();
+        for (i, n) in self.lateness.iter().enumerate() {
+            if !text.is_empty() {
+                text.push_str(", ");
+            }
+            match LATENESS_BOUNDS_US.get(i) {
+                Some(bound) => text.push_str(&format!("≤{bound} µs: {n}")),
+                None => text.push_str(&format!(
+                    ">{} µs: {n}",
+                    LATENESS_BOUNDS_US[LATENESS_BOUNDS_US.len() - 1]
+                )),
+            }
+        }
+        text
+    }
 }
 
 /// Where a frame goes.
@@ -308,6 +340,11 @@ impl Bench {
         let at_ns = self.next_tick_ns();
         let late_ns = now_ns.saturating_sub(at_ns);
         self.counters.worst_late_ns = self.counters.worst_late_ns.max(late_ns);
+        let bucket = LATENESS_BOUNDS_US
+            .iter()
+            .position(|&b| late_ns <= b * 1000)
+            .unwrap_or(LATENESS_BOUNDS_US.len());
+        self.counters.lateness[bucket] += 1;
         if late_ns > self.period_ns() {
             self.counters.late_ticks += 1;
         }
@@ -642,6 +679,7 @@ pub fn run<S: Service>(
     let mut next_stop_check = t0_ns;
     let mut late = LateTicks::default();
     loop {
+        late.ticks_due(&mut bench, &mut lines, faults)?;
         let now = frsba_wire::monotonic_ns();
         if now >= next_stop_check {
             if bus.termination_requested() {
@@ -649,7 +687,6 @@ pub fn run<S: Service>(
             }
             next_stop_check = now + stop_check_ns;
         }
-        late.ticks_due(&mut bench, &mut lines, faults)?;
         if bench
             .next_wt931_ns()
             .is_some_and(|due| due <= frsba_wire::monotonic_ns())
@@ -669,8 +706,12 @@ pub fn run<S: Service>(
         .flatten()
         .min()
         .unwrap_or(now);
-        let wait =
-            Duration::from_nanos(next.saturating_sub(frsba_wire::monotonic_ns())).min(MAX_WAIT);
+        let left = Duration::from_nanos(next.saturating_sub(frsba_wire::monotonic_ns()));
+        let wait = if left <= SPIN {
+            Duration::ZERO
+        } else {
+            (left - SPIN).min(MAX_WAIT)
+        };
         let n = lines.bridge.read(&mut buf, wait)?;
         if n > 0 {
             // A tick that fell due while waiting is the board's before these bytes are.
@@ -685,6 +726,7 @@ pub fn run<S: Service>(
         ticks = c.ticks,
         late_ticks = c.late_ticks,
         worst_late_us = c.worst_late_ns / 1000,
+        lateness = %c.lateness_text(),
         hellos = c.hellos_accepted,
         host_frames_accepted = rx.frames,
         host_frames_rejected = rx.bad_frames(),
@@ -754,5 +796,237 @@ impl LateTicks {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::convert::Infallible;
+
+    use frsba_bridge::protocol::{BoardToHost, HostMessage, PRESSURE_LIMIT_OFF};
+    use frsba_bridge::{Edges, Hello, Schedule, Status};
+    use frsba_pipeline::testing::repository_configs;
+    use frsba_sensor::wt931::Parser;
+
+    use super::*;
+
+    const T0: u64 = 1_000_000_000;
+    const MS: u64 = 1_000_000;
+
+    fn plant() -> PlantStage {
+        let c = repository_configs();
+        PlantStage::new(&c.plant, &c.sensors).unwrap()
+    }
+
+    fn bench(wt931_hz: f64) -> Bench {
+        let firmware = FirmwareInfo {
+            major: FIRMWARE_MAJOR,
+            minor: FIRMWARE_MINOR,
+            adc_bits: 14,
+        };
+        Bench::new(plant(), firmware, Axis::Pitch, wt931_hz, T0)
+    }
+
+    /// What the bench wrote on each line.
+    #[derive(Default)]
+    struct Wire {
+        bridge: Vec<u8>,
+        wt931: Vec<u8>,
+    }
+
+    impl Wire {
+        fn out(&mut self) -> impl FnMut(Port, &[u8]) -> Result<(), Infallible> + '_ {
+            |port, bytes| {
+                match port {
+                    Port::Bridge => self.bridge.extend_from_slice(bytes),
+                    Port::Wt931 => self.wt931.extend_from_slice(bytes),
+                }
+                Ok(())
+            }
+        }
+
+        fn board_messages(&self) -> Vec<BoardMessage> {
+            let mut rx = Receiver::<BoardToHost>::new();
+            let mut messages = Vec::new();
+            rx.feed(&self.bridge, |e| messages.push(e.unwrap().message));
+            messages
+        }
+
+        fn statuses(&self) -> Vec<Status> {
+            self.board_messages()
+                .into_iter()
+                .filter_map(|m| match m {
+                    BoardMessage::Status(s) => Some(s),
+                    BoardMessage::HelloAck(_) => None,
+                })
+                .collect()
+        }
+
+        fn angles(&self) -> Vec<Angles> {
+            let mut parser = Parser::new();
+            self.wt931
+                .iter()
+                .filter_map(|&b| match parser.push(b) {
+                    Some(Frame::Angles(a)) => Some(a),
+                    other => {
+                        assert!(other.is_none(), "angle frames only: {other:?}");
+                        None
+                    }
+                })
+                .collect()
+        }
+    }
+
+    fn host(messages: &[HostMessage]) -> Vec<u8> {
+        let mut tx = Transmitter::new();
+        messages
+            .iter()
+            .flat_map(|m| tx.frame(m).as_bytes().to_vec())
+            .collect()
+    }
+
+    fn hello(period_us: u16) -> HostMessage {
+        HostMessage::Hello(Hello::new(2, period_us, PRESSURE_LIMIT_OFF))
+    }
+
+    /// The board ticks at power-up, every 5000 µs until a HELLO; an accepted HELLO is answered
+    /// and starts tick 0 at its receipt, with the new period from there; the WT931 sends one
+    /// frame per tick while its rate is the ticks', and keeps its own clock once it is not.
+    #[test]
+    fn ticks_follow_the_board_clock_and_a_hello_restarts_them_at_its_receipt() {
+        let mut b = bench(200.0);
+        let mut wire = Wire::default();
+        assert_eq!(b.next_tick_ns(), T0);
+        assert_eq!(b.tick(T0, &mut wire.out()), Ok(0));
+        assert_eq!(b.next_tick_ns(), T0 + 5 * MS);
+        assert_eq!(b.tick(T0 + 5 * MS + 80_000, &mut wire.out()), Ok(80_000));
+        assert_eq!(b.next_wt931_ns(), None, "200 Hz: one frame per 5 ms tick");
+        b.receive(&host(&[hello(10_000)]), T0 + 7_300_000, &mut wire.out())
+            .unwrap();
+        let messages = wire.board_messages();
+        let BoardMessage::HelloAck(ack) = messages[2] else {
+            panic!("{messages:?}")
+        };
+        assert!(ack.accepted);
+        assert_eq!((ack.adc_bits, ack.period_us), (14, 10_000));
+        let statuses = wire.statuses();
+        let ticks: Vec<(u32, u32)> = statuses.iter().map(|s| (s.tick, s.board_time_us)).collect();
+        assert_eq!(ticks, [(0, 0), (1, 5000), (0, 7300)]);
+        assert!(statuses[1].faults.contains(Faults::UNCONFIGURED));
+        assert!(!statuses[2].faults.contains(Faults::UNCONFIGURED));
+        assert_eq!(
+            b.plant().truth().time_s,
+            0.0073,
+            "the plant is at the receipt"
+        );
+        assert_eq!(b.next_tick_ns(), T0 + 17_300_000);
+        assert_eq!(
+            b.next_wt931_ns(),
+            Some(T0 + 12_300_000),
+            "200 Hz at 10 ms ticks: its own clock, from the HELLO's tick"
+        );
+        assert_eq!(wire.angles().len(), 3);
+        let c = b.counters();
+        assert_eq!(
+            (c.ticks, c.hellos_accepted, c.late_ticks, c.worst_late_ns),
+            (3, 1, 0, 80_000)
+        );
+        assert_eq!(c.lateness[..2], [2, 1]);
+    }
+
+    /// A schedule for the current window acts from its receipt: the plant is integrated exactly
+    /// as one advanced by hand with the coil switching on there, and the next status carries
+    /// what that plant's sensors read.
+    #[test]
+    fn a_schedule_acts_on_the_plant_from_its_receipt() {
+        let mut b = bench(200.0);
+        let mut wire = Wire::default();
+        b.tick(T0, &mut wire.out()).unwrap();
+        b.receive(&host(&[hello(5000)]), T0 + MS, &mut wire.out())
+            .unwrap();
+        let charging = HostMessage::Schedule(Schedule {
+            window: 0,
+            initial: [true, false],
+            edges: [Edges::NONE, Edges::NONE],
+        });
+        b.receive(&host(&[charging]), T0 + 3 * MS, &mut wire.out())
+            .unwrap();
+        b.tick(T0 + 6 * MS, &mut wire.out()).unwrap();
+
+        let mut reference = plant();
+        reference.sample();
+        reference.advance(&CoilSchedule::constant(0.0, 0.001, [false; 2]));
+        reference.sample();
+        let mut window = CoilSchedule::constant(0.001, 0.006, [false; 2]);
+        window.push_edge(
+            0,
+            CoilEdge {
+                time_s: 0.003,
+                on: true,
+            },
+        );
+        reference.advance(&window);
+        let raw = reference.sample();
+        assert_eq!(b.plant().truth(), reference.truth());
+        let last = *wire.statuses().last().unwrap();
+        assert_eq!(
+            (last.tick, last.chamber_counts, last.supply_counts),
+            (1, raw.chamber_pressure_counts, raw.supply_pressure_counts)
+        );
+        assert_eq!(
+            (last.coils, last.faults),
+            ([true, false], Faults::NONE),
+            "tick 1 holds window 0's coils"
+        );
+        let angles = wire.angles();
+        assert_eq!(
+            angles.last().unwrap().raw,
+            [0, raw.angle_counts, 0],
+            "the pitch axis carries the angle"
+        );
+        assert_eq!(angles.last().unwrap().version, WT931_VERSION);
+    }
+
+    /// At its own rate the WT931 sends at its instants with the latest sampled angle; frames a
+    /// stall made due are not sent as a burst, the newest one is.
+    #[test]
+    fn the_wt931_keeps_its_own_rate_and_skips_what_a_stall_made_due() {
+        let mut b = bench(100.0);
+        let mut wire = Wire::default();
+        b.tick(T0, &mut wire.out()).unwrap();
+        assert_eq!(b.next_wt931_ns(), Some(T0));
+        b.wt931_frame(T0, &mut wire.out()).unwrap();
+        assert_eq!(b.next_wt931_ns(), Some(T0 + 10 * MS));
+        b.wt931_frame(T0 + 35 * MS, &mut wire.out()).unwrap();
+        assert_eq!(b.next_wt931_ns(), Some(T0 + 40 * MS));
+        assert_eq!(wire.angles().len(), 2);
+        let c = b.counters();
+        assert_eq!((c.angle_frames, c.angle_frames_skipped), (2, 2));
+    }
+
+    /// More coil changes in one window than a coil schedule holds (replacement schedules, one
+    /// after another): the window is integrated with the first ones and the last, so the coil
+    /// ends it as the board left it, and the merge is counted.
+    #[test]
+    fn more_changes_than_a_schedule_holds_are_merged_into_the_last() {
+        let mut b = bench(200.0);
+        let mut wire = Wire::default();
+        b.tick(T0, &mut wire.out()).unwrap();
+        b.receive(&host(&[hello(5000)]), T0, &mut wire.out())
+            .unwrap();
+        for k in 0..11u64 {
+            let s = HostMessage::Schedule(Schedule {
+                window: 0,
+                initial: [k % 2 == 0, false],
+                edges: [Edges::NONE, Edges::NONE],
+            });
+            b.receive(&host(&[s]), T0 + 100_000 + k * 400_000, &mut wire.out())
+                .unwrap();
+        }
+        assert_eq!(b.board().edges_in_window().changes.len(), 11);
+        b.tick(T0 + 5 * MS, &mut wire.out()).unwrap();
+        assert_eq!(b.counters().windows_merged, 1);
+        assert_eq!(wire.statuses().last().unwrap().coils, [true, false]);
+        assert_eq!(b.plant().truth().time_s, 0.005);
     }
 }

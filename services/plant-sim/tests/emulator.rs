@@ -135,6 +135,46 @@ impl Emulator {
         self.stderr.lock().unwrap().clone()
     }
 
+    /// SIGTERM, then: exits 0 within 2 s, its links are gone, and its exit summary (the
+    /// `emulator stopped` line) is returned.
+    fn stop(&mut self) -> String {
+        let killed = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let asked = Instant::now();
+        let exit = loop {
+            if let Some(exit) = self.child.try_wait().unwrap() {
+                break exit;
+            }
+            assert!(
+                asked.elapsed() < Duration::from_secs(2),
+                "still running 2 s after SIGTERM"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        assert!(exit.success(), "{exit}; stderr:\n{}", self.stderr());
+        for link in [&self.angle, &self.bridge] {
+            assert!(
+                std::fs::symlink_metadata(link).is_err(),
+                "{} left behind",
+                link.display()
+            );
+        }
+        // The stderr reader may still hold the pipe's last bytes.
+        let deadline = Instant::now() + WAIT;
+        loop {
+            let stderr = self.stderr();
+            if let Some(line) = stderr.lines().find(|l| l.contains("emulator stopped")) {
+                eprintln!("{line}");
+                return line.to_string();
+            }
+            assert!(Instant::now() < deadline, "no exit summary:\n{stderr}");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
     fn bridge_link(&self) -> BridgeLink<NativePort> {
         BridgeLink::open(self.bridge.to_str().unwrap(), 250_000).unwrap()
     }
@@ -249,7 +289,7 @@ fn assert_consecutive(statuses: &[Status], elapsed: Duration) {
 /// `last_window + 2` once the host stops sending schedules.
 #[test]
 fn the_emulated_board_ticks_charges_and_closes_on_its_watchdog() {
-    let emulator = Emulator::start("emu-board");
+    let mut emulator = Emulator::start("emu-board");
     let mut link = emulator.bridge_link();
     let first = status(&mut link);
     assert!(
@@ -319,13 +359,16 @@ fn the_emulated_board_ticks_charges_and_closes_on_its_watchdog() {
         (0, 0),
         "no board frame lost or garbled"
     );
+    drop(link);
+    let summary = emulator.stop();
+    assert!(summary.contains("host_frames_rejected=0"), "{summary}");
 }
 
 /// The inclinometer's link: fresh angle readings at about hil.toml's 200 Hz, and the bending
 /// angle rising while the host charges the chamber through the board.
 #[test]
 fn the_emulated_wt931_streams_the_rising_angle_at_its_rate() {
-    let emulator = Emulator::start("emu-wt931");
+    let mut emulator = Emulator::start("emu-wt931");
     let base = Instant::now();
     let source = Wt931Source::open(
         emulator.angle.to_str().unwrap(),
@@ -390,6 +433,8 @@ fn the_emulated_wt931_streams_the_rising_angle_at_its_rate() {
         (0, 0),
         "angle frames only, none garbled"
     );
+    drop((source, link));
+    emulator.stop();
 }
 
 /// SIGTERM: the emulator exits 0 within 2 s and removes its links. Before that, a host that
@@ -410,44 +455,10 @@ fn sigterm_ends_the_emulator_cleanly_and_removes_its_links() {
         let mut link = emulator.bridge_link();
         hello(&mut link);
         assert_eq!(status(&mut link).tick, 0);
+        drop(link);
+        // No host on the line for a while: the board goes on sending into the terminal.
+        std::thread::sleep(Duration::from_millis(100));
     }
-    let killed = Command::new("kill")
-        .args(["-TERM", &emulator.child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(killed.success());
-    let asked = Instant::now();
-    let exit = loop {
-        if let Some(exit) = emulator.child.try_wait().unwrap() {
-            break exit;
-        }
-        assert!(
-            asked.elapsed() < Duration::from_secs(2),
-            "still running 2 s after SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    };
-    assert!(exit.success(), "{exit}; stderr:\n{}", emulator.stderr());
-    for link in [&emulator.angle, &emulator.bridge] {
-        assert!(
-            std::fs::symlink_metadata(link).is_err(),
-            "{} left behind",
-            link.display()
-        );
-    }
-    // The exit summary comes from the stderr reader; give it the pipe's last bytes.
-    let deadline = Instant::now() + WAIT;
-    while !emulator.stderr().contains("emulator stopped") && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let stderr = emulator.stderr();
-    assert!(stderr.contains("emulator stopped"), "{stderr}");
-    eprintln!(
-        "{}",
-        stderr
-            .lines()
-            .find(|l| l.contains("emulator stopped"))
-            .unwrap_or_default()
-    );
-    assert!(stderr.contains("hellos=2"), "{stderr}");
+    let summary = emulator.stop();
+    assert!(summary.contains("hellos=2"), "{summary}");
 }
