@@ -21,11 +21,13 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod iio;
+pub mod sysfs_pwm;
 
 #[cfg(test)]
 mod testing;
 
 pub use iio::{IioChannel, IioError, counts_for};
+pub use sysfs_pwm::{SysfsPwm, SysfsPwmError};
 
 /// `CLOCK_MONOTONIC` now, ns: the clock of the soft-PWM edges and of the episode start the
 /// caller gives (the same clock as `std::time::Instant` on Linux, but as a number, so another
