@@ -20,12 +20,17 @@
 
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod gpio;
 pub mod iio;
 pub mod sysfs_pwm;
 
 #[cfg(test)]
 mod testing;
 
+pub use gpio::{
+    FakeLines, GpioError, GpioLines, Lines, LinesError, Placement, Rejected, SoftPwm,
+    SoftPwmConfig, SoftPwmCore, SoftPwmError, SoftPwmStats, Step,
+};
 pub use iio::{IioChannel, IioError, counts_for};
 pub use sysfs_pwm::{SysfsPwm, SysfsPwmError};
 
