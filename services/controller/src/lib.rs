@@ -11,8 +11,7 @@ use frsba_pipeline::names::{CONTROLLER, ORCHESTRATOR, VALVE_DRIVER};
 use frsba_stages::{ConfigSet, ControllerKind, ControllerStage};
 use frsba_wire::fault::Injector;
 use frsba_wire::{
-    Bus, CommandSample, ControllerCode, EpisodeKind, EpisodeSample, MeasurementSample, SourceId,
-    topic,
+    Bus, ControllerCode, EpisodeKind, EpisodeSample, MeasurementSample, SourceId, topic,
 };
 use iceoryx2::service::Service;
 
@@ -42,10 +41,10 @@ pub fn run<S: Service>(
         &[VALVE_DRIVER, ORCHESTRATOR],
         faults,
         |e| episode_stage(e, configs, kind_override),
-        |stage, episode, k, ms: &MeasurementSample| -> CommandSample {
+        |stage, episode, k, ms: &MeasurementSample| {
             let (output, reference) = stage.step(k, &measurement_from_wire(ms));
             let h = header(k, episode, sample_hz, SourceId::Controller);
-            command_to_wire(h, k, &output, &reference)
+            Ok(command_to_wire(h, k, &output, &reference))
         },
     )
 }
@@ -94,6 +93,8 @@ mod tests {
         WAIT, episode, first_answer, poll, repository_configs, test_bus, with_loop,
     };
     use frsba_wire::OwnedDomain;
+
+    use frsba_wire::CommandSample;
 
     use super::*;
 

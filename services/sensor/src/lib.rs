@@ -1,24 +1,47 @@
-//! The sensor service: acquisition. Raw counts from the hardware (here plant-sim) become a
-//! calibrated measurement — angle, its rate estimate, chamber and supply pressure — through the
-//! same [`SensorStage`] the in-process rig runs, one answer per raw sample, in order.
+//! The sensor service: acquisition. Raw counts from the hardware become a calibrated
+//! measurement — angle, its rate estimate, chamber and supply pressure — through the same
+//! [`SensorStage`] the in-process rig runs, one answer per raw sample, in order.
+//!
+//! On the simulated rig the raw counts come from plant-sim (`frsba/plant/raw`, [`run`]). On a
+//! bridge-board rig ([`hardware`]) the angle comes from a WT931 on a serial port and the
+//! pressures with the board's STATUS frames, which the valve driver hands on
+//! (`frsba/board/raw`); the sensor then publishes the complete raw sample itself.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod hardware;
 
 use frsba_pipeline::PipelineError;
 use frsba_pipeline::chain::{answer_each, episode_error, runs_something};
 use frsba_pipeline::convert::{header, measurement_to_wire, raw_from_wire};
 use frsba_pipeline::names::{CONTROLLER, SENSOR};
+use frsba_rig::AngleBackend;
 use frsba_stages::{ConfigSet, SensorStage};
 use frsba_wire::fault::Injector;
-use frsba_wire::{Bus, MeasurementSample, RawSample, SourceId, topic};
+use frsba_wire::{Bus, EpisodeSample, RawSample, SourceId, topic};
 use iceoryx2::service::Service;
 
-/// The sensor loop: `frsba/raw` in, `frsba/measurement` out (rung to the controller), until
-/// the bus is asked to stop.
+/// The sensor loop of the rig: `frsba/raw` in, `frsba/measurement` out (rung to the
+/// controller), until the bus is asked to stop; on a WT931 rig, [`hardware::run`].
 pub fn run<S: Service>(
     bus: &Bus<S>,
     configs: &ConfigSet,
     faults: &mut Injector,
 ) -> Result<(), PipelineError> {
+    if let AngleBackend::Wt931 {
+        port,
+        baud,
+        axis,
+        max_age_ms,
+    } = &configs.rig.angle
+    {
+        let wt931 = hardware::Wt931 {
+            port: port.clone(),
+            baud: *baud,
+            axis: *axis,
+            max_age_ms: *max_age_ms,
+        };
+        return hardware::run(bus, configs, faults, &wt931);
+    }
     let sample_hz = configs.study.timing.sample_hz;
     answer_each(
         bus,
@@ -26,19 +49,29 @@ pub fn run<S: Service>(
         (topic::RAW, topic::MEASUREMENT),
         &[CONTROLLER],
         faults,
-        |e| {
-            if !runs_something(e) {
-                return Ok(None);
-            }
-            SensorStage::new(&configs.sensors, &configs.study.acquisition, sample_hz)
-                .map(Some)
-                .map_err(|x| episode_error(e, x))
-        },
-        |stage, episode, k, raw: &RawSample| -> MeasurementSample {
+        |e| stage_for(e, configs),
+        |stage, episode, k, raw: &RawSample| {
             let m = stage.step(&raw_from_wire(raw));
-            measurement_to_wire(header(k, episode, sample_hz, SourceId::Sensor), &m)
+            Ok(measurement_to_wire(
+                header(k, episode, sample_hz, SourceId::Sensor),
+                &m,
+            ))
         },
     )
+}
+
+/// The acquisition stage of an episode (None: the episode runs nothing).
+fn stage_for(e: &EpisodeSample, configs: &ConfigSet) -> Result<Option<SensorStage>, PipelineError> {
+    if !runs_something(e) {
+        return Ok(None);
+    }
+    SensorStage::new(
+        &configs.sensors,
+        &configs.study.acquisition,
+        configs.study.timing.sample_hz,
+    )
+    .map(Some)
+    .map_err(|x| episode_error(e, x))
 }
 
 #[cfg(test)]
@@ -50,7 +83,7 @@ mod tests {
         WAIT, episode, first_answer, poll, repository_configs, test_bus, with_loop,
     };
     use frsba_stages::{PlantStage, plant_with_seed};
-    use frsba_wire::{EpisodeKind, EpisodeSample, OwnedDomain};
+    use frsba_wire::{EpisodeKind, EpisodeSample, MeasurementSample, OwnedDomain};
 
     use super::*;
 

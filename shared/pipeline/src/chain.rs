@@ -245,7 +245,8 @@ struct Answering<R, O> {
 /// The loop of a chain stage that answers every input sample of `input` with one sample on
 /// `output` (rung to `consumers`), in order, episode by episode — the sensor and the
 /// controller. `start` builds the stage core for an episode (None: nothing to do in it);
-/// `step` runs the core on input sample `k` of episode `episode` and returns the answer. A
+/// `step` runs the core on input sample `k` of episode `episode` and returns the answer (an
+/// error ends the loop: a device or a port failed). A
 /// repeated input (same episode, same sample) is answered again without stepping the core, an
 /// older one is dropped, and `faults` fire before the core steps.
 pub fn answer_each<S, I, O, R>(
@@ -255,7 +256,7 @@ pub fn answer_each<S, I, O, R>(
     consumers: &[&str],
     faults: &mut Injector,
     mut start: impl FnMut(&EpisodeSample) -> Result<Option<R>, PipelineError>,
-    mut step: impl FnMut(&mut R, u64, u64, &I) -> O,
+    mut step: impl FnMut(&mut R, u64, u64, &I) -> Result<O, PipelineError>,
 ) -> Result<(), PipelineError>
 where
     S: Service,
@@ -304,7 +305,7 @@ where
             let _episode = r.span.enter();
             let _sample = tracing::trace_span!("sample", k).entered();
             faults.at_sample(name, r.episode, r.tracking, k);
-            let answer = step(&mut r.stage, r.episode, k, &sample);
+            let answer = step(&mut r.stage, r.episode, k, &sample)?;
             out.send(answer)?;
             r.last = Some((k, answer));
         }

@@ -55,9 +55,30 @@ pub enum PipelineError {
         #[source]
         source: EpisodeError,
     },
+    /// A device of a hardware rig (a serial port, the bridge board, a WT931) failed; the
+    /// message names the device and the port.
+    #[error("{what}")]
+    Device {
+        what: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// The bare-hop benchmark's partner did not answer.
     #[error("no pong for ping {seq} within 5 s")]
     NoPong { seq: u64 },
+}
+
+impl PipelineError {
+    /// A device error: `what` names the device and its port.
+    pub fn device(
+        what: impl Into<String>,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
+        Self::Device {
+            what: what.into(),
+            source: Box::new(source),
+        }
+    }
 }
 
 /// Why a service cannot run an episode: its stage cannot be built from the episode's values,
