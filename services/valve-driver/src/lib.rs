@@ -4,6 +4,8 @@
 //! stop are this service's.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod bridge;
+
 use frsba_pipeline::PipelineError;
 use frsba_pipeline::chain::{
     Episodes, IDLE_WAIT, Ordered, Wakes, announce_ready, current_window, episode_error,
@@ -18,6 +20,45 @@ use frsba_wire::{
     Bus, CoilSample, CommandSample, EpisodeSample, MeasurementSample, SourceId, topic,
 };
 use iceoryx2::service::Service;
+
+/// The emergency stop (`frsba stop`, topic [`topic::STOP`]): once one came, every window the
+/// driver cuts has both coils off, whatever the controller sends, until the driver restarts.
+pub struct EmergencyStop<S: Service> {
+    inbox: frsba_wire::Inbox<S, frsba_wire::StopSample>,
+    stopped: bool,
+}
+
+impl<S: Service> EmergencyStop<S> {
+    pub fn new(bus: &Bus<S>) -> Result<Self, PipelineError> {
+        Ok(Self {
+            inbox: bus.inbox(topic::STOP)?,
+            stopped: false,
+        })
+    }
+
+    /// Whether a stop is in force (one came now or before); the first one is logged.
+    pub fn received(&mut self) -> Result<bool, PipelineError> {
+        while let Some(s) = self.inbox.receive()? {
+            if !self.stopped {
+                tracing::warn!(
+                    from_pid = s.header.source_pid,
+                    "emergency stop ({}): both valves closed until the valve driver restarts",
+                    s.reason()
+                );
+            }
+            self.stopped = true;
+        }
+        Ok(self.stopped)
+    }
+}
+
+impl<S: Service> std::fmt::Debug for EmergencyStop<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EmergencyStop")
+            .field("stopped", &self.stopped)
+            .finish()
+    }
+}
 
 /// When the valve driver gives up waiting for the command of window `k` (real time): half a
 /// period into the window while the previous window had a command (a late command still
@@ -49,6 +90,23 @@ pub fn run<S: Service>(
     configs: &ConfigSet,
     faults: &mut Injector,
 ) -> Result<(), PipelineError> {
+    if let frsba_rig::ValveBackend::Bridge {
+        port,
+        baud,
+        watchdog_periods,
+        hello_timeout_ms,
+        pressure_limit_kpa,
+    } = &configs.rig.valves
+    {
+        let rig = bridge::BridgeRig {
+            port,
+            baud: *baud,
+            watchdog_periods: *watchdog_periods,
+            hello_timeout_ms: *hello_timeout_ms,
+            pressure_limit_kpa: *pressure_limit_kpa,
+        };
+        return bridge::run(bus, configs, faults, &rig);
+    }
     let timing = &configs.study.timing;
     let period_ns = (1e9 / timing.sample_hz).round() as u64;
     let watchdog_ns = (configs.study.valve_safety.watchdog_s * 1e9).round() as u64;
@@ -57,6 +115,7 @@ pub fn run<S: Service>(
     let mut measurements = Ordered::<S, MeasurementSample>::new(bus, topic::MEASUREMENT)?;
     let out = bus.outbox::<CoilSample>(topic::COILS, &[PLANT_SIM])?;
     let doorbell = bus.doorbell(VALVE_DRIVER)?;
+    let mut stop_requests = EmergencyStop::new(bus)?;
     announce_ready();
     struct Run {
         span: tracing::Span,
@@ -108,6 +167,7 @@ pub fn run<S: Service>(
             source: 1,
         }))
     };
+    let stopped = std::cell::Cell::new(false);
     let publish = |r: &mut Run, k: u64, command: Option<&Command>| -> Result<(), PipelineError> {
         let now = frsba_wire::monotonic_ns();
         let now_s = if r.realtime {
@@ -120,7 +180,11 @@ pub fn run<S: Service>(
         } else {
             r.chamber_kpa
         };
-        let w = r.driver.window(k, now_s, command, chamber_kpa);
+        let w = if stopped.get() {
+            r.driver.off(k)
+        } else {
+            r.driver.window(k, now_s, command, chamber_kpa)
+        };
         if w.state != r.state {
             let _e = r.span.enter();
             match w.state {
@@ -155,6 +219,9 @@ pub fn run<S: Service>(
         };
         if wakes.should_stop(bus, rung || run.as_ref().is_some_and(|r| r.realtime)) {
             break;
+        }
+        if stop_requests.received()? {
+            stopped.set(true);
         }
         let apply = |e: EpisodeSample,
                      run: &mut Option<Run>,

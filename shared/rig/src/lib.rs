@@ -72,6 +72,10 @@ pub enum ValveBackend {
         watchdog_periods: u8,
         /// How long the handshake waits for the board's answer, ms.
         hello_timeout_ms: u64,
+        /// The board's own hard limit: both valves close above this chamber pressure, kPa —
+        /// set above the valve driver's `pressure_limit_kpa` (study.toml), where the driver
+        /// vents, so the board acts only when the host's venting has failed.
+        pressure_limit_kpa: f64,
     },
     /// Two GPIO lines through the character device, software PWM (`frsba-linux-io`).
     Gpio {
@@ -243,8 +247,10 @@ impl Validate for RigConfig {
                 baud,
                 watchdog_periods,
                 hello_timeout_ms,
+                pressure_limit_kpa,
             } => {
                 port_ok("valves", port, *baud)?;
+                positive("valves.pressure_limit_kpa", *pressure_limit_kpa)?;
                 watchdog_ok("valves", *watchdog_periods)?;
                 if *hello_timeout_ms == 0 {
                     return Err(Invalid::new("valves.hello_timeout_ms", 0, "must be > 0"));
@@ -445,6 +451,7 @@ mod tests {
         baud = 250000
         watchdog_periods = 2
         hello_timeout_ms = 500
+        pressure_limit_kpa = 180.0
         [pressure]
         backend = "bridge"
         [emulator]
@@ -493,7 +500,7 @@ mod tests {
         assert_eq!(e.field, "valves.backend");
         // The bridge's pressures without the bridge.
         let e = invalid(&HIL.replace(
-            "backend = \"bridge\"\n        port = \"/dev/ttyACM0\"\n        baud = 250000\n        watchdog_periods = 2\n        hello_timeout_ms = 500",
+            "backend = \"bridge\"\n        port = \"/dev/ttyACM0\"\n        baud = 250000\n        watchdog_periods = 2\n        hello_timeout_ms = 500\n        pressure_limit_kpa = 180.0",
             "backend = \"sysfs-pwm\"\n        chip = \"/sys/class/pwm/pwmchip0\"\n        channels = [0, 1]",
         ));
         assert_eq!(e.field, "pressure.backend");

@@ -42,6 +42,9 @@ pub mod topic {
     /// clock is the chain's time master there. Not recorded: the sensor's complete `RawSample`
     /// of the same k, with the WT931's angle, is ([`RAW`]).
     pub const BOARD_RAW: &str = "frsba/board/raw";
+    /// `frsba stop` → valve-driver: emergency stop (both valves closed until the driver
+    /// restarts). Not recorded: the driver logs it, and the log is.
+    pub const STOP: &str = "frsba/run/stop";
     /// orchestrator (`frsba run`, `ident`) → every service: what the next episode is.
     pub const EPISODE: &str = "frsba/run/episode";
     /// `ident` → recorder, viewer: the identification records with the model's output.

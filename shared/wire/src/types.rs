@@ -450,8 +450,45 @@ impl EpisodeSample {
     }
 }
 
+/// An emergency stop (`frsba stop`): every valve driver that gets it closes both valves at
+/// once and keeps them closed, whatever the controller sends, until it is restarted; on a
+/// bridge rig it also sends the board a STOP. `header.source_pid` is the requester's.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("frsba::StopSample")]
+#[repr(C)]
+pub struct StopSample {
+    pub header: Header,
+    /// Why, UTF-8, NUL-padded (for the driver's log line).
+    #[serde(with = "nul_text")]
+    pub reason: [u8; 64],
+}
+
+impl Default for StopSample {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            reason: [0; 64],
+        }
+    }
+}
+
+impl StopSample {
+    /// A stop request saying `reason` (cut at 64 bytes, on a character boundary).
+    pub fn new(reason: &str) -> Self {
+        let mut s = Self::default();
+        nul_text::fill(&mut s.reason, reason);
+        s
+    }
+
+    /// The reason as text.
+    pub fn reason(&self) -> &str {
+        nul_text::as_str(&self.reason)
+    }
+}
+
 const _: () = {
     assert!(core::mem::size_of::<Header>() == 48);
+    assert!(core::mem::size_of::<StopSample>() == 112);
     assert!(core::mem::size_of::<RawSample>() == 64);
     assert!(core::mem::size_of::<TruthSample>() == 112);
     assert!(core::mem::size_of::<MeasurementSample>() == 88);
@@ -492,7 +529,8 @@ wire_sample!(
     CoilSample,
     EpisodeSample,
     FitSample,
-    LogSample
+    LogSample,
+    StopSample
 );
 
 #[cfg(test)]

@@ -41,6 +41,9 @@ pub(crate) enum Command {
     /// measuring its stream), or decode a captured stream or the port into a CSV with the
     /// parser's counters.
     Wt931(crate::wt931::Wt931Args),
+    /// Emergency stop of a running rig: the valve driver closes both valves and keeps them
+    /// closed until it restarts (on a bridge rig the board latches a STOP too).
+    Stop(crate::stop::StopArgs),
     /// The main job on the pipeline: start the services of process-compose.yaml, identify the
     /// plant through them, track a trajectory (default T3 with ARC), print the indexes.
     Up(UpArgs),
@@ -184,6 +187,15 @@ pub(crate) struct UpArgs {
     /// The process-compose file to supervise.
     #[arg(long, value_name = "FILE")]
     pub(crate) compose: Option<PathBuf>,
+    /// Rig file (config/rigs/*.toml): the devices behind the angle, the valves and the
+    /// pressures (default: the simulated rig). A rig of hardware runs without plant-sim, but
+    /// for the emulated one (hil.toml), whose devices plant-sim presents on pseudo-terminals.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) rig: Option<PathBuf>,
+    /// Control with this model file instead of identifying the plant first (needed on a
+    /// hardware rig: its valve bench and staircase do not run over the pipeline yet).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) model: Option<PathBuf>,
     /// Controller of the tracking run: arc (C3), smc (C2) or pid (C1, relay-tuned first).
     #[arg(long, value_enum, default_value = "arc")]
     pub(crate) controller: ControllerArg,

@@ -11,6 +11,7 @@ mod cli;
 mod output;
 mod recordings;
 mod run;
+mod stop;
 mod study;
 mod sweep;
 mod up;
@@ -56,6 +57,7 @@ fn main() -> ExitCode {
         Command::Export(a) => recordings::export(&a.input, &a.csv),
         Command::Bench(a) => bench(a),
         Command::Wt931(a) => wt931::wt931(a),
+        Command::Stop(a) => stop::stop(a),
         Command::IpcPong { domain } => ipc_pong(domain),
     };
     match result {

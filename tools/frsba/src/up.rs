@@ -62,6 +62,22 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
         local::own_bin_dir().display().to_string(),
     );
     let mut plan = loaded.plan(&vars)?;
+    // The rig, resolved into the run directory: its relative ports are the run's own.
+    let rig = match &args.rig {
+        Some(path) => {
+            let configs =
+                frsba_study::ConfigSet::load(&args.config.dir(), args.config.plant.as_deref())?
+                    .with_rig(path)?;
+            let run_dir =
+                std::path::absolute(&out).with_context(|| format!("--out {}", out.display()))?;
+            let rig = configs.rig.resolved(&run_dir);
+            if !rig.is_simulated() && rig.emulator.is_none() {
+                plan.remove(frsba_pipeline::names::PLANT_SIM);
+            }
+            Some(rig)
+        }
+        None => None,
+    };
     let run = RunEnv {
         domain: &domain,
         out: &out,
@@ -74,6 +90,16 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
     run.apply(args, &mut plan)?;
     frsba_config::private::create_dir_all(&out)
         .with_context(|| format!("--out {}", out.display()))?;
+    // The run's domain, for `frsba stop RUN_DIR` and for readers that join the run.
+    let domain_path = out.join(crate::stop::DOMAIN_FILE);
+    frsba_config::private::write(&domain_path, format!("{domain}\n"))
+        .with_context(|| format!("cannot write {}", domain_path.display()))?;
+    if let Some(rig) = &rig {
+        let path = out.join("rig.toml");
+        frsba_config::private::write(&path, rig.to_toml())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        plan.set_env(None, "FRSBA_RIG", &path)?;
+    }
     let stop = StopSignal::new();
     let _guard = install_signal_handlers(&stop).context("install signal handlers")?;
     let log_path = out.join("launcher.log");
@@ -115,9 +141,11 @@ struct RunEnv<'a> {
 
 /// Every variable the programs read (process-compose.yaml's header): the ones a run does not
 /// set are removed, so that none reaches it from the shell that started `frsba up`.
-const PROGRAM_VARIABLES: [&str; 15] = [
+const PROGRAM_VARIABLES: [&str; 17] = [
     "FRSBA_CONFIG",
     "FRSBA_PLANT",
+    "FRSBA_RIG",
+    "FRSBA_MODEL",
     "FRSBA_DOMAIN",
     "FRSBA_CPU",
     "FRSBA_FAULT",
@@ -165,6 +193,9 @@ impl RunEnv<'_> {
         plan.set_env(all, "FRSBA_CONFIG", args.config.dir())?;
         if let Some(plant) = &args.config.plant {
             plan.set_env(all, "FRSBA_PLANT", plant)?;
+        }
+        if let Some(model) = &args.model {
+            plan.set_env(all, "FRSBA_MODEL", model)?;
         }
         plan.set_env(all, "FRSBA_DOMAIN", self.domain)?;
         plan.set_env(all, "FRSBA_OUT", self.out)?;

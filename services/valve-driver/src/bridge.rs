@@ -1,0 +1,490 @@
+//! The valve driver on a bridge-board rig (docs/hardware.md): the same safety core and PWM cut
+//! ([`DriverStage`]), with the board as the valves and as the chain's clock.
+//!
+//! The board samples both pressure sensors at every tick of its own period and sends a STATUS;
+//! this loop hands the counts on to the sensor service as sample k (`frsba/board/raw`: k is the
+//! tick minus the episode's first tick), waits for the controller's command k, cuts window k
+//! through the safety core and sends it to the board as the schedule of that tick — edges
+//! already due when it arrives are applied at once by the board, the others at their time. A
+//! window whose command has not come when the next tick's STATUS arrives is over: the safety
+//! core decides it alone (held one period, then both valves closed) and nothing is sent for it,
+//! so the board, holding the last schedule's state, closes both valves at the same moment by
+//! its own watchdog. Between episodes it sends schedules with both coils off every tick, and on
+//! stop a STOP. The board's watchdog closes both valves within `watchdog_periods` periods of a
+//! killed or frozen driver, whatever this process does.
+
+use std::path::Path;
+use std::time::Duration;
+
+use frsba_bridge::link::{BridgeLink, NativePort};
+use frsba_bridge::protocol::{Edge, Edges, Faults, Hello, PROTOCOL_VERSION, Schedule, Status};
+use frsba_pipeline::PipelineError;
+use frsba_pipeline::chain::{
+    Episodes, Ordered, Wakes, announce_ready, episode_error, episode_span, is_tracking,
+    runs_something,
+};
+use frsba_pipeline::convert::{coils_to_wire, header};
+use frsba_pipeline::names::{SENSOR, VALVE_DRIVER};
+use frsba_stages::{ConfigSet, DriverStage};
+use frsba_valve::{CoilSchedule, Command, SafetyState};
+use frsba_wire::fault::Injector;
+use frsba_wire::{Bus, CoilSample, CommandSample, EpisodeSample, RawSample, SourceId, topic};
+use iceoryx2::service::Service;
+
+/// The rig's bridge board.
+#[derive(Debug, Clone)]
+pub struct BridgeRig<'a> {
+    pub port: &'a Path,
+    pub baud: u32,
+    pub watchdog_periods: u8,
+    pub hello_timeout_ms: u64,
+    pub pressure_limit_kpa: f64,
+}
+
+/// How long the loop waits on its doorbell before it looks at the port again: the latency of
+/// a STATUS (and of a stop request) at most.
+const PORT_POLL: Duration = Duration::from_micros(250);
+
+/// Ticks without a STATUS after which the board is taken for lost (an error: the process
+/// ends, and with it the schedules; the board closes the valves by its watchdog).
+const BOARD_SILENT_TICKS: u32 = 40;
+
+/// One episode on the board.
+struct Run {
+    span: tracing::Span,
+    episode: u64,
+    tracking: bool,
+    n: u64,
+    start_ns: u64,
+    driver: DriverStage,
+    /// The board tick of sample 0 (None until the first STATUS at or after `start_ns`).
+    first_tick: Option<u32>,
+    /// The next window not produced yet.
+    next_k: u64,
+    /// The newest sample handed on, and when its STATUS arrived (CLOCK_MONOTONIC, ns).
+    current: Option<(u64, u64)>,
+    /// Chamber pressure of the newest STATUS, kPa.
+    chamber_kpa: f64,
+    source: u32,
+    state: SafetyState,
+}
+
+/// The bridge rig's valve-driver loop, until the bus is asked to stop.
+pub fn run<S: Service>(
+    bus: &Bus<S>,
+    configs: &ConfigSet,
+    faults: &mut Injector,
+    rig: &BridgeRig<'_>,
+) -> Result<(), PipelineError> {
+    let timing = &configs.study.timing;
+    let sample_hz = timing.sample_hz;
+    let port = rig.port.to_string_lossy().into_owned();
+    let device = |e| PipelineError::device(format!("bridge board on {port}"), e);
+    let chamber_scale = configs.sensors.chamber_pressure.scale();
+    let mut link = BridgeLink::open(&port, rig.baud).map_err(device)?;
+    let hello = Hello {
+        protocol: PROTOCOL_VERSION,
+        watchdog_periods: rig.watchdog_periods,
+        period_us: (1e6 / sample_hz).round() as u16,
+        pressure_limit_counts: chamber_scale.counts_from_kpa(rig.pressure_limit_kpa),
+    };
+    let ack = link
+        .hello(hello, Duration::from_millis(rig.hello_timeout_ms))
+        .map_err(device)?;
+    for (name, bits) in [
+        ("chamber_pressure", configs.sensors.chamber_pressure.bits),
+        ("supply_pressure", configs.sensors.supply_pressure.bits),
+    ] {
+        if u32::from(ack.adc_bits) != bits {
+            return Err(PipelineError::device(
+                format!("bridge board on {port}"),
+                AdcMismatch {
+                    board_bits: ack.adc_bits,
+                    field: name,
+                    sheet_bits: bits,
+                },
+            ));
+        }
+    }
+    tracing::info!(
+        port,
+        firmware = format!("{}.{}", ack.firmware_major, ack.firmware_minor),
+        adc_bits = ack.adc_bits,
+        watchdog_periods = ack.watchdog_periods,
+        "bridge board ready"
+    );
+    // Non-blocking reads: the loop waits on its doorbell, not on the port.
+    {
+        use serialport::SerialPort as _;
+        link.port_mut().set_timeout(Duration::ZERO).map_err(|e| {
+            device(frsba_bridge::link::LinkError::Open {
+                port: port.clone(),
+                baud: rig.baud,
+                source: e,
+            })
+        })?;
+    }
+    let episodes = Episodes::new(bus)?;
+    let mut commands = Ordered::<S, CommandSample>::new(bus, topic::COMMAND)?;
+    let board_out = bus.outbox::<RawSample>(topic::BOARD_RAW, &[SENSOR])?;
+    let coils_out = bus.outbox::<CoilSample>(topic::COILS, &[])?;
+    let doorbell = bus.doorbell(VALVE_DRIVER)?;
+    let mut stop_requests = super::EmergencyStop::new(bus)?;
+    let mut stop_sent = false;
+    announce_ready();
+    let start = |e: &EpisodeSample| -> Result<Option<Run>, PipelineError> {
+        if !runs_something(e) {
+            return Ok(None);
+        }
+        if !e.is_realtime() {
+            tracing::error!(
+                episode = e.header.episode,
+                "a lockstep episode on a bridge rig: real hardware runs in real time only; \
+                 the valves stay closed"
+            );
+            return Ok(None);
+        }
+        Ok(Some(Run {
+            span: episode_span(e),
+            episode: e.header.episode,
+            tracking: is_tracking(e),
+            n: e.n_samples,
+            start_ns: e.start_ns,
+            driver: DriverStage::new(timing, &configs.study.valve_safety)
+                .map_err(|x| episode_error(e, x))?,
+            first_tick: None,
+            next_k: 0,
+            current: None,
+            chamber_kpa: f64::NAN,
+            source: 1,
+            state: SafetyState::Watchdog,
+        }))
+    };
+    let mut run: Option<Run> = None;
+    let mut wakes = Wakes::default();
+    let mut seen = Faults::NONE;
+    let mut silent_since = frsba_wire::monotonic_ns();
+    let period_ns = (1e9 / sample_hz).round() as u64;
+    let result = (|| -> Result<(), PipelineError> {
+        loop {
+            let rung = doorbell.wait(PORT_POLL)?;
+            if wakes.should_stop(bus, rung) {
+                return Ok(());
+            }
+            if stop_requests.received()? && !stop_sent {
+                link.stop().map_err(device)?;
+                stop_sent = true;
+            }
+            if let Some(e) = episodes.newest()? {
+                run = start(&e)?;
+                commands.applied(run.as_ref().map(|r| r.episode), None);
+            }
+            while let Some(status) = link.poll_status(Duration::from_micros(1)).map_err(device)? {
+                let now = frsba_wire::monotonic_ns();
+                silent_since = now;
+                seen = log_faults(&port, seen, &status);
+                on_status(
+                    &mut link,
+                    &mut run,
+                    stop_sent,
+                    &status,
+                    now,
+                    sample_hz,
+                    &chamber_scale,
+                    &board_out,
+                    &coils_out,
+                )
+                .map_err(|e| match e {
+                    Step::Link(e) => device(e),
+                    Step::Bus(e) => e,
+                })?;
+            }
+            let silent = frsba_wire::monotonic_ns().saturating_sub(silent_since);
+            if silent > u64::from(BOARD_SILENT_TICKS) * period_ns {
+                return Err(PipelineError::device(
+                    format!("bridge board on {port}"),
+                    BoardSilent {
+                        ms: silent / 1_000_000,
+                    },
+                ));
+            }
+            while let Some(c) = commands.next_sample()? {
+                if let Some(e) =
+                    episodes.follow(run.as_ref().map(|r| r.episode), c.header.episode)?
+                {
+                    run = start(&e)?;
+                    commands.applied(run.as_ref().map(|r| r.episode), None);
+                    commands.push_ready(c);
+                    continue;
+                }
+                let Some(r) = run.as_mut().filter(|r| r.episode == c.header.episode) else {
+                    commands.hold(c);
+                    continue;
+                };
+                let k = c.header.seq;
+                // Only the command of the window the board is in: an older one is over.
+                let Some((current, arrived_ns)) = r.current.filter(|(cur, _)| *cur == k) else {
+                    continue;
+                };
+                if k < r.next_k {
+                    continue;
+                }
+                faults.at_sample(VALVE_DRIVER, r.episode, r.tracking, k);
+                if c.header.source_pid != 0 {
+                    r.source = c.header.source_pid;
+                }
+                let command = Command {
+                    source_id: r.source,
+                    seq: k,
+                    sample_time_s: k as f64 / sample_hz,
+                    duty: c.duty,
+                    mode: c.mode,
+                };
+                let now_s = current as f64 / sample_hz
+                    + frsba_wire::monotonic_ns().saturating_sub(arrived_ns) as f64 * 1e-9;
+                let tick = r.first_tick.unwrap_or(0).wrapping_add(k as u32);
+                produce(
+                    r,
+                    k,
+                    now_s,
+                    Some(&command),
+                    Some(tick),
+                    stop_sent,
+                    &mut link,
+                    &coils_out,
+                    sample_hz,
+                )
+                .map_err(|e| match e {
+                    Step::Link(e) => device(e),
+                    Step::Bus(e) => e,
+                })?;
+            }
+        }
+    })();
+    // Stopping, or failing: a STOP closes both valves now and until the next HELLO (the board's
+    // watchdog would close them two periods later anyway).
+    if let Err(e) = link.stop() {
+        tracing::warn!("could not send STOP to the bridge board on {port}: {e}");
+    }
+    let c = link.counters();
+    tracing::info!(
+        port,
+        statuses = c.statuses,
+        seq_gaps = c.seq_gaps,
+        frames_lost = c.frames_lost,
+        "bridge board closed"
+    );
+    result
+}
+
+/// A step's failure: the board's link or the bus.
+enum Step {
+    Link(frsba_bridge::link::LinkError),
+    Bus(PipelineError),
+}
+
+impl From<frsba_bridge::link::LinkError> for Step {
+    fn from(e: frsba_bridge::link::LinkError) -> Self {
+        Self::Link(e)
+    }
+}
+
+impl From<frsba_wire::BusError> for Step {
+    fn from(e: frsba_wire::BusError) -> Self {
+        Self::Bus(e.into())
+    }
+}
+
+/// A new tick of the board: the sample handed on, the window before it finished.
+#[allow(clippy::too_many_arguments)]
+fn on_status<S: Service>(
+    link: &mut BridgeLink<NativePort>,
+    run: &mut Option<Run>,
+    stopped: bool,
+    status: &Status,
+    now_ns: u64,
+    sample_hz: f64,
+    chamber: &frsba_sensor::PressureScale,
+    board_out: &frsba_wire::Outbox<S, RawSample>,
+    coils_out: &frsba_wire::Outbox<S, CoilSample>,
+) -> Result<(), Step> {
+    let Some(r) = run.as_mut() else {
+        if !stopped {
+            link.send_schedule(&off(status.tick))?;
+        }
+        return Ok(());
+    };
+    let first = match r.first_tick {
+        Some(t) => t,
+        None if now_ns >= r.start_ns => {
+            r.first_tick = Some(status.tick);
+            status.tick
+        }
+        None => {
+            if !stopped {
+                link.send_schedule(&off(status.tick))?;
+            }
+            return Ok(());
+        }
+    };
+    let k = u64::from(status.tick.wrapping_sub(first));
+    r.chamber_kpa = chamber.kpa_from_counts(status.chamber_counts);
+    // Windows that ended without their command: the safety core alone, nothing sent.
+    while r.next_k < k.min(r.n) {
+        let w = r.next_k;
+        produce(
+            r,
+            w,
+            (w + 1) as f64 / sample_hz,
+            None,
+            None,
+            stopped,
+            link,
+            coils_out,
+            sample_hz,
+        )?;
+    }
+    if k >= r.n {
+        // The episode is over: coils off until the next one.
+        if !stopped {
+            link.send_schedule(&off(status.tick))?;
+        }
+        *run = None;
+        return Ok(());
+    }
+    let h = header(k, r.episode, sample_hz, SourceId::ValveDriver);
+    board_out.send(RawSample {
+        header: h,
+        time_s: k as f64 / sample_hz,
+        angle_counts: 0,
+        chamber_pressure_counts: status.chamber_counts,
+        supply_pressure_counts: status.supply_counts,
+        _pad: 0,
+    })?;
+    r.current = Some((k, now_ns));
+    Ok(())
+}
+
+/// Window `k` through the safety core at the driver's time `now_s`; sent to the board as the
+/// schedule of board tick `tick` (None: the window is over, only recorded).
+#[allow(clippy::too_many_arguments)]
+fn produce<S: Service>(
+    r: &mut Run,
+    k: u64,
+    now_s: f64,
+    command: Option<&Command>,
+    tick: Option<u32>,
+    stopped: bool,
+    link: &mut BridgeLink<NativePort>,
+    coils_out: &frsba_wire::Outbox<S, CoilSample>,
+    sample_hz: f64,
+) -> Result<(), Step> {
+    // After an emergency stop the board refuses schedules until the next HELLO; the windows
+    // are still cut (off) and recorded.
+    let w = if stopped {
+        r.driver.off(k)
+    } else {
+        r.driver.window(k, now_s, command, r.chamber_kpa)
+    };
+    if w.state != r.state {
+        let _e = r.span.enter();
+        if r.state == SafetyState::Normal {
+            tracing::warn!(k, state = ?w.state, "valves closed by the safety core");
+        }
+        r.state = w.state;
+    }
+    if let Some(tick) = tick.filter(|_| !stopped) {
+        link.send_schedule(&to_board(tick, &w.schedule))?;
+    }
+    coils_out.send(coils_to_wire(
+        header(k, r.episode, sample_hz, SourceId::ValveDriver),
+        &w.schedule,
+        w.duty,
+        w.state.code(),
+    ))?;
+    r.next_k = k + 1;
+    Ok(())
+}
+
+/// Both coils off in board window `tick`.
+fn off(tick: u32) -> Schedule {
+    Schedule {
+        window: tick,
+        initial: [false; 2],
+        edges: [Edges::NONE; 2],
+    }
+}
+
+/// The window's coil schedule as the board's: edges in µs from the window's start. The PWM cut
+/// of one 5 ms window at 60 Hz has at most two edges per valve; a schedule with more than the
+/// protocol's four keeps the first three and ends in the last edge's state, so the coil's state
+/// at the window's end is the driver's.
+fn to_board(tick: u32, s: &CoilSchedule) -> Schedule {
+    let period_us = ((s.t_end_s - s.t_start_s) * 1e6).round().max(1.0);
+    let edges = [0, 1].map(|v| {
+        let all: Vec<Edge> = s
+            .valve_edges(v)
+            .iter()
+            .map(|e| Edge {
+                offset_us: ((e.time_s - s.t_start_s) * 1e6)
+                    .round()
+                    .clamp(0.0, period_us - 1.0) as u16,
+                on: e.on,
+            })
+            .collect();
+        let kept: Vec<Edge> = if all.len() > frsba_bridge::protocol::MAX_EDGES {
+            let mut k = all[..frsba_bridge::protocol::MAX_EDGES - 1].to_vec();
+            k.push(all[all.len() - 1]);
+            k
+        } else {
+            all
+        };
+        Edges::new(&kept).unwrap_or(Edges::NONE)
+    });
+    Schedule {
+        window: tick,
+        initial: s.initial_on,
+        edges,
+    }
+}
+
+/// Log the board's fault flags as they appear (and once they are gone).
+fn log_faults(port: &str, seen: Faults, status: &Status) -> Faults {
+    let sticky = Faults::WATCHDOG | Faults::OVER_PRESSURE | Faults::STOPPED | Faults::UNCONFIGURED;
+    let now = status.faults;
+    let events = Faults::LATE | Faults::RX_ERROR;
+    let new_events = Faults::from_bits(now.bits() & events.bits()).unwrap_or(Faults::NONE);
+    if new_events != Faults::NONE {
+        tracing::warn!(port, tick = status.tick, faults = %new_events, "bridge board");
+    }
+    let held = Faults::from_bits(now.bits() & sticky.bits()).unwrap_or(Faults::NONE);
+    if held != seen {
+        if held == Faults::NONE {
+            tracing::info!(port, tick = status.tick, "bridge board: no fault");
+        } else {
+            tracing::warn!(port, tick = status.tick, faults = %held, "bridge board: valves closed");
+        }
+    }
+    held
+}
+
+/// No STATUS for [`BOARD_SILENT_TICKS`] periods.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "no STATUS for {ms} ms: the board is unplugged, reset or hung (its watchdog has closed the valves)"
+)]
+struct BoardSilent {
+    ms: u64,
+}
+
+/// The board's ADC is not the pressure sensors' of the data sheet.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "its ADC has {board_bits} bits, sensors.toml {field}.bits = {sheet_bits}: set the data sheet \
+     to the board's ADC"
+)]
+struct AdcMismatch {
+    board_bits: u8,
+    field: &'static str,
+    sheet_bits: u32,
+}
