@@ -24,6 +24,15 @@ use frsba_orchestrator::runner::IpcRunner;
 /// Why the job stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum JobError {
+    /// What a rig of real (or emulated) hardware cannot do yet, or at all.
+    #[error("rig `{rig}`: {what}")]
+    Rig { rig: String, what: &'static str },
+    #[error("--model {}", path.display())]
+    Model {
+        path: PathBuf,
+        #[source]
+        source: frsba_ident::IdentError,
+    },
     #[error("--trajectory {name}: no such trajectory (known: {known})")]
     UnknownTrajectory { name: String, known: String },
     #[error("cannot publish the fit")]
@@ -54,6 +63,9 @@ pub struct Job {
     /// Track in real time (200 Hz on CLOCK_MONOTONIC) instead of lockstep. Identification and
     /// relay tuning always run in lockstep.
     pub realtime: bool,
+    /// Control with this model file instead of identifying the plant first (on a hardware
+    /// rig, required).
+    pub model: Option<PathBuf>,
     /// Print a progress line (simulated time, %, ETA) twice a second while an episode runs.
     pub progress: bool,
     /// Fault injection of the job's own process (docs/faults.md).
@@ -76,8 +88,10 @@ pub struct JobJson {
 /// Everything the job produced.
 #[derive(Debug)]
 pub struct JobResult {
-    pub identification: Identification,
-    pub tuning: RelayTuning,
+    /// None when the job controlled with a given model file.
+    pub identification: Option<Identification>,
+    /// None on a hardware rig (the relay runs in lockstep).
+    pub tuning: Option<RelayTuning>,
     pub run: TrackingRun,
     pub json: RunJson,
 }
@@ -144,49 +158,73 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
     // Created now, long before the burst of fit samples, so every sink is connected to it by
     // then (see `frsba_wire::Delivery::Lossless`).
     let fit_out = bus.outbox::<FitSample>(topic::FIT, &[])?;
-    tracing::info!(
-        "valve bench ({} conditions)",
-        study.valve_bench.conditions_kpa.len()
-    );
-    let bench = valve_bench(&mut runner, configs, job.seed)?;
-    let (_, placement) = frsba_study::placement::measure(&mut runner, configs, job.seed, &bench)?;
-    tracing::info!(
-        "Data 1 ({} s) and Data 2 ({} s) through the pipeline: {}",
-        study.data1.duration_s,
-        study.data2.duration_s,
-        placement.message()
-    );
-    let identification = identify_plant_with(
-        &mut runner,
-        configs,
-        job.seed,
-        &bench,
-        &placement,
-        &outputs::timestamp(),
-    )?;
-    frsba_wire::say_stdout!("ident: {}", identification.summary());
-    for w in identification.warnings() {
-        tracing::warn!("{w}");
+    // A rig of real (or emulated) hardware runs in real time only, and its identification's
+    // valve bench and staircase do not run over the pipeline yet: it controls with a model
+    // file identified before (`frsba up` on the simulated rig, or `frsba identify`).
+    let hardware = !configs.rig.is_simulated();
+    let rig_error = |what| JobError::Rig {
+        rig: configs.rig.rig.description.clone(),
+        what,
+    };
+    if hardware && !job.realtime {
+        return Err(rig_error(
+            "real hardware runs in real time only: --clock realtime",
+        ));
     }
-    publish_fit(
-        &fit_out,
-        &identification,
-        frsba_study::identification::output_lag(&configs.sensors),
-        study.timing.sample_hz,
-    )?;
-    let tuning = runner.relay(configs, job.seed)?;
-    frsba_wire::say_stdout!(
-        "ident: relay Ku {:.3} %/deg, Tu {:.4} s",
-        tuning.result.ku,
-        tuning.result.tu_s
+    let (identification, model_file) = match &job.model {
+        Some(path) => {
+            let file = frsba_ident::ModelFile::load(path).map_err(|source| JobError::Model {
+                path: path.clone(),
+                source,
+            })?;
+            frsba_wire::say_stdout!("ident: model {}", path.display());
+            (None, file)
+        }
+        None if hardware => {
+            return Err(rig_error(
+                "identification on hardware needs the valve bench and the staircase over the \
+                 pipeline, which are not there yet: pass --model FILE (a model file from \
+                 `frsba up` on the simulated rig or from `frsba identify`)",
+            ));
+        }
+        None => {
+            let id = identify(&mut runner, configs, job, &fit_out)?;
+            let file = id.model_file.clone();
+            (Some(id), file)
+        }
+    };
+    let model = frsba_study::identification::controller_model(&model_file);
+    let tuning = if hardware {
+        if job.controller == ControllerKind::Pid {
+            return Err(rig_error(
+                "PID needs the relay tuning, which runs in lockstep only: ARC or SMC on hardware",
+            ));
+        }
+        None
+    } else {
+        let tuning = runner.relay(configs, job.seed)?;
+        frsba_wire::say_stdout!(
+            "ident: relay Ku {:.3} %/deg, Tu {:.4} s",
+            tuning.result.ku,
+            tuning.result.tu_s
+        );
+        Some(tuning)
+    };
+    let gains = tuning.as_ref().map_or(
+        frsba_control::PidGains {
+            kp: 0.0,
+            ki: 0.0,
+            kd: 0.0,
+        },
+        |t| t.gains_for(trajectory),
     );
     let duration_s = job.duration_s.unwrap_or_else(|| trajectory.duration_s());
     let started = std::time::Instant::now();
     let (run, deadline_misses, latency_us, wall_s) = if job.realtime {
         let (run, stats) = runner.track_realtime(
             job.controller,
-            &identification.model,
-            tuning.gains_for(trajectory),
+            &model,
+            gains,
             trajectory,
             duration_s,
             job.seed,
@@ -208,12 +246,17 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
             stats.wall_s,
         )
     } else {
+        let Some(tuning) = &tuning else {
+            return Err(rig_error(
+                "real hardware runs in real time only: --clock realtime",
+            ));
+        };
         let run = runner.track(
             job.controller,
             configs,
             job.seed,
-            &identification.model,
-            &tuning,
+            &model,
+            tuning,
             trajectory,
             duration_s,
         )?;
@@ -232,7 +275,7 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
     }
     let json = RunJson::new(job.controller, &run);
     if let Some(dir) = &job.out {
-        outputs::write_run(dir, &run, &json, &identification.model_file)?;
+        outputs::write_run(dir, &run, &json, &model_file)?;
         frsba_wire::say_stdout!("ident: wrote {}", dir.display());
     }
     if let Some(path) = &job.json {
@@ -254,4 +297,46 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
         run,
         json,
     })
+}
+
+/// The identification through the pipeline: valve bench, the staircase's placement, Data 1 and
+/// Data 2, the model file; its records published with the model's output (Fig. 3).
+fn identify(
+    runner: &mut IpcRunner,
+    configs: &ConfigSet,
+    job: &Job,
+    fit_out: &frsba_wire::Outbox<ipc::Service, FitSample>,
+) -> Result<Identification, JobError> {
+    let study = &configs.study;
+    tracing::info!(
+        "valve bench ({} conditions)",
+        study.valve_bench.conditions_kpa.len()
+    );
+    let bench = valve_bench(runner, configs, job.seed)?;
+    let (_, placement) = frsba_study::placement::measure(runner, configs, job.seed, &bench)?;
+    tracing::info!(
+        "Data 1 ({} s) and Data 2 ({} s) through the pipeline: {}",
+        study.data1.duration_s,
+        study.data2.duration_s,
+        placement.message()
+    );
+    let identification = identify_plant_with(
+        runner,
+        configs,
+        job.seed,
+        &bench,
+        &placement,
+        &outputs::timestamp(),
+    )?;
+    frsba_wire::say_stdout!("ident: {}", identification.summary());
+    for w in identification.warnings() {
+        tracing::warn!("{w}");
+    }
+    publish_fit(
+        fit_out,
+        &identification,
+        frsba_study::identification::output_lag(&configs.sensors),
+        study.timing.sample_hz,
+    )?;
+    Ok(identification)
 }

@@ -33,6 +33,9 @@ struct JobArgs {
     /// Clock of the tracking run.
     #[arg(long, env = "FRSBA_CLOCK", value_enum, default_value = "lockstep")]
     clock: Clock,
+    /// Control with this model file instead of identifying the plant first.
+    #[arg(long, env = "FRSBA_MODEL", value_name = "FILE")]
+    model: Option<PathBuf>,
     /// Print progress lines (simulated time, %, ETA) while each experiment runs.
     #[arg(long, env = "FRSBA_PROGRESS", value_parser = clap::builder::BoolishValueParser::new())]
     progress: bool,
@@ -55,6 +58,7 @@ fn main() -> ExitCode {
             out: args.out.clone(),
             json: args.json.clone(),
             realtime: args.clock == Clock::Realtime,
+            model: args.model.clone(),
             progress: args.progress,
             fault: s.faults,
         };

@@ -256,6 +256,25 @@ impl Plan {
         &self.processes
     }
 
+    /// Leave process `name` out of the run (a rig of real hardware has no plant-sim): the
+    /// others keep their order, and a dependency on it is dropped (what it waited for is not
+    /// there to wait for). False if there is no such process.
+    pub fn remove(&mut self, name: &str) -> bool {
+        let Some(gone) = self.processes.iter().position(|p| p.name == name) else {
+            return false;
+        };
+        self.processes.remove(gone);
+        for p in &mut self.processes {
+            p.depends_on.retain(|(i, _)| *i != gone);
+            for (i, _) in &mut p.depends_on {
+                if *i > gone {
+                    *i -= 1;
+                }
+            }
+        }
+        true
+    }
+
     /// Set `key` to `value` in the environment of `process` (`None`: of every process), over
     /// the inherited environment and the file's `environment` entries. The value reaches the
     /// program as it is, bytes and all: no shell, no quoting. `frsba up` hands its typed
@@ -500,6 +519,38 @@ processes:
     command: never
     disabled: true
 "#;
+
+    /// A removed process is gone with the dependencies on it; the others' point where they
+    /// pointed.
+    #[test]
+    fn a_removed_process_takes_the_dependencies_on_it_along() {
+        let text = r#"
+processes:
+  a:
+    command: a
+  b:
+    command: b
+    depends_on:
+      a:
+        condition: process_started
+  c:
+    command: c
+    depends_on:
+      a:
+        condition: process_started
+      b:
+        condition: process_started
+"#;
+        let mut plan = plan(text, &Vars::new()).unwrap();
+        assert!(!plan.remove("nope"));
+        assert!(plan.remove("a"));
+        assert_eq!(plan.names(), ["b", "c"]);
+        assert!(plan.processes()[0].depends_on.is_empty());
+        assert_eq!(
+            plan.processes()[1].depends_on,
+            [(0, Condition::ProcessStarted)]
+        );
+    }
 
     #[test]
     fn plan_orders_substitutes_and_skips_disabled() {

@@ -600,8 +600,10 @@ impl<S: Service> Orchestrator<S> {
 }
 
 impl<S: Service> Orchestrator<S> {
-    /// One tracking run in real time: plant-sim ticks at 200 Hz on CLOCK_MONOTONIC; rows are the
-    /// samples that got a command (a missing one is counted, not invented).
+    /// One tracking run in real time: the rig's clock ticks at 200 Hz (plant-sim's on
+    /// CLOCK_MONOTONIC, or a bridge board's); rows are the samples that got a command (a
+    /// missing one is counted, not invented). Truth is optional: a rig of real hardware (or an
+    /// emulated one) publishes none; latency is then measured from the measurement's publish.
     pub fn track_realtime(
         &mut self,
         kind: ControllerKind,
@@ -656,8 +658,15 @@ impl<S: Service> Orchestrator<S> {
         let limit = Duration::from_secs_f64(duration_s + 2.0);
         let label = episode_label(&e);
         let mut throttle = frsba_study::progress::Throttle::new(PROGRESS_EVERY_S);
+        // The newest sample seen: truth on the simulated rig, the measurement on hardware.
+        let newest = |truth: &BTreeMap<u64, TruthSample>,
+                      meas: &BTreeMap<u64, MeasurementSample>| {
+            let t = truth.keys().next_back().map_or(0, |k| k + 1);
+            let m = meas.keys().next_back().map_or(0, |k| k + 1);
+            t.max(m)
+        };
         while started.elapsed() < limit {
-            let done = truth.keys().next_back().map_or(0, |k| k + 1);
+            let done = newest(&truth, &meas);
             self.report(&mut throttle, started, &label, done, n as u64);
             self.doorbell.wait(Duration::from_millis(20))?;
             // A service that restarted mid-run learns the episode from the topic's history.
@@ -691,11 +700,14 @@ impl<S: Service> Orchestrator<S> {
                         .or_insert_with(|| CoilSummary::of(&c));
                 }
             }
-            if truth.contains_key(&(n as u64 - 1)) && coil_log.contains_key(&(n as u64 - 1)) {
+            let last = n as u64 - 1;
+            if (truth.contains_key(&last) || meas.contains_key(&last))
+                && coil_log.contains_key(&last)
+            {
                 break;
             }
         }
-        let done = truth.keys().next_back().map_or(0, |k| k + 1);
+        let done = newest(&truth, &meas);
         self.report(&mut throttle, started, &label, done.max(n as u64), n as u64);
         let wall_s = started.elapsed().as_secs_f64() - 0.1;
         let idle = self.next_episode(EpisodeKind::Idle, 0, 0);
@@ -705,18 +717,20 @@ impl<S: Service> Orchestrator<S> {
         let mut latencies = Vec::with_capacity(n);
         let mut missing = 0u64;
         for k in 0..n as u64 {
-            let (Some(t), Some(m)) = (truth.get(&k), meas.get(&k)) else {
+            let Some(m) = meas.get(&k) else {
                 missing += 1;
                 continue;
             };
+            let t = truth.get(&k);
+            let from_ns = t.map_or(m.header.stamp_ns, |t| t.header.stamp_ns);
             if let Some(stamp) = coil_log.get(&k).map(|c| c.stamp_ns) {
-                latencies.push(stamp.saturating_sub(t.header.stamp_ns) as f64 / 1e3);
+                latencies.push(stamp.saturating_sub(from_ns) as f64 / 1e3);
             }
             let Some(c) = cmds.get(&k) else {
                 missing += 1;
                 continue;
             };
-            let (sample, row) = tracking_sample(trajectory, Some(t), m, c);
+            let (sample, row) = tracking_sample(trajectory, t, m, c);
             indexes.push(&sample);
             log.push(row);
         }
