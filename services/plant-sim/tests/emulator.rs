@@ -312,11 +312,19 @@ fn the_emulated_board_ticks_charges_and_closes_on_its_watchdog() {
         statuses.len(),
         charged.elapsed
     );
-    let open = statuses.iter().filter(|s| s.coils == [true, false]).count();
+    // Every accepted schedule charges, so a window starts charging unless the watchdog closed
+    // it (a host's schedule late by two periods, the machine being busy), whatever the timing.
+    for s in &statuses[1..] {
+        let want = if s.faults.contains(Faults::WATCHDOG) {
+            [false, false]
+        } else {
+            [true, false]
+        };
+        assert_eq!(s.coils, want, "tick {}: {}", s.tick, s.faults);
+    }
     assert!(
-        open * 10 >= statuses.len() * 8,
-        "the charging coil is on in most windows: {open} of {}",
-        statuses.len()
+        statuses.iter().any(|s| s.coils == [true, false]),
+        "the charging coil was on"
     );
 
     // Silence: the board holds the last window's coils for one period, then closes both.
