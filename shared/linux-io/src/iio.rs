@@ -37,7 +37,11 @@ pub enum IioError {
         text: String,
         expected: &'static str,
     },
-    #[error("no scale for channel {channel}: neither {} nor {} exists", per_channel.display(), shared.display())]
+    #[error(
+        "no scale for channel {channel}: neither {} nor {} exists",
+        per_channel.display(),
+        shared.display()
+    )]
     NoScale {
         channel: u32,
         per_channel: PathBuf,

@@ -137,8 +137,9 @@ pub struct Step {
     pub watchdog: bool,
 }
 
-/// Counters of a soft PWM. Edge timing is filled in by the [`SoftPwm`] thread (the core has
-/// no clock): the error of an edge is the instant the thread wrote it minus its due instant.
+/// Counters of a soft PWM. Edge timing is filled in by the [`SoftPwm`](super::SoftPwm) thread
+/// (the core has no clock): the error of an edge is the instant the thread wrote it minus its
+/// due instant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SoftPwmStats {
     /// Windows accepted.
@@ -156,8 +157,8 @@ pub struct SoftPwmStats {
 }
 
 /// The soft PWM's decisions, without threads or clocks: which window is current, which next,
-/// and what the coils show at an instant. [`SoftPwm`] runs one behind a mutex; tests step it
-/// at exact instants.
+/// and what the coils show at an instant. [`SoftPwm`](super::SoftPwm) runs one behind a mutex;
+/// tests step it at exact instants.
 ///
 /// Rules, the bridge board's (docs/hardware.md) in time instead of ticks:
 /// - a window is accepted if it is well formed, not over (`end > now`), starts at or after the
