@@ -508,15 +508,19 @@ struct Pty {
     device: Device,
     port: PathBuf,
     master: TTYPort,
-    _slave: TTYPort,
+    slave: TTYPort,
     _link: PtyLink,
+    /// The line speed the rig gives the device.
+    baud: u32,
+    /// The line speed last seen set on the terminal (by the host that opened it).
+    seen_baud: Option<u32>,
     /// Frames dropped because the host did not read them (the terminal's buffer was full):
     /// like a UART, the device sends whether someone listens or not.
     dropped: u64,
 }
 
 impl Pty {
-    fn open(device: Device, port: &Path) -> Result<Pty, EmulatorError> {
+    fn open(device: Device, port: &Path, baud: u32) -> Result<Pty, EmulatorError> {
         let (master, slave) = TTYPort::pair().map_err(|source| EmulatorError::Pty {
             device,
             port: port.to_path_buf(),
@@ -530,14 +534,39 @@ impl Pty {
             port.display(),
             target.display()
         );
+        // The terminal's own initial speed is no host's choice: only a change is looked at.
+        let seen_baud = slave.baud_rate().ok();
         Ok(Pty {
             device,
             port: port.to_path_buf(),
             master,
-            _slave: slave,
+            slave,
             _link: link,
+            baud,
+            seen_baud,
             dropped: 0,
         })
+    }
+
+    /// Warns when a host sets the line to another speed than the rig's: a pseudo-terminal
+    /// carries the bytes at any speed, the real device would be heard as noise.
+    fn check_baud(&mut self) {
+        let Ok(baud) = self.slave.baud_rate() else {
+            return;
+        };
+        if self.seen_baud == Some(baud) {
+            return;
+        }
+        self.seen_baud = Some(baud);
+        if baud != self.baud {
+            tracing::warn!(
+                "{} on {}: the host set {baud} baud, the rig says {}; the real device would \
+                 not be understood",
+                self.device.name(),
+                self.port.display(),
+                self.baud
+            );
+        }
     }
 
     /// Writes one frame without waiting: a full buffer (no host reading) drops it.
@@ -649,11 +678,14 @@ pub fn run<S: Service>(
         Some(emulator),
         AngleBackend::Wt931 {
             port: angle_port,
+            baud: angle_baud,
             axis,
             ..
         },
         ValveBackend::Bridge {
-            port: valves_port, ..
+            port: valves_port,
+            baud: valves_baud,
+            ..
         },
     ) = (&rig.emulator, &rig.angle, &rig.valves)
     else {
@@ -661,8 +693,8 @@ pub fn run<S: Service>(
     };
     let plant = PlantStage::new(&configs.plant, &configs.sensors).map_err(EmulatorError::Plant)?;
     let mut lines = Lines {
-        wt931: Pty::open(Device::Wt931, angle_port)?,
-        bridge: Pty::open(Device::Bridge, valves_port)?,
+        wt931: Pty::open(Device::Wt931, angle_port, *angle_baud)?,
+        bridge: Pty::open(Device::Bridge, valves_port, *valves_baud)?,
     };
     announce_ready();
     let firmware = FirmwareInfo {
@@ -686,6 +718,8 @@ pub fn run<S: Service>(
                 break;
             }
             next_stop_check = now + stop_check_ns;
+            lines.wt931.check_baud();
+            lines.bridge.check_baud();
         }
         if bench
             .next_wt931_ns()

@@ -446,7 +446,8 @@ fn the_emulated_wt931_streams_the_rising_angle_at_its_rate() {
 }
 
 /// SIGTERM: the emulator exits 0 within 2 s and removes its links. Before that, a host that
-/// closes its port and opens it again finds the board still there.
+/// closes its port and opens it again finds the board still there, and one that opens it at
+/// another speed than the rig's is warned about.
 #[test]
 fn sigterm_ends_the_emulator_cleanly_and_removes_its_links() {
     let mut emulator = Emulator::start("emu-term");
@@ -467,6 +468,14 @@ fn sigterm_ends_the_emulator_cleanly_and_removes_its_links() {
         // No host on the line for a while: the board goes on sending into the terminal.
         std::thread::sleep(Duration::from_millis(100));
     }
+    // A host at another speed than the rig's would hear noise from the real board: said.
+    let wrong = BridgeLink::open(emulator.bridge.to_str().unwrap(), 115_200).unwrap();
+    let deadline = Instant::now() + WAIT;
+    while !emulator.stderr().contains("the host set 115200 baud") {
+        assert!(Instant::now() < deadline, "{}", emulator.stderr());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    drop(wrong);
     let summary = emulator.stop();
     assert!(summary.contains("hellos=2"), "{summary}");
 }
