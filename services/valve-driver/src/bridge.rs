@@ -317,8 +317,15 @@ fn on_status<S: Service>(
     let first = match r.first_tick {
         Some(t) => t,
         None if now_ns >= r.start_ns => {
-            r.first_tick = Some(status.tick);
-            status.tick
+            // Sample 0 is the first tick at or after the episode's start; a driver that joins a
+            // running episode (a restart, whose HELLO set the board's tick to 0) counts the
+            // samples since the start from the clock, so k goes on where the episode is.
+            let period_ns = 1e9 / sample_hz;
+            let k0 = ((now_ns - r.start_ns) as f64 / period_ns).floor() as u32;
+            let t = status.tick.wrapping_sub(k0);
+            r.first_tick = Some(t);
+            r.next_k = u64::from(k0);
+            t
         }
         None => {
             if !stopped {

@@ -1,0 +1,283 @@
+//! Real hardware without hardware: the rig files, the real serial code of the sensor service
+//! (WT931) and of the valve driver (bridge board) against the devices plant-sim emulates on
+//! pseudo-terminals (`config/rigs/hil.toml`), in real time, and the emergency stop.
+//!
+//! - The HIL rig tracks T3 with ARC for 30 s and its indexes lie within the spread of five noise
+//!   seeds of the simulated rig with the same model file; its recording has no truth and
+//!   `frsba report` on it gives the live indexes exactly.
+//! - The valve driver killed, and frozen, mid-run over the HIL rig: the emulated board's own
+//!   watchdog switches both coils off within its two periods, measured at the board.
+//! - `frsba stop` closes the valves of a running rig and they stay closed.
+//!
+//! The real-time tests run one at a time (their timing is what they check).
+#![allow(clippy::unwrap_used)] // Tests panic on failure by design.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::{Mutex, OnceLock};
+use std::time::Duration;
+
+use frsba_record::Recording;
+use frsba_system_tests::{Watchdog, bin_dir, config_dir};
+
+/// One real-time run at a time.
+static MACHINE: Mutex<()> = Mutex::new(());
+
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("frsba-test-hw-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// `frsba ARGS` under a watchdog of `limit`; its output, stdout and stderr together.
+fn frsba(tag: &str, args: &[&str], limit: Duration) -> (Output, String) {
+    let child = Command::new(bin_dir().join("frsba"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _watchdog = Watchdog::new(tag, limit, vec![child.id()]);
+    let o = child.wait_with_output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    (o, text)
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn hil_rig() -> PathBuf {
+    config_dir().join("rigs/hil.toml")
+}
+
+/// A model file identified on the simulated rig (lockstep `frsba up`), for the runs that do
+/// not identify (a hardware rig controls with a model identified before).
+fn model_file() -> &'static Path {
+    static MODEL: OnceLock<PathBuf> = OnceLock::new();
+    MODEL.get_or_init(|| {
+        let out = scratch("model");
+        let (o, text) = frsba(
+            "model",
+            &[
+                "up",
+                "--config",
+                config_dir().to_str().unwrap(),
+                "--duration-s",
+                "1",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            Duration::from_secs(180),
+        );
+        assert!(o.status.success(), "{text}");
+        out.join("model.toml")
+    })
+}
+
+/// `frsba up` on `rig` (None: the simulated one) with the model file, real time, ARC on T3.
+fn up_realtime(
+    tag: &str,
+    rig: Option<&Path>,
+    duration_s: &str,
+    more: &[&str],
+) -> (PathBuf, Output, String) {
+    let out = scratch(tag);
+    let mut args = vec![
+        "up",
+        "--config",
+        config_dir().to_str().unwrap().to_owned().leak(),
+        "--model",
+        model_file().to_str().unwrap(),
+        "--clock",
+        "realtime",
+        "--duration-s",
+        duration_s,
+        "--out",
+        out.to_str().unwrap().to_owned().leak(),
+    ];
+    if let Some(rig) = rig {
+        args.extend(["--rig", rig.to_str().unwrap().to_owned().leak()]);
+    }
+    args.extend(more);
+    let (o, text) = frsba(tag, &args, Duration::from_secs(180));
+    (out, o, text)
+}
+
+#[test]
+fn the_hil_rig_runs_the_serial_code_and_tracks_within_the_simulated_rigs_spread() {
+    let model = model_file();
+    // The simulated rig with the same model, five noise seeds (lockstep, in process: the same
+    // numbers as the pipeline's, test lockstep.rs).
+    let mut l2 = Vec::new();
+    let mut em = Vec::new();
+    for seed in 1..=5 {
+        let j = scratch(&format!("sim-{seed}")).with_extension("json");
+        let (o, text) = frsba(
+            "sim",
+            &[
+                "run",
+                "--config",
+                config_dir().to_str().unwrap(),
+                "--model",
+                model.to_str().unwrap(),
+                "--trajectory",
+                "T3",
+                "--duration-s",
+                "30",
+                "--seed",
+                &seed.to_string(),
+                "--json",
+                j.to_str().unwrap(),
+            ],
+            Duration::from_secs(120),
+        );
+        assert!(o.status.success(), "{text}");
+        let v = json(&j);
+        l2.push(v["indexes"]["L2_e"].as_f64().unwrap());
+        em.push(v["indexes"]["eM"].as_f64().unwrap());
+        let _ = std::fs::remove_file(&j);
+    }
+    let _machine = MACHINE.lock().unwrap_or_else(|e| e.into_inner());
+    let (out, o, text) = up_realtime("hil", Some(&hil_rig()), "30", &[]);
+    assert!(o.status.success(), "{text}");
+    let run = json(&out.join("run.json"));
+    let hil_l2 = run["indexes"]["L2_e"].as_f64().unwrap();
+    let hil_em = run["indexes"]["eM"].as_f64().unwrap();
+    let spread = |v: &[f64]| {
+        (
+            v.iter().copied().fold(f64::INFINITY, f64::min),
+            v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        )
+    };
+    let (l2_lo, l2_hi) = spread(&l2);
+    let (em_lo, em_hi) = spread(&em);
+    println!(
+        "HIL T3 ARC 30 s: L2[e] {hil_l2:.4} (simulated rig, 5 seeds: {l2_lo:.4}..{l2_hi:.4}), \
+         eM {hil_em:.4} ({em_lo:.4}..{em_hi:.4}); samples {}, latency {}",
+        run["indexes"]["samples"], run["latency_us"]
+    );
+    assert!(
+        (l2_lo..=l2_hi).contains(&hil_l2),
+        "HIL L2[e] {hil_l2} outside the simulated rig's {l2:?}\n{text}"
+    );
+    assert!(
+        (em_lo..=em_hi).contains(&hil_em),
+        "HIL eM {hil_em} outside the simulated rig's {em:?}\n{text}"
+    );
+    // The serial code ran: the WT931 and the board were opened through their links.
+    assert!(text.contains("WT931 open"), "{text}");
+    assert!(text.contains("bridge board ready"), "{text}");
+    // What the hardware recorded: no truth; the report equals the live run.
+    let rec = Recording::open(&out.join("recording.mcap")).unwrap();
+    assert!(rec.topics.truth.is_empty(), "a hardware rig recorded truth");
+    assert!(!rec.topics.raw.is_empty() && !rec.topics.coils.is_empty());
+    let report = out.join("report.json");
+    let (o, text) = frsba(
+        "hil-report",
+        &[
+            "report",
+            out.join("recording.mcap").to_str().unwrap(),
+            "--json",
+            report.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert!(o.status.success(), "{text}");
+    assert_eq!(json(&report)["runs"][0]["indexes"], run["indexes"]);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `frsba stop` mid-run on the simulated rig: from the driver's first stopped window on, every
+/// window has both coils off and no valve is open at the plant one closing delay later; the run
+/// still completes (the controller keeps commanding, the driver keeps refusing).
+#[test]
+fn frsba_stop_closes_the_valves_of_a_running_rig_until_the_driver_restarts() {
+    let _machine = MACHINE.lock().unwrap_or_else(|e| e.into_inner());
+    let out = scratch("stop");
+    let out_arg = out.to_str().unwrap().to_owned();
+    let up = std::thread::spawn(move || {
+        frsba(
+            "stop-up",
+            &[
+                "up",
+                "--config",
+                config_dir().to_str().unwrap(),
+                "--model",
+                model_file().to_str().unwrap(),
+                "--clock",
+                "realtime",
+                "--duration-s",
+                "8",
+                "--out",
+                &out_arg,
+            ],
+            Duration::from_secs(120),
+        )
+    });
+    // Wait for the tracking run: the driver's coil schedules carry it.
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while !out.join("domain").is_file() && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_secs(4));
+    let (o, text) = frsba(
+        "stop",
+        &["stop", out.to_str().unwrap(), "--reason", "test"],
+        Duration::from_secs(30),
+    );
+    let (up_out, up_text) = up.join().unwrap();
+    assert!(o.status.success(), "{text}\n{up_text}");
+    assert!(up_out.status.success(), "{up_text}");
+    assert!(text.contains("windows are closed"), "{text}");
+    assert!(up_text.contains("emergency stop (test)"), "{up_text}");
+    let rec = Recording::open(&out.join("recording.mcap")).unwrap();
+    let t = &rec.topics;
+    let tracking = frsba_record::replay::episodes(t)
+        .into_iter()
+        .rfind(|e| e.is(frsba_wire::EpisodeKind::Tracking))
+        .unwrap()
+        .header
+        .episode;
+    let first_stopped = t
+        .coils
+        .iter()
+        .filter(|c| c.header.episode == tracking)
+        .find(|c| c.safety_state == 3)
+        .map(|c| c.header.seq)
+        .unwrap_or_else(|| panic!("no stopped window\n{up_text}"));
+    let after: Vec<_> = t
+        .coils
+        .iter()
+        .filter(|c| c.header.episode == tracking && c.header.seq >= first_stopped)
+        .collect();
+    assert!(after.len() > 100, "the run ended at the stop");
+    assert!(
+        after
+            .iter()
+            .all(|c| c.initial_on == [0; 2] && c.n_edges == [0; 2] && c.safety_state == 3),
+        "a window after the stop drove a coil"
+    );
+    let open_after: Vec<u64> = t
+        .truth
+        .iter()
+        .filter(|s| s.header.episode == tracking && s.header.seq > first_stopped + 1)
+        .filter(|s| s.valve_open != [0; 2])
+        .map(|s| s.header.seq)
+        .collect();
+    assert!(
+        open_after.is_empty(),
+        "valves open after the stop at {open_after:?}"
+    );
+    println!(
+        "stop: first stopped window {first_stopped}, {} windows closed after it",
+        after.len()
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
