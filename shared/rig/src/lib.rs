@@ -156,6 +156,22 @@ impl RigConfig {
         self.valves == ValveBackend::Simulated
     }
 
+    /// Why the services cannot run this rig yet (None: they can). The single-board backends
+    /// (GPIO, sysfs PWM, IIO) exist in `frsba-linux-io` but no service drives them yet; and a
+    /// WT931 angle needs the bridge board's clock.
+    pub fn unsupported(&self) -> Option<&'static str> {
+        match (&self.angle, &self.valves, &self.pressure) {
+            (AngleBackend::Simulated, ValveBackend::Simulated, PressureBackend::Simulated) => None,
+            (AngleBackend::Wt931 { .. }, ValveBackend::Bridge { .. }, PressureBackend::Bridge) => {
+                None
+            }
+            _ => Some(
+                "the services run the simulated rig and the WT931 + bridge board rigs; the \
+                 GPIO, sysfs PWM and IIO backends (frsba-linux-io) are not driven by them yet",
+            ),
+        }
+    }
+
     /// The rig with every relative device path made relative to `dir` (the run directory).
     #[must_use]
     pub fn resolved(&self, dir: &Path) -> Self {
@@ -431,6 +447,15 @@ mod tests {
                 "uno-wt931.toml"
             ]
         );
+        for (name, runs) in [
+            ("simulated.toml", true),
+            ("hil.toml", true),
+            ("uno-wt931.toml", true),
+            ("linux-gpio.toml", false),
+        ] {
+            let rig = RigConfig::load(&rigs_dir().join(name)).unwrap();
+            assert_eq!(rig.unsupported().is_none(), runs, "{name}");
+        }
         let sim = RigConfig::load(&rigs_dir().join("simulated.toml")).unwrap();
         assert!(sim.is_simulated());
         assert_eq!(sim.angle, RigConfig::simulated().angle);

@@ -442,6 +442,12 @@ impl ConfigSet {
     /// data sheet: an emulated board's ADC must be the pressure sensors' ADC).
     pub fn with_rig(mut self, path: &Path) -> Result<Self, ConfigError> {
         let rig = RigConfig::load(path)?;
+        if let Some(why) = rig.unsupported() {
+            return Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                invalid: Invalid::new("valves.backend", "(this combination)", why),
+            });
+        }
         if let Some(e) = &rig.emulator {
             for (name, sensor) in [
                 ("chamber_pressure", &self.sensors.chamber_pressure),

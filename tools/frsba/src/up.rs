@@ -71,6 +71,9 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
             let run_dir =
                 std::path::absolute(&out).with_context(|| format!("--out {}", out.display()))?;
             let rig = configs.rig.resolved(&run_dir);
+            if let Some(why) = rig.unsupported() {
+                bail!("--rig {}: {why}", path.display());
+            }
             if !rig.is_simulated() && rig.emulator.is_none() {
                 plan.remove(frsba_pipeline::names::PLANT_SIM);
             }
