@@ -569,7 +569,9 @@ impl Pty {
         }
     }
 
-    /// Writes one frame without waiting: a full buffer (no host reading) drops it.
+    /// Writes one frame without waiting: a full buffer (no host reading) drops it, as a UART
+    /// sends whether anyone listens; a frame cut off by the buffer filling up is noise to the
+    /// host's receiver, like an overrun on a real line.
     fn write(&mut self, bytes: &[u8]) -> Result<(), EmulatorError> {
         self.master
             .set_timeout(Duration::ZERO)
