@@ -3,6 +3,8 @@
 #   make test       host unit tests (system gcc, ASan/UBSan when this gcc can link them)
 #   make avr        build/bridge.elf, build/bridge.hex, avr-size
 #   make simavr-test  the AVR build run in simavr by a libsimavr harness (test/sim_bridge.c)
+#   make build/board_script  board.c/protocol.c driven by a line script on stdin
+#                   (test/board_script.c), the C side of the Rust core's differential test
 #   make flash      avrdude to an Uno on $(PORT)
 #   make clean
 
@@ -36,9 +38,17 @@ TEST_BINS := $(addprefix $(BUILD)/host/,$(TESTS))
 
 all: test avr
 
-test: $(TEST_BINS)
+test: $(TEST_BINS) $(BUILD)/board_script
 	@set -e; for t in $(TEST_BINS); do $$t $(VECTORS); done
+	$(BUILD)/board_script < test/board_script_example.txt > $(BUILD)/board_script_example.out
+	diff -u test/board_script_example.expected $(BUILD)/board_script_example.out
 	@echo "host tests: all passed"
+
+# The script driver the Rust core is compared against (shared/bridge/tests/
+# firmware_differential.rs builds it with this target).
+$(BUILD)/board_script: test/board_script.c $(LOGIC_SRC) src/board.h src/protocol.h
+	@mkdir -p $(dir $@)
+	$(HOST_CC) $(HOST_CFLAGS) -o $@ $< $(LOGIC_SRC)
 
 $(BUILD)/host/%: test/%.c test/unit.h $(LOGIC_SRC) src/board.h src/protocol.h
 	@mkdir -p $(dir $@)

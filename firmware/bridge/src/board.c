@@ -257,8 +257,11 @@ void board_tick_begin(board_t *b, uint32_t tick)
         return;
     }
     /* The ending window's edges that the loop did not reach in time are all due now: each
-     * offset is below the period. Its final state is what the coils hold from here on. */
+     * offset is below the period. Its final state is what the coils hold from here on: the
+     * state the coils had, not the one the schedule asked for, so a window closed by a rule
+     * (over-pressure) is held closed into a window without a schedule (valves closed). */
     (void)board_edges_due(b, 0xFFFFu);
+    b->sched_coils = b->coils;
     b->cur.valid = false;
     b->tick = tick;
 
@@ -362,7 +365,8 @@ uint8_t board_coils_at_next_tick(const board_t *b)
         return 0;
     }
     uint32_t t = b->tick + 1u;
-    uint8_t sched = played(&b->cur, b->sched_coils, 0xFFFFu);
+    /* Held: the coils as the ending window leaves them, the rules in force included. */
+    uint8_t sched = gated(b, played(&b->cur, b->sched_coils, 0xFFFFu), b->watchdog);
     bool fed = b->fed;
     uint32_t fed_window = b->fed_window;
     if (b->next.valid && b->next.s.window == t) {

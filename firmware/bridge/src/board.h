@@ -64,7 +64,9 @@ typedef struct {
     board_slot cur;           /* window == tick when valid */
     board_slot next;          /* window == tick + 1 when valid */
 
-    uint8_t sched_coils;      /* what the schedule asks for now (held past its window) */
+    uint8_t sched_coils;      /* what the schedule asks for now; past its window, the
+                               * coils' state at its end (what a window without a schedule
+                               * holds: closed if a rule had closed them) */
     uint8_t coils;            /* what the coils are: sched_coils unless a rule holds them off */
 
     uint16_t last_chamber;    /* last chamber reading, for a new HELLO's limit */

@@ -590,15 +590,28 @@ static void test_over_pressure(void)
     CHECK_EQ(b.coils, 0);
     CHECK_EQ(board_edges_due(&b, 200), 0);
     CHECK_EQ(b.sched_coils, CHG | EXH);
-    /* Until the reading is below the limit at a tick: then the held schedule state. */
     st = tick(&b, 2, 1023);
     CHECK_EQ(st.coils, 0);
     CHECK_EQ(st.faults, PROTO_FAULT_OVER_PRESSURE);
+    /* Below the limit again, a window without a schedule holds the state the coils had,
+     * closed, not the one the schedule asked for (valves closed; the Rust core agrees). */
+    CHECK_EQ(board_coils_at_next_tick(&b), 0);
     st = tick(&b, 3, 899);
-    CHECK_EQ(st.coils, CHG | EXH);
+    CHECK_EQ(st.coils, 0);
     CHECK_EQ(st.faults, 0);
+    CHECK_EQ(board_edges_due(&b, 4999), 0);
+    st = tick(&b, 4, 899);
+    CHECK_EQ(st.coils, 0);
+    CHECK_EQ(st.faults, 0);
+    /* The next schedule opens them again. */
+    CHECK(send_hold(&b, 4, CHG | EXH, 100));
+    CHECK_EQ(b.coils, CHG | EXH);
+    CHECK(send_hold(&b, 5, EXH, 200));
+    CHECK_EQ(board_coils_at_next_tick(&b), EXH);
+    st = tick(&b, 5, 899);
+    CHECK_EQ(st.coils, EXH);
     /* With the watchdog on top, both bits. */
-    st = tick(&b, 6, 1000);
+    st = tick(&b, 10, 1000);
     CHECK_EQ(st.faults, PROTO_FAULT_OVER_PRESSURE | PROTO_FAULT_WATCHDOG);
 
     /* 0xFFFF: no limit. */
