@@ -218,6 +218,9 @@ pub struct Bench {
     /// The angle of the latest sample, what the WT931 sends between ticks.
     angle_counts: i16,
     counters: BenchCounters,
+    /// Whether the last STATUS had WATCHDOG set (its onsets are logged: the board's closing,
+    /// measured where it happens).
+    in_watchdog: bool,
 }
 
 /// The WT931's own output schedule: frame `m` at `epoch + m / hz`, unless its rate is the
@@ -265,6 +268,7 @@ impl Bench {
             epoch_ns: t0_ns,
             window: None,
             window_start_ns: None,
+            in_watchdog: true,
             wt931: Wt931Clock {
                 hz: wt931_hz,
                 per_tick,
@@ -360,9 +364,26 @@ impl Bench {
             self.board_time_us(at_ns),
         );
         self.counters.ticks += 1;
-        if status.faults.contains(Faults::WATCHDOG) {
+        let watchdog = status.faults.contains(Faults::WATCHDOG);
+        if watchdog {
             self.counters.watchdog_ticks += 1;
+            if !self.in_watchdog
+                && let Some(last) = status.last_window
+            {
+                // The onset, where the fault tests measure it: ticks since the start of the
+                // last accepted schedule's window (the rule: `watchdog_periods`).
+                let periods = status.tick.wrapping_sub(last);
+                tracing::warn!(
+                    tick = status.tick,
+                    last_window = last,
+                    periods,
+                    closed_after_ms = f64::from(periods) * f64::from(self.board.period_us()) / 1e3,
+                    coils = ?status.coils,
+                    "emulated board: watchdog, both coils off"
+                );
+            }
         }
+        self.in_watchdog = watchdog;
         out(
             Port::Bridge,
             self.tx.frame(&BoardMessage::Status(status)).as_bytes(),

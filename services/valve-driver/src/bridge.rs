@@ -41,9 +41,8 @@ pub struct BridgeRig<'a> {
     pub pressure_limit_kpa: f64,
 }
 
-/// How long the loop waits on its doorbell before it looks at the port again: the latency of
-/// a STATUS (and of a stop request) at most.
-const PORT_POLL: Duration = Duration::from_micros(250);
+/// The reader thread's read timeout: how often it looks at its stop flag.
+const READER_TIMEOUT: Duration = Duration::from_millis(20);
 
 /// Ticks without a STATUS after which the board is taken for lost (an error: the process
 /// ends, and with it the schedules; the board closes the valves by its watchdog).
@@ -113,17 +112,22 @@ pub fn run<S: Service>(
         watchdog_periods = ack.watchdog_periods,
         "bridge board ready"
     );
-    // Non-blocking reads: the loop waits on its doorbell, not on the port.
-    {
+    // The board's frames are read on a thread of their own, which rings this loop's doorbell
+    // per STATUS: the loop then wakes for a STATUS as promptly as for a command (a timed wait
+    // on the doorbell sleeps for milliseconds, measured 6.7-12 ms for 250 us asked).
+    let reader = {
         use serialport::SerialPort as _;
-        link.port_mut().set_timeout(Duration::ZERO).map_err(|e| {
+        let open_error = |e| {
             device(frsba_bridge::link::LinkError::Open {
                 port: port.clone(),
                 baud: rig.baud,
                 source: e,
             })
-        })?;
-    }
+        };
+        let mut clone = link.port_mut().try_clone_native().map_err(open_error)?;
+        clone.set_timeout(READER_TIMEOUT).map_err(open_error)?;
+        BoardReader::start::<S>(BridgeLink::new(clone, port.clone()), bus.domain())
+    };
     let episodes = Episodes::new(bus)?;
     let mut commands = Ordered::<S, CommandSample>::new(bus, topic::COMMAND)?;
     let board_out = bus.outbox::<RawSample>(topic::BOARD_RAW, &[SENSOR])?;
@@ -167,7 +171,7 @@ pub fn run<S: Service>(
     let period_ns = (1e9 / sample_hz).round() as u64;
     let result = (|| -> Result<(), PipelineError> {
         loop {
-            let rung = doorbell.wait(PORT_POLL)?;
+            let rung = doorbell.wait(frsba_pipeline::chain::IDLE_WAIT)?;
             if wakes.should_stop(bus, rung) {
                 return Ok(());
             }
@@ -179,8 +183,8 @@ pub fn run<S: Service>(
                 run = start(&e)?;
                 commands.applied(run.as_ref().map(|r| r.episode), None);
             }
-            while let Some(status) = link.poll_status(Duration::from_micros(1)).map_err(device)? {
-                let now = frsba_wire::monotonic_ns();
+            while let Some(received) = reader.next() {
+                let (status, now) = received.map_err(device)?;
                 silent_since = now;
                 seen = log_faults(&port, seen, &status);
                 on_status(
@@ -266,7 +270,7 @@ pub fn run<S: Service>(
     if let Err(e) = link.stop() {
         tracing::warn!("could not send STOP to the bridge board on {port}: {e}");
     }
-    let c = link.counters();
+    let c = reader.stop();
     tracing::info!(
         port,
         statuses = c.statuses,
@@ -275,6 +279,83 @@ pub fn run<S: Service>(
         "bridge board closed"
     );
     result
+}
+
+/// The thread that reads the board's frames: each STATUS with its arrival time
+/// (CLOCK_MONOTONIC, ns) into a channel, and a ring of the valve driver's doorbell.
+struct BoardReader {
+    statuses: std::sync::mpsc::Receiver<Result<(Status, u64), frsba_bridge::link::LinkError>>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<frsba_bridge::link::LinkCounters>>,
+}
+
+impl BoardReader {
+    fn start<S: Service>(mut link: BridgeLink<NativePort>, domain: &str) -> Self {
+        use std::sync::atomic::Ordering;
+        let (tx, statuses) = std::sync::mpsc::channel();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let domain = domain.to_string();
+        let thread = std::thread::Builder::new()
+            .name("bridge-reader".into())
+            .spawn(move || {
+                // Its own node: a bus is not shared between threads. It leaves dead nodes
+                // alone (the process's main bus cleans them).
+                let ringer =
+                    frsba_wire::Bus::<S>::leaving_dead_nodes(&domain, "valve-driver-board")
+                        .and_then(|b| b.ringer(VALVE_DRIVER).map(|r| (b, r)));
+                let (_bus, ringer) = match ringer {
+                    Ok(r) => r,
+                    Err(e) => {
+                        tracing::error!("bridge reader: cannot ring the valve driver: {e}");
+                        return link.counters();
+                    }
+                };
+                while !flag.load(Ordering::Relaxed) {
+                    let got = link.poll_status(READER_TIMEOUT);
+                    let now = frsba_wire::monotonic_ns();
+                    let failed = got.is_err();
+                    match got {
+                        Ok(None) => continue,
+                        Ok(Some(status)) => {
+                            if tx.send(Ok((status, now))).is_err() {
+                                break;
+                            }
+                        }
+                        Err(e) => {
+                            let _ = tx.send(Err(e));
+                        }
+                    }
+                    if let Err(e) = ringer.ring() {
+                        tracing::warn!("bridge reader: {e}");
+                    }
+                    if failed {
+                        break;
+                    }
+                }
+                link.counters()
+            })
+            .ok();
+        Self {
+            statuses,
+            stop,
+            thread,
+        }
+    }
+
+    /// The next STATUS read (or the reader's error), without waiting.
+    fn next(&self) -> Option<Result<(Status, u64), frsba_bridge::link::LinkError>> {
+        self.statuses.try_recv().ok()
+    }
+
+    /// Stop the thread; what it counted of the board's frames.
+    fn stop(mut self) -> frsba_bridge::link::LinkCounters {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread
+            .take()
+            .and_then(|t| t.join().ok())
+            .unwrap_or_default()
+    }
 }
 
 /// A step's failure: the board's link or the bus.

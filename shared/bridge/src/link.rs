@@ -327,12 +327,14 @@ impl<P: Read + Write> BridgeLink<P> {
     }
 
     /// The next valid board frame, reading until `deadline`. Bytes already read are always
-    /// decoded first, so a zero timeout still returns what has arrived.
+    /// decoded first, and the port is read at least once, so a zero timeout returns what has
+    /// arrived (on a port whose own timeout is zero, without waiting).
     fn next_frame(
         &mut self,
         deadline: Instant,
         expected: &'static str,
     ) -> Result<Option<Frame<BoardMessage>>, LinkError> {
+        let mut read = false;
         loop {
             let mut input = &self.buf[self.pos..self.len];
             while let Some(event) = self.rx.poll(&mut input) {
@@ -347,9 +349,10 @@ impl<P: Read + Write> BridgeLink<P> {
             }
             self.pos = 0;
             self.len = 0;
-            if Instant::now() >= deadline {
+            if read && Instant::now() >= deadline {
                 return Ok(None);
             }
+            read = true;
             match self.port.read(&mut self.buf) {
                 Ok(0) => {
                     return Err(LinkError::Closed {

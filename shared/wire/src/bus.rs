@@ -414,6 +414,15 @@ impl<S: Service> Bus<S> {
         })
     }
 
+    /// A ringer of `process`'s doorbell, for a thread of a process whose events are not samples
+    /// (the valve driver's reader of the bridge board's port).
+    pub fn ringer(&self, process: &str) -> Result<Ringer<S>, BusError> {
+        Ok(Ringer {
+            name: doorbell_name(process),
+            notifier: self.event_notifier(&doorbell_name(process))?,
+        })
+    }
+
     /// This process's doorbell.
     pub fn doorbell(&self, process: &str) -> Result<Doorbell<S>, BusError> {
         let name = doorbell_name(process);
@@ -504,6 +513,22 @@ impl<S: Service, T: Debug + Copy + ZeroCopySend + 'static> Inbox<S, T> {
             last = Some(v);
         }
         Ok(last)
+    }
+}
+
+/// Rings one process's doorbell ([`Bus::ringer`]).
+#[derive(Debug)]
+pub struct Ringer<S: Service> {
+    name: String,
+    notifier: Notifier<S>,
+}
+
+impl<S: Service> Ringer<S> {
+    pub fn ring(&self) -> Result<(), BusError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(port_error(&self.name, "ring the doorbell"))
     }
 }
 

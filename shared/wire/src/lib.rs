@@ -19,7 +19,7 @@ pub mod loss;
 pub mod types;
 
 pub use bus::{
-    Bus, BusError, Delivery, Doorbell, Inbox, Outbox, StopHandle, delivery, set_delivery,
+    Bus, BusError, Delivery, Doorbell, Inbox, Outbox, Ringer, StopHandle, delivery, set_delivery,
 };
 pub use domain::{OwnedDomain, unique_domain};
 pub use types::*;
