@@ -252,24 +252,42 @@ fn frsba_stop_closes_the_valves_of_a_running_rig_until_the_driver_restarts() {
         .unwrap()
         .header
         .episode;
-    let first_stopped = t
-        .coils
-        .iter()
-        .filter(|c| c.header.episode == tracking)
-        .find(|c| c.safety_state == 3)
-        .map(|c| c.header.seq)
-        .unwrap_or_else(|| panic!("no stopped window\n{up_text}"));
+    // The first closed window `frsba stop` saw: "(episode E, window K)".
+    let first_stopped: u64 = text
+        .split("window ")
+        .nth(1)
+        .and_then(|rest| rest.split(')').next())
+        .and_then(|k| k.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no window in `frsba stop`'s answer: {text}"));
+    assert!(
+        t.coils.iter().any(|c| c.header.episode == tracking
+            && c.header.seq < first_stopped
+            && c.safety_state == 0),
+        "the valves were never driven before the stop"
+    );
     let after: Vec<_> = t
         .coils
         .iter()
         .filter(|c| c.header.episode == tracking && c.header.seq >= first_stopped)
         .collect();
     assert!(after.len() > 100, "the run ended at the stop");
+    // Every stopped window switches no coil on; one that enters with a coil on (a pulse cut
+    // short by the stop) switches it off at its very start.
+    let drives_a_coil = |c: &frsba_wire::CoilSample| {
+        (0..2).any(|v| {
+            let n = usize::from(c.n_edges[v]);
+            c.edge_on[v][..n].contains(&1)
+                || (c.initial_on[v] != 0 && (n == 0 || c.edge_time_s[v][0] > c.t_start_s))
+        })
+    };
+    let driving: Vec<u64> = after
+        .iter()
+        .filter(|c| c.safety_state != 3 || drives_a_coil(c))
+        .map(|c| c.header.seq)
+        .collect();
     assert!(
-        after
-            .iter()
-            .all(|c| c.initial_on == [0; 2] && c.n_edges == [0; 2] && c.safety_state == 3),
-        "a window after the stop drove a coil"
+        driving.is_empty(),
+        "windows after the stop drove a coil: {driving:?}"
     );
     let open_after: Vec<u64> = t
         .truth

@@ -15,7 +15,7 @@ use iceoryx2::service::ipc;
 /// The file in a run directory that names the run's iceoryx2 domain (`frsba up` writes it).
 pub(crate) const DOMAIN_FILE: &str = "domain";
 
-/// How long the request is repeated, and how long a coil schedule is waited for.
+/// How long the request is repeated, and how long coil schedules are watched.
 const REPEAT_FOR: Duration = Duration::from_millis(600);
 
 #[derive(Debug, clap::Args)]
@@ -64,6 +64,8 @@ pub(crate) fn stop(args: &StopArgs) -> Result<()> {
     let coils = bus.inbox::<CoilSample>(topic::COILS)?;
     let started = Instant::now();
     let mut closed = None;
+    let mut first_off = None;
+    let mut streak = 0u32;
     let mut windows = 0u64;
     while started.elapsed() < REPEAT_FOR {
         out.update_connections()?;
@@ -71,10 +73,15 @@ pub(crate) fn stop(args: &StopArgs) -> Result<()> {
         std::thread::sleep(Duration::from_millis(20));
         while let Some(c) = coils.receive()? {
             windows += 1;
-            // The driver's stopped windows: both coils off, safety state "fault" (3).
+            // The driver's stopped windows: both coils off, safety state "fault" (3); the first
+            // of ten in a row (the safety core closes single windows for other reasons).
             let off = c.initial_on == [0; 2] && c.n_edges == [0; 2] && c.safety_state == 3;
-            if off && closed.is_none() {
-                closed = Some((c.header.episode, c.header.seq));
+            streak = if off { streak + 1 } else { 0 };
+            if off && streak == 1 {
+                first_off = Some((c.header.episode, c.header.seq));
+            }
+            if streak >= 10 && closed.is_none() {
+                closed = first_off;
             }
         }
     }
