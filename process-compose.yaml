@@ -22,6 +22,7 @@
 #   every process (`frsba_pipeline::ServiceArgs`):
 #     FRSBA_CONFIG          --config DIR    configuration directory (default: config)
 #     FRSBA_PLANT           --plant FILE    plant file replacing <config>/plant.toml
+#     FRSBA_RIG             --rig FILE      rig file (config/rigs/; default: the simulated rig)
 #     FRSBA_DOMAIN          --domain NAME   iceoryx2 domain (resource prefix; default: frsba),
 #                                           so several runs, such as parallel tests, do not
 #                                           see each other's services
@@ -41,6 +42,7 @@
 #     FRSBA_SEED            --seed N        default: study.toml's first_seed
 #     FRSBA_JSON            --json FILE     the run JSON
 #     FRSBA_CLOCK           --clock         lockstep (default) or realtime
+#     FRSBA_MODEL           --model FILE    control with this model file (no identification)
 #     FRSBA_PROGRESS        --progress      true/false (1/0, yes/no, on/off)
 # process-compose passes its environment on: `FRSBA_TRAJECTORY=T1 process-compose up`.
 # `frsba up` sets each of them, per process, from its own typed arguments and removes the rest,
