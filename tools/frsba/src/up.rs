@@ -409,6 +409,8 @@ mod tests {
             }
             for key in [
                 "FRSBA_PLANT",
+                "FRSBA_RIG",
+                "FRSBA_MODEL",
                 "FRSBA_CPU",
                 "FRSBA_FAULT",
                 "FRSBA_DURATION_S",
