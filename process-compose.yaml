@@ -35,6 +35,14 @@
 #   viewer:
 #     FRSBA_VIEWER_SPAWN    --spawn         true/false: spawn a Rerun viewer
 #     FRSBA_VIEWER_CONNECT  --connect URL   also stream to a running Rerun viewer
+#   controller:
+#     FRSBA_CONTROLLER_EPISODES --episodes  all (default) or identification: leave tracking to
+#                                           another controller. `frsba up --controller
+#                                           python:MODULE` runs `python -m MODULE` (FRSBA_PYTHON,
+#                                           else target/pyenv/bin/python) in this slot and a copy
+#                                           of it, `controller-ident`, with identification
+#     FRSBA_BIN_DIR                         (the Python one) the directory of the `frsba` tool,
+#                                           for its trajectories (its --frsba PATH wins)
 #   ident (the job):
 #     FRSBA_CONTROLLER      --controller    arc, smc or pid (default: arc)
 #     FRSBA_TRAJECTORY      --trajectory    default: T3

@@ -44,6 +44,9 @@ pub(crate) enum Command {
     /// Emergency stop of a running rig: the valve driver closes both valves and keeps them
     /// closed until it restarts (on a bridge rig the board latches a STOP too).
     Stop(crate::stop::StopArgs),
+    /// The sampled reference of one trajectory (k, t, θd, θ̇d, θ̈d, θd⁽³⁾ at the study's sample
+    /// rate) from the Rust core, as CSV or JSON: what a controller in another language tracks.
+    Trajectory(crate::trajectory::TrajectoryArgs),
     /// The main job on the pipeline: start the services of process-compose.yaml, identify the
     /// plant through them, track a trajectory (default T3 with ARC), print the indexes.
     Up(UpArgs),
@@ -196,9 +199,13 @@ pub(crate) struct UpArgs {
     /// hardware rig: its valve bench and staircase do not run over the pipeline yet).
     #[arg(long, value_name = "FILE")]
     pub(crate) model: Option<PathBuf>,
-    /// Controller of the tracking run: arc (C3), smc (C2) or pid (C1, relay-tuned first).
-    #[arg(long, value_enum, default_value = "arc")]
-    pub(crate) controller: ControllerArg,
+    /// Controller of the tracking run: arc (C3), smc (C2), pid (C1, relay-tuned first), or
+    /// python:MODULE — `python -m MODULE` (e.g. python:frsba.examples.pid) tracks in the
+    /// controller's slot while a Rust controller answers the identification; its episodes name
+    /// PID, with the relay-tuned gains (docs/python.md). The interpreter is FRSBA_PYTHON, else
+    /// target/pyenv/bin/python (tools/setup makes it).
+    #[arg(long, default_value = "arc", value_parser = crate::up::parse_up_controller)]
+    pub(crate) controller: crate::up::UpController,
     /// Trajectory of the tracking run.
     #[arg(long, default_value = "T3")]
     pub(crate) trajectory: String,

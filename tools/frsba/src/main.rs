@@ -14,6 +14,7 @@ mod run;
 mod stop;
 mod study;
 mod sweep;
+mod trajectory;
 mod up;
 mod wt931;
 
@@ -58,6 +59,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench(a),
         Command::Wt931(a) => wt931::wt931(a),
         Command::Stop(a) => stop::stop(a),
+        Command::Trajectory(a) => trajectory::trajectory(a),
         Command::IpcPong { domain } => ipc_pong(domain),
     };
     match result {

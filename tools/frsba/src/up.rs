@@ -62,6 +62,15 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
         local::own_bin_dir().display().to_string(),
     );
     let mut plan = loaded.plan(&vars)?;
+    // A Python controller is checked before anything starts: the interpreter and the module.
+    let python = match &args.controller {
+        UpController::Python(module) => Some(PythonController::find(module)?),
+        UpController::Rust(_) => None,
+    };
+    if let Some(p) = &python {
+        p.check_module()?;
+        add_python_controller(&mut plan, p)?;
+    }
     // The rig, resolved into the run directory: its relative ports are the run's own.
     let rig = match &args.rig {
         Some(path) => {
@@ -91,6 +100,9 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
     };
     // A bad --fault is named before anything is created.
     run.apply(args, &mut plan)?;
+    if let Some(p) = &python {
+        p.environment(&mut plan)?;
+    }
     frsba_config::private::create_dir_all(&out)
         .with_context(|| format!("--out {}", out.display()))?;
     // The run's domain, for `frsba stop RUN_DIR` and for readers that join the run.
@@ -144,7 +156,7 @@ struct RunEnv<'a> {
 
 /// Every variable the programs read (process-compose.yaml's header): the ones a run does not
 /// set are removed, so that none reaches it from the shell that started `frsba up`.
-const PROGRAM_VARIABLES: [&str; 17] = [
+const PROGRAM_VARIABLES: [&str; 19] = [
     "FRSBA_CONFIG",
     "FRSBA_PLANT",
     "FRSBA_RIG",
@@ -162,6 +174,10 @@ const PROGRAM_VARIABLES: [&str; 17] = [
     "FRSBA_JSON",
     "FRSBA_CLOCK",
     "FRSBA_PROGRESS",
+    // The identification controller beside a Python one (`--controller python:MODULE`).
+    "FRSBA_CONTROLLER_EPISODES",
+    // Where the Python controller finds the `frsba` tool (its trajectories).
+    "FRSBA_BIN_DIR",
 ];
 
 impl RunEnv<'_> {
@@ -208,7 +224,7 @@ impl RunEnv<'_> {
             plan.set_env(all, "FRSBA_VIEWER_CONNECT", url)?;
         }
         // The job.
-        let controller = ControllerKind::from(args.controller).name();
+        let controller = args.controller.episode_controller().name();
         plan.set_env(all, "FRSBA_CONTROLLER", controller)?;
         plan.set_env(all, "FRSBA_TRAJECTORY", &args.trajectory)?;
         if let Some(d) = args.duration_s {
@@ -238,6 +254,154 @@ impl RunEnv<'_> {
         }
         Ok(())
     }
+}
+
+/// The controller of `frsba up`'s tracking run (`--controller`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum UpController {
+    /// The Rust controller service: ARC, SMC or PID.
+    Rust(ControllerArg),
+    /// `python:MODULE`: `python -m MODULE` tracks in the controller's slot.
+    Python(String),
+}
+
+impl UpController {
+    /// The controller the orchestrator's tracking episodes name: a Python controller's say PID,
+    /// so they carry the relay-tuned gains (its `[pid]` limits are control.toml's).
+    fn episode_controller(&self) -> ControllerKind {
+        match self {
+            Self::Rust(c) => ControllerKind::from(*c),
+            Self::Python(_) => ControllerKind::Pid,
+        }
+    }
+}
+
+/// `--controller`: arc, smc, pid or python:MODULE (a dotted Python module name).
+pub(crate) fn parse_up_controller(text: &str) -> Result<UpController, String> {
+    if let Some(module) = text.strip_prefix("python:") {
+        let identifier = |part: &str| {
+            let mut chars = part.chars();
+            chars
+                .next()
+                .is_some_and(|c| c == '_' || c.is_ascii_alphabetic())
+                && chars.all(|c| c == '_' || c.is_ascii_alphanumeric())
+        };
+        if !module.split('.').all(identifier) {
+            return Err(format!(
+                "python:{module}: not a Python module name (expected python:MODULE with MODULE \
+                 dotted identifiers, e.g. python:frsba.examples.pid)"
+            ));
+        }
+        return Ok(UpController::Python(module.to_string()));
+    }
+    <ControllerArg as clap::ValueEnum>::from_str(text, true)
+        .map(UpController::Rust)
+        .map_err(|_| format!("{text}: expected arc, smc, pid or python:MODULE"))
+}
+
+/// The process that answers the identification episodes beside a Python controller: a copy of
+/// the file's controller with `FRSBA_CONTROLLER_EPISODES=identification`.
+pub(crate) const IDENT_CONTROLLER: &str = "controller-ident";
+
+/// A Python controller for the controller's slot: the interpreter and the module it runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct PythonController {
+    python: PathBuf,
+    module: String,
+}
+
+impl PythonController {
+    /// FRSBA_PYTHON, else the venv tools/setup makes (`target/pyenv/bin/python`, beside the
+    /// directory of this binary); an error names the path tried and how to get one.
+    fn find(module: &str) -> Result<Self> {
+        let (python, from) = match std::env::var_os("FRSBA_PYTHON") {
+            Some(p) => (PathBuf::from(p), "FRSBA_PYTHON"),
+            None => (
+                local::own_bin_dir().join("../pyenv/bin/python"),
+                "the venv of tools/setup",
+            ),
+        };
+        Self::at(python, from, module)
+    }
+
+    fn at(python: PathBuf, from: &str, module: &str) -> Result<Self> {
+        use std::os::unix::fs::PermissionsExt as _;
+        let runnable = std::fs::metadata(&python)
+            .is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0);
+        if !runnable {
+            bail!(
+                "--controller python:{module}: no Python interpreter at {} ({from}): run \
+                 tools/setup (it makes the venv target/pyenv with the frsba package) or set \
+                 FRSBA_PYTHON to one that has it",
+                python.display()
+            );
+        }
+        Ok(Self {
+            python,
+            module: module.to_string(),
+        })
+    }
+
+    /// The module can be found by the interpreter (a typo is named before any process starts).
+    fn check_module(&self) -> Result<()> {
+        let out = std::process::Command::new(&self.python)
+            .args(["-c", FIND_MODULE, &self.module])
+            .stdin(std::process::Stdio::null())
+            .output()
+            .with_context(|| format!("cannot run {}", self.python.display()))?;
+        if !out.status.success() {
+            let why = String::from_utf8_lossy(&out.stderr);
+            bail!(
+                "--controller python:{}: {} cannot import it: {}",
+                self.module,
+                self.python.display(),
+                why.trim().lines().last().unwrap_or("no reason given")
+            );
+        }
+        Ok(())
+    }
+
+    fn program(&self) -> frsba_launch::Program {
+        frsba_launch::Program::Exec {
+            executable: self.python.display().to_string(),
+            args: vec!["-m".into(), self.module.clone()],
+        }
+    }
+
+    /// What the Python controller reads besides the run's variables: where the `frsba` tool
+    /// is (for its trajectories), and stdout unbuffered (its `ready` line reaches the
+    /// supervisor at once); the identification controller answers only identification.
+    fn environment(&self, plan: &mut frsba_launch::Plan) -> Result<()> {
+        let slot = Some(frsba_pipeline::names::CONTROLLER);
+        plan.set_env(slot, "FRSBA_BIN_DIR", local::own_bin_dir())?;
+        plan.set_env(slot, "PYTHONUNBUFFERED", "1")?;
+        plan.set_env(
+            Some(IDENT_CONTROLLER),
+            "FRSBA_CONTROLLER_EPISODES",
+            "identification",
+        )?;
+        Ok(())
+    }
+}
+
+/// Exits 1 with the reason on stderr when the module named in argv[1] cannot be found.
+const FIND_MODULE: &str = "import importlib.util, sys\n\
+m = sys.argv[1]\n\
+try:\n    spec = importlib.util.find_spec(m)\n\
+except Exception as e:\n    sys.exit(f'{type(e).__name__}: {e}')\n\
+sys.exit(0 if spec is not None else f'no module named {m!r}')\n";
+
+/// Put `python` in the controller's slot, and a copy of the Rust controller beside it for the
+/// identification episodes (waited for as the controller is: ident starts after both).
+fn add_python_controller(plan: &mut frsba_launch::Plan, python: &PythonController) -> Result<()> {
+    let slot = frsba_pipeline::names::CONTROLLER;
+    if !plan.add_copy(slot, IDENT_CONTROLLER) {
+        bail!("the pipeline file has no process `{slot}` (or one called `{IDENT_CONTROLLER}`)");
+    }
+    if !plan.set_program(slot, python.program()) {
+        bail!("the pipeline file has no process `{slot}`");
+    }
+    Ok(())
 }
 
 fn bool_value(b: bool) -> &'static str {
@@ -467,5 +631,132 @@ mod tests {
             value(env_of(&plan, "ident"), "FRSBA_FAULT"),
             Some("stop@3".as_ref())
         );
+    }
+    /// `--controller python:MODULE` puts `python -m MODULE` in the controller's slot and a copy
+    /// of the Rust controller, answering identification only, beside it; ident waits for both;
+    /// the episodes name PID; the Python process learns where `frsba` is; a bad module name or
+    /// a missing interpreter is named before anything runs.
+    #[test]
+    fn a_python_controller_takes_the_controllers_slot_beside_an_identification_one() {
+        let args = up_args(&["--controller", "python:frsba.examples.pid"]);
+        assert_eq!(
+            args.controller,
+            UpController::Python("frsba.examples.pid".into())
+        );
+        let out = PathBuf::from("/tmp/o");
+        let json = out.join("run.json");
+        let run = RunEnv {
+            domain: "d",
+            out: &out,
+            json: &json,
+            progress: false,
+            lockstep_cpu: 1,
+        };
+        let python = PythonController {
+            python: "/venv/bin/python".into(),
+            module: "frsba.examples.pid".into(),
+        };
+        let loaded = frsba_launch::load(&default_compose_file()).unwrap();
+        let mut plan = loaded.plan(&Default::default()).unwrap();
+        // As `up` does it: the slot first, then the run's values, then the Python ones.
+        add_python_controller(&mut plan, &python).unwrap();
+        run.apply(&args, &mut plan).unwrap();
+        python.environment(&mut plan).unwrap();
+        let names = plan.names();
+        let at = |n: &str| names.iter().position(|x| *x == n).unwrap();
+        assert_eq!(at(IDENT_CONTROLLER), at("controller") + 1);
+        let spec = |n: &str| &plan.processes()[at(n)];
+        assert_eq!(
+            spec("controller").program,
+            frsba_launch::Program::Exec {
+                executable: "/venv/bin/python".into(),
+                args: vec!["-m".into(), "frsba.examples.pid".into()],
+            }
+        );
+        match &spec(IDENT_CONTROLLER).program {
+            frsba_launch::Program::Exec { executable, args } => {
+                assert!(executable.ends_with("/frsba-controller"), "{executable}");
+                assert!(args.is_empty());
+            }
+            other => panic!("{other:?}"),
+        }
+        // ident starts once both controllers said `ready`.
+        let ident_deps: Vec<usize> = spec("ident").depends_on.iter().map(|d| d.0).collect();
+        assert!(ident_deps.contains(&at("controller")), "{ident_deps:?}");
+        assert!(ident_deps.contains(&at(IDENT_CONTROLLER)), "{ident_deps:?}");
+        for p in plan.processes() {
+            let env = &p.environment;
+            assert_eq!(
+                value(env, "FRSBA_CONTROLLER"),
+                Some("pid".as_ref()),
+                "{}",
+                p.name
+            );
+            let episodes = (p.name == IDENT_CONTROLLER).then_some("identification".as_ref());
+            assert_eq!(
+                value(env, "FRSBA_CONTROLLER_EPISODES"),
+                episodes,
+                "{}",
+                p.name
+            );
+            let bin_dir = value(env, "FRSBA_BIN_DIR");
+            assert_eq!(bin_dir.is_some(), p.name == "controller", "{}", p.name);
+        }
+        // Both controllers are on the lockstep chain's CPU.
+        for n in ["controller", IDENT_CONTROLLER] {
+            assert_eq!(value(&spec(n).environment, "FRSBA_CPU"), Some("1".as_ref()));
+        }
+        assert_eq!(
+            value(&spec("controller").environment, "PYTHONUNBUFFERED"),
+            Some("1".as_ref())
+        );
+        // A Rust controller's run has neither the copy nor the Python variables.
+        let plan = planned(&up_args(&["--controller", "pid"]), &run).unwrap();
+        assert!(!plan.names().contains(&IDENT_CONTROLLER));
+        assert_eq!(
+            value(env_of(&plan, "controller"), "FRSBA_CONTROLLER_EPISODES"),
+            None
+        );
+    }
+
+    #[test]
+    fn a_bad_python_controller_is_named() {
+        assert_eq!(
+            parse_up_controller("ARC"),
+            Ok(UpController::Rust(ControllerArg::Arc))
+        );
+        for bad in [
+            "python:",
+            "python:1pid",
+            "python:a..b",
+            "python:a-b",
+            "python:a.b ",
+        ] {
+            let e = parse_up_controller(bad).unwrap_err();
+            assert!(e.contains("not a Python module name"), "{bad}: {e}");
+        }
+        assert_eq!(
+            parse_up_controller("lqr").unwrap_err(),
+            "lqr: expected arc, smc, pid or python:MODULE"
+        );
+        let e = Cli::try_parse_from(["frsba", "up", "--controller", "python:x-y"])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("python:x-y: not a Python module name"), "{e}");
+        let e = PythonController::at("/nonexistent/python".into(), "FRSBA_PYTHON", "m")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(
+                "--controller python:m: no Python interpreter at /nonexistent/python \
+                 (FRSBA_PYTHON): run tools/setup"
+            ),
+            "{e}"
+        );
+        // An interpreter that cannot find the module says so.
+        if let Ok(python) = PythonController::at("/usr/bin/python3".into(), "test", "no_such_mod") {
+            let e = python.check_module().unwrap_err().to_string();
+            assert!(e.contains("no module named 'no_such_mod'"), "{e}");
+        }
     }
 }
