@@ -1,0 +1,1 @@
+"""Controllers written in Python for frsba's pipeline (``python -m frsba.examples.pid``)."""
