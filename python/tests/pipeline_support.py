@@ -115,7 +115,8 @@ class Process:
         return self.popen.returncode
 
     def text(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors="replace")
 
     def __enter__(self):
@@ -164,7 +165,7 @@ def run_json(out: Path) -> dict:
 
 
 def l2_e(out: Path) -> float:
-    return float(run_json(out)["indexes"]["l2_e_deg"])
+    return float(run_json(out)["indexes"]["L2_e"])
 
 
 _MODEL: dict[Path, Path] = {}
@@ -181,6 +182,14 @@ def model_file(scratch: Path) -> Path:
         raise PipelineError(f"identification run failed ({rc}):\n{text}")
     _MODEL[scratch] = out / "model.toml"
     return _MODEL[scratch]
+
+
+def session_model(tmp_path_factory) -> Path:
+    """:func:`model_file` in the session's base directory: one identification for every test
+    module of the session."""
+    scratch = tmp_path_factory.getbasetemp() / "frsba-model"
+    scratch.mkdir(exist_ok=True)
+    return model_file(scratch)
 
 
 def children(pid: int) -> list[tuple[int, str]]:

@@ -27,8 +27,8 @@ def scratch(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def model(scratch) -> Path:
-    return ps.model_file(scratch)
+def model(tmp_path_factory) -> Path:
+    return ps.session_model(tmp_path_factory)
 
 
 def tracking(out: Path, model: Path, controller: str, extra_env=None) -> str:
@@ -68,10 +68,15 @@ def test_the_python_pid_tracks_t3_within_1_5_times_the_rust_pids_l2e(runs):
     print(f"L2[e] T3 lockstep: Python PID {py!r} deg, Rust PID {rust!r} deg, ratio {py / rust!r}")
     assert math.isfinite(py) and math.isfinite(rust) and rust > 0
     assert py <= 1.5 * rust, f"Python PID L2[e] {py} > 1.5 x the Rust PID's {rust}"
+    # Stronger, on the simulated rig: the same law in the same order of operations, on the
+    # same measurements and reference, gives the Rust PID's run bit for bit.
+    py_idx = ps.run_json(runs["python-1"])["indexes"]
+    rust_idx = ps.run_json(runs["rust"])["indexes"]
+    assert py_idx == rust_idx, f"Python {py_idx}\nRust   {rust_idx}"
     # The run was the Python controller's: every tracking command came from a process other
     # than the identification controller, and the episodes named PID.
     j = ps.run_json(runs["python-1"])
-    assert j["controller"] == "PID"
+    assert j["controller"] == "pid"
     cmds = recording.read(runs["python-1"], topics=[wire.topic.COMMAND])[wire.topic.COMMAND]
     episodes = recording.read(runs["python-1"], topics=[wire.topic.EPISODE])[wire.topic.EPISODE]
     tracking = episodes[episodes["kind"] == int(wire.EpisodeKind.TRACKING)]
@@ -140,7 +145,9 @@ def test_malformed_commands_are_refused_counted_and_close_the_valves(scratch, mo
     cmds = rec[wire.topic.COMMAND]
     cmds = cmds[(cmds["header.episode"] == ep)]
     for k in misbehaving_pid.STALE_AT:
-        proper = cmds[cmds["header.seq"] == k].iloc[-1]
+        # The first published with that sequence (a stale copy of k, sent 3 samples later,
+        # carries the same one).
+        proper = cmds[cmds["header.seq"] == k].sort_values("header.pub_seq").iloc[0]
         assert coils.loc[k]["safety_state"] == int(wire.SafetyState.NORMAL)
         assert coils.loc[k]["applied_duty.0"] == pytest.approx(proper["duty.0"], abs=1e-9)
         assert coils.loc[k]["applied_duty.1"] == pytest.approx(proper["duty.1"], abs=1e-9)

@@ -30,7 +30,7 @@ STOP_AT = 400
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory) -> Path:
-    return ps.model_file(tmp_path_factory.mktemp("takeover-model"))
+    return ps.session_model(tmp_path_factory)
 
 
 def tracking_episode(domain: str, timeout_s: float) -> wire.EpisodeSample:
@@ -104,7 +104,7 @@ def test_the_python_controller_takes_over_from_arc_in_real_time(tmp_path, model)
     j = ps.run_json(out)
     restarts = [r for r in j["restarts"] if r["process"] == "controller"]
     assert restarts, j["restarts"]
-    print(f"run: L2[e] {j['indexes']['l2_e_deg']:.3f} deg, restarts {j['restarts']}, leftovers {left}")
+    print(f"run: L2[e] {j['indexes']['L2_e']:.3f} deg, restarts {j['restarts']}, leftovers {left}")
 
     rec = recording.read(out, topics=[wire.topic.COILS, wire.topic.COMMAND, wire.topic.TRUTH])
     ep = episode.header.episode
