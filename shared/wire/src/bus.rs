@@ -88,6 +88,10 @@ const MAX_PUBLISHERS: usize = 4;
 const LOG_PUBLISHERS: usize = 24;
 const MAX_SUBSCRIBERS: usize = 16;
 const MAX_NODES: usize = 32;
+/// Listeners of an event service (a doorbell is listened to by the process that owns it).
+const EVENT_MAX_LISTENERS: usize = 2;
+/// Notifiers of an event service: one per publisher that rings it.
+const EVENT_MAX_NOTIFIERS: usize = MAX_SUBSCRIBERS;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
@@ -304,8 +308,8 @@ impl<S: Service> Bus<S> {
             .service_builder(&Self::service_name(name)?)
             .event()
             .max_nodes(MAX_NODES)
-            .max_notifiers(MAX_SUBSCRIBERS)
-            .max_listeners(2)
+            .max_notifiers(EVENT_MAX_NOTIFIERS)
+            .max_listeners(EVENT_MAX_LISTENERS)
             .open_or_create()
             .map_err(port_error(name, "open the event service"))?;
         service
@@ -431,8 +435,8 @@ impl<S: Service> Bus<S> {
             .service_builder(&Self::service_name(&name)?)
             .event()
             .max_nodes(MAX_NODES)
-            .max_notifiers(MAX_SUBSCRIBERS)
-            .max_listeners(2)
+            .max_notifiers(EVENT_MAX_NOTIFIERS)
+            .max_listeners(EVENT_MAX_LISTENERS)
             .open_or_create()
             .map_err(port_error(&name, "open the event service"))?;
         let listener = service
