@@ -213,3 +213,42 @@ def lockstep_run(bin_dir, tmp_path_factory) -> LockstepRun:
         live_s=live_s,
         output=log.read_text(errors="replace"),
     )
+
+
+@dataclass
+class ModelRun:
+    """A short lockstep tracking run with the model the identification run made."""
+
+    out: Path
+    exit_code: int
+    output: str
+
+
+@pytest.fixture(scope="session")
+def model_run(lockstep_run, bin_dir, tmp_path_factory) -> ModelRun:
+    """``frsba up --model <lockstep_run's model.toml> --duration-s 2`` in lockstep: no
+    identification, only 2 s of ARC on T3 — a small recording of every topic."""
+    assert lockstep_run.exit_code == 0, lockstep_run.output[-4000:]
+    out = tmp_path_factory.mktemp("model-run")
+    log = out.parent / "model-run-up.log"
+    args = ["--model", str(lockstep_run.out / "model.toml"), "--duration-s", "2", "--seed", "3"]
+    with open(log, "wb") as f:
+        proc = subprocess.Popen(
+            [str(bin_dir / "frsba"), "up", *args, "--out", str(out)],
+            cwd=REPO,
+            stdin=subprocess.DEVNULL,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    try:
+        code = proc.wait(timeout=180)
+    except subprocess.TimeoutExpired:
+        code = -1
+    finally:
+        stop(proc)
+        try:
+            frun.remove_domain(frun.domain_of(out))
+        except frun.RunError:
+            pass
+    return ModelRun(out=out, exit_code=code, output=log.read_text(errors="replace"))
