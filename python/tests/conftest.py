@@ -252,3 +252,11 @@ def model_run(lockstep_run, bin_dir, tmp_path_factory) -> ModelRun:
         except frun.RunError:
             pass
     return ModelRun(out=out, exit_code=code, output=log.read_text(errors="replace"))
+
+
+@pytest.fixture(scope="session")
+def identified_model(lockstep_run) -> Path:
+    """The model file the session's lockstep run identified (its ``model.toml``): for tests
+    that control with a model and need no identification of their own."""
+    assert lockstep_run.exit_code == 0, lockstep_run.output[-4000:]
+    return lockstep_run.out / "model.toml"
