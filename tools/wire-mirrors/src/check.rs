@@ -72,6 +72,16 @@ fn sections(text: &str) -> Vec<Section<'_>> {
     out
 }
 
+/// "committed `a`, Rust gives `b`", with the whole lines quoted when they differ only in
+/// their spaces.
+fn differ(old: &str, new: &str) -> String {
+    if old.trim() == new.trim() {
+        format!("committed {old:?}, Rust gives {new:?} (spacing)")
+    } else {
+        format!("committed `{}`, Rust gives `{}`", old.trim(), new.trim())
+    }
+}
+
 /// Every difference of `committed` from `expected`, by type and field. Empty when equal.
 pub fn compare(expected: &str, committed: &str) -> Vec<Drift> {
     if expected == committed {
@@ -102,7 +112,7 @@ pub fn compare(expected: &str, committed: &str) -> Vec<Drift> {
                 Some((_, old)) if old != line => drifts.push(Drift {
                     item: w.name.clone(),
                     field: Some(field.clone()),
-                    what: format!("committed `{}`, Rust gives `{}`", old.trim(), line.trim()),
+                    what: differ(old, line),
                 }),
                 Some(_) => {}
             }
@@ -138,10 +148,9 @@ pub fn compare(expected: &str, committed: &str) -> Vec<Drift> {
             drifts.push(Drift {
                 item: w.name.clone(),
                 field: None,
-                what: format!(
-                    "committed `{}`, Rust gives `{}`",
-                    h.other.get(i).map_or("(nothing)", |l| l.trim()),
-                    w.other.get(i).map_or("(nothing)", |l| l.trim())
+                what: differ(
+                    h.other.get(i).copied().unwrap_or("(nothing)"),
+                    w.other.get(i).copied().unwrap_or("(nothing)"),
                 ),
             });
         }
@@ -188,28 +197,23 @@ mod tests {
             "(\"applied_duty\", ctypes.c_double * 2),  # offset 216",
             "(\"applied_duty\", ctypes.c_double * 2),  # offset 224",
         );
-        assert_ne!(moved, g, "the generated text changed its format");
+        assert!(moved != g, "the pattern matched nothing");
         let d = compare(&g, &moved);
         assert_eq!(d.len(), 1, "{d:?}");
         assert_eq!(
             (d[0].item.as_str(), d[0].field.as_deref()),
             ("CoilSample", Some("applied_duty"))
         );
-        // MeasurementSample's angle resized to f32.
+        // CommandSample's s1 resized to f32.
         let resized = g.replace(
-            "(\"angle_deg\", ctypes.c_double),  # offset 64, 8 bytes\n        (\"rate_dps\", ctypes.c_double),  # offset 72",
-            "(\"angle_deg\", ctypes.c_float),  # offset 64, 4 bytes\n        (\"rate_dps\", ctypes.c_double),  # offset 72",
+            "(\"s1\", ctypes.c_double),  # offset 80, 8 bytes",
+            "(\"s1\", ctypes.c_float),  # offset 80, 4 bytes",
         );
-        assert_ne!(resized, g);
+        assert!(resized != g, "the pattern matched nothing");
         let d = compare(&g, &resized);
+        assert_eq!(d.len(), 1, "{d:?}");
         assert!(
-            d.iter()
-                .any(|x| x.item == "MeasurementSample" && x.field.as_deref() == Some("angle_deg")),
-            "{d:?}"
-        );
-        assert!(
-            d[0].to_string()
-                .starts_with("MeasurementSample.angle_deg: committed"),
+            d[0].to_string().starts_with("CommandSample.s1: committed"),
             "{}",
             d[0]
         );
@@ -248,7 +252,7 @@ mod tests {
             ("TruthSample", Some("deadline_misses"))
         );
         let changed = g.replace("SUBSCRIBER_BUFFER = 4096", "SUBSCRIBER_BUFFER = 1024");
-        assert_ne!(changed, g);
+        assert!(changed != g, "the pattern matched nothing");
         let d = compare(&g, &changed);
         assert_eq!(d[0].item, "module");
         assert!(d[0].what.contains("SUBSCRIBER_BUFFER = 4096"), "{}", d[0]);
