@@ -418,13 +418,15 @@ def serve(
     stop = stop or _Stop()
     episodes = bus.inbox(wire.topic.EPISODE, wire.EpisodeSample)
     stops = bus.inbox(wire.topic.STOP, wire.StopSample)
-    inbox = _Ordered(bus.inbox(wire.topic.MEASUREMENT, wire.MeasurementSample))
     out = bus.outbox(
         wire.topic.COMMAND,
         wire.CommandSample,
         [wire.names.VALVE_DRIVER, wire.names.ORCHESTRATOR],
     )
     doorbell = bus.doorbell(wire.names.CONTROLLER)
+    # The measurements last: a controller that joins a real-time run mid-episode then finds
+    # no backlog queued while its other ports were made (tens of ms of publisher set-up).
+    inbox = _Ordered(bus.inbox(wire.topic.MEASUREMENT, wire.MeasurementSample))
     ready()
 
     def newest() -> Optional[wire.EpisodeSample]:

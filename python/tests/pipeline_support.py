@@ -186,7 +186,13 @@ def model_file(scratch: Path) -> Path:
 
 def session_model(tmp_path_factory) -> Path:
     """:func:`model_file` in the session's base directory: one identification for every test
-    module of the session."""
+    module of the session. ``$FRSBA_TEST_MODEL`` names one to use instead (repeated runs of a
+    test while working on it)."""
+    given = os.environ.get("FRSBA_TEST_MODEL")
+    if given:
+        if not Path(given).is_file():
+            raise PipelineError(f"FRSBA_TEST_MODEL={given}: no such file")
+        return Path(given)
     scratch = tmp_path_factory.getbasetemp() / "frsba-model"
     scratch.mkdir(exist_ok=True)
     return model_file(scratch)
