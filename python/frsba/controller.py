@@ -558,7 +558,9 @@ def main(
     try:
         domain = run.domain_of(args.run_dir) if args.run_dir else args.domain
         if not domain:
-            raise ControllerError("no domain: pass --domain NAME or --run-dir DIR, or set FRSBA_DOMAIN")
+            raise ControllerError(
+                "no domain: pass --domain NAME or --run-dir DIR, or set FRSBA_DOMAIN"
+            )
         if args.cpu is not None:
             try:
                 os.sched_setaffinity(0, {args.cpu})

@@ -229,6 +229,17 @@ def wait_for(what: str, probe, timeout_s: float, every_s: float = 0.05):
         time.sleep(every_s)
 
 
+def by_seq(table, episode: int):
+    """The rows of ``episode`` of a recording's table, one per sample, indexed by sample."""
+    rows = table[table["header.episode"] == episode]
+    return rows.drop_duplicates("header.seq").set_index("header.seq")
+
+
+def last_tracking_episode(episodes) -> int:
+    """The id of the last tracking episode of a recording's episode table."""
+    return int(episodes[episodes["kind"] == 1]["header.episode"].iloc[-1])
+
+
 _FIELD = re.compile(r"(\w+)=(\S+)")
 
 

@@ -122,9 +122,8 @@ def test_malformed_commands_are_refused_counted_and_close_the_valves(scratch, mo
     # rule), then both valves are closed by the watchdog until a valid command comes.
     rec = recording.read(out, topics=[wire.topic.COILS, wire.topic.COMMAND, wire.topic.EPISODE])
     episodes = rec[wire.topic.EPISODE]
-    ep = int(episodes[episodes["kind"] == int(wire.EpisodeKind.TRACKING)]["header.episode"].iloc[-1])
-    coils = rec[wire.topic.COILS]
-    coils = coils[coils["header.episode"] == ep].drop_duplicates("header.seq").set_index("header.seq")
+    ep = ps.last_tracking_episode(episodes)
+    coils = ps.by_seq(rec[wire.topic.COILS], ep)
     for block in (misbehaving_pid.NAN_AT, misbehaving_pid.OVER_AT):
         first, last = block.start, block.stop - 1
         held = coils.loc[first]

@@ -179,3 +179,25 @@ def test_the_reference_is_the_cores_and_off_grid_times_interpolate():
     assert len(refs.get("T3", 500)) == 500
     with pytest.raises(fc.ControllerError, match="trajectory T9: no such trajectory"):
         refs.get("T9", 10)
+
+
+def test_an_emergency_stop_on_the_run_ends_the_loop(domain):
+    """``frsba stop`` publishes on ``frsba/run/stop``: the controller ends its loop (exit 0)."""
+    refs = fc.References(fc.find_frsba(), ps.CONFIG, HZ)
+    ready = threading.Event()
+    result: dict = {}
+    with Bus(domain, "test-stop") as test, Bus(domain, "controller") as bus:
+        stops = test.outbox(wire.topic.STOP, wire.StopSample, [wire.names.CONTROLLER])
+
+        def body():
+            result["why"] = fc.serve(bus, Recording(), refs, HZ, fc._Stop(), ready=ready.set)
+
+        t = threading.Thread(target=body, daemon=True)
+        t.start()
+        assert ready.wait(10)
+        s = wire.StopSample()
+        wire.set_text(s.reason, "test stop")
+        stops.send(s)
+        t.join(5)
+        assert not t.is_alive(), "the loop did not end on the stop request"
+    assert result["why"] == "emergency stop (test stop): stopped"

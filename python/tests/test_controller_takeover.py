@@ -83,7 +83,8 @@ def test_the_python_controller_takes_over_from_arc_in_real_time(tmp_path, model)
         env = ps.env()
         env["FRSBA_BIN_DIR"] = str(ps.bin_dir())
         py = ps.Process(
-            [ps.python(), "-m", "frsba.examples.pid", "--domain", domain, "--config", str(ps.CONFIG)],
+            [ps.python(), "-m", "frsba.examples.pid"]
+            + ["--domain", domain, "--config", str(ps.CONFIG)],
             tmp_path / "python-controller.log",
             env,
         )
@@ -108,8 +109,7 @@ def test_the_python_controller_takes_over_from_arc_in_real_time(tmp_path, model)
 
     rec = recording.read(out, topics=[wire.topic.COILS, wire.topic.COMMAND, wire.topic.TRUTH])
     ep = episode.header.episode
-    coils = rec[wire.topic.COILS]
-    coils = coils[coils["header.episode"] == ep].drop_duplicates("header.seq").set_index("header.seq")
+    coils = ps.by_seq(rec[wire.topic.COILS], ep)
     cmds = rec[wire.topic.COMMAND]
     cmds = cmds[cmds["header.episode"] == ep]
     by_rust = cmds[cmds["header.source_pid"] == rust[0]]
@@ -134,8 +134,7 @@ def test_the_python_controller_takes_over_from_arc_in_real_time(tmp_path, model)
     assert (idle["n_edges.0"] == 0).all() and (idle["n_edges.1"] == 0).all()
     # The plant's valves closed too, once a pulse of the held window has ended (its close
     # delay is 1.5 ms): truth at the start of each later window.
-    truth = rec[wire.topic.TRUTH]
-    truth = truth[truth["header.episode"] == ep].drop_duplicates("header.seq").set_index("header.seq")
+    truth = ps.by_seq(rec[wire.topic.TRUTH], ep)
     shut = truth.loc[last_rust + 3 : first_python]
     assert len(shut) > 0
     assert (shut["valve_open.0"] == 0).all() and (shut["valve_open.1"] == 0).all()

@@ -101,4 +101,4 @@ class Pid(Controller):
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(Pid, description="The Rust PID's law as a Python controller on frsba's bus."))
+    raise SystemExit(main(Pid, description="The Rust PID's law as a Python controller."))
