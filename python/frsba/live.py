@@ -232,3 +232,42 @@ def collect(batches: Iterable[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
         for t, a in b.items():
             parts.setdefault(t, []).append(a)
     return {t: np.concatenate(p) for t, p in parts.items()}
+
+
+def main(argv=None) -> int:
+    """``python -m frsba.live RUN_DIR|--domain D``: join a run, drain its measurement and
+    command streams until they fall silent, and print what arrived."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m frsba.live", description=main.__doc__)
+    p.add_argument("run_dir", nargs="?", help="the run directory (waits for its domain file)")
+    p.add_argument("--domain", help="the run's iceoryx2 domain instead of its directory")
+    p.add_argument("--idle-s", type=float, default=5.0, help="stop after this long without data")
+    p.add_argument("--wait-s", type=float, default=60.0, help="wait this long for the domain")
+    args = p.parse_args(argv)
+    if bool(args.run_dir) == bool(args.domain):
+        p.error("give the run directory or --domain")
+    domain = args.domain or run.wait_for_domain(args.run_dir, args.wait_s)
+    t0 = time.monotonic()
+    counts = {t: 0 for t in DEFAULT_TOPICS}
+    gaps = {t: 0 for t in DEFAULT_TOPICS}
+    last = {}
+    with LiveReader(domain) as reader:
+        for batch in reader.batches(idle_timeout_s=args.idle_s):
+            for t, a in batch.items():
+                if len(a) == 0:
+                    continue
+                counts[t] += len(a)
+                joined = a if t not in last else np.concatenate([last[t], a])
+                gaps[t] += lost(joined)
+                last[t] = a[-1:]
+    elapsed = time.monotonic() - t0 - args.idle_s
+    for t in DEFAULT_TOPICS:
+        rate = counts[t] / elapsed if elapsed > 0 else 0.0
+        print(f"{t}: {counts[t]} samples, {gaps[t]} lost, {rate:.0f} samples/s")
+    print(f"domain {domain}: {elapsed:.1f} s from joining to the last sample")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
