@@ -1,14 +1,17 @@
 //! The controller service: ARC, SMC or PID tracking the episode's trajectory, the inner
-//! pressure loop of the excitation episodes, the relay tuner of the relay episodes — the same
+//! pressure loop of the excitation and staircase episodes, the relay tuner of the relay
+//! episodes, one run of the valve bench in a bench episode — the same
 //! [`ControllerStage`] the in-process study runs, one command per measurement, in order.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 use frsba_control::PidGains;
 use frsba_pipeline::PipelineError;
-use frsba_pipeline::chain::{answer_each, episode_error};
-use frsba_pipeline::convert::{command_to_wire, header, measurement_from_wire, model_from_wire};
+use frsba_pipeline::chain::{answer_each, episode_error, is_tracking};
+use frsba_pipeline::convert::{
+    bench_from_wire, command_to_wire, header, measurement_from_wire, model_from_wire,
+};
 use frsba_pipeline::names::{CONTROLLER, ORCHESTRATOR, VALVE_DRIVER};
-use frsba_stages::{ConfigSet, ControllerKind, ControllerStage};
+use frsba_stages::{ConfigSet, ControllerKind, ControllerStage, StageError, StaircaseLevels};
 use frsba_wire::fault::Injector;
 use frsba_wire::{
     Bus, ControllerCode, EpisodeKind, EpisodeSample, MeasurementSample, SourceId, topic,
@@ -22,6 +25,21 @@ pub struct ControllerArgs {
     /// in mid-run (`frsba-controller --kind pid`) takes over the running episode.
     #[arg(long, value_enum)]
     pub kind: Option<frsba_pipeline::args::Controller>,
+    /// Which episodes to answer: every one, or only the identification's (excitation, relay),
+    /// leaving tracking to a controller of another program (`frsba up --controller
+    /// python:MODULE` runs one beside a Python controller that tracks).
+    #[arg(long, value_enum, env = "FRSBA_CONTROLLER_EPISODES", default_value_t)]
+    pub episodes: Served,
+}
+
+/// The episodes a controller answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Served {
+    /// Tracking, excitation and relay.
+    #[default]
+    All,
+    /// Excitation and relay only: a tracking episode is idle here.
+    Identification,
 }
 
 /// The controller loop: `frsba/measurement` in, `frsba/command` out (rung to the valve driver
@@ -40,7 +58,16 @@ pub fn run<S: Service>(
         (topic::MEASUREMENT, topic::COMMAND),
         &[VALVE_DRIVER, ORCHESTRATOR],
         faults,
-        |e| episode_stage(e, configs, kind_override),
+        |e| {
+            if args.episodes == Served::Identification && is_tracking(e) {
+                tracing::info!(
+                    episode = e.header.episode,
+                    "tracking episode left to the tracking controller (--episodes identification)"
+                );
+                return Ok(None);
+            }
+            episode_stage(e, configs, kind_override)
+        },
         |stage, episode, k, ms: &MeasurementSample| {
             let (output, reference) = stage.step(k, &measurement_from_wire(ms));
             let h = header(k, episode, sample_hz, SourceId::Controller);
@@ -81,6 +108,18 @@ fn episode_stage(
             ControllerStage::excite(configs, &model, e.signal, range, e.precharge_samples)
         }
         EpisodeKind::Relay => Ok(ControllerStage::relay(configs)),
+        EpisodeKind::Bench => frsba_control::BenchRun::new(bench_from_wire(e))
+            .map(|run| ControllerStage::bench(run, configs))
+            .map_err(StageError::from),
+        EpisodeKind::Staircase => ControllerStage::staircase(
+            configs,
+            &model,
+            StaircaseLevels {
+                step_kpa: e.staircase_step_kpa,
+                levels: e.staircase_levels,
+                hold_samples: e.staircase_hold_samples,
+            },
+        ),
         EpisodeKind::Idle => return Ok(None),
     };
     stage.map(Some).map_err(|x| episode_error(e, x))
@@ -148,6 +187,7 @@ mod tests {
         .unwrap();
         let args = ControllerArgs {
             kind: Some(frsba_pipeline::args::Controller::Pid),
+            ..ControllerArgs::default()
         };
         let ((), result) = with_loop(
             domain.name(),
@@ -187,6 +227,58 @@ mod tests {
                     let again = poll(WAIT, || commands.receive().unwrap()).unwrap();
                     assert_eq!(again.duty, expected.duty, "repeat of {k}");
                 }
+            },
+        );
+        result.unwrap();
+    }
+
+    /// A controller that serves identification only answers a relay episode and leaves a
+    /// tracking episode unanswered (a Python controller beside it tracks).
+    #[test]
+    fn an_identification_controller_answers_the_relay_and_not_the_tracking() {
+        let configs = repository_configs();
+        let hz = configs.study.timing.sample_hz;
+        let domain = OwnedDomain::new("controller-identification");
+        let bus = test_bus(domain.name());
+        let episodes = bus
+            .outbox::<EpisodeSample>(topic::EPISODE, &[CONTROLLER])
+            .unwrap();
+        let m_out = bus
+            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[CONTROLLER])
+            .unwrap();
+        let commands = bus.inbox::<CommandSample>(topic::COMMAND).unwrap();
+        let args = ControllerArgs {
+            episodes: Served::Identification,
+            ..ControllerArgs::default()
+        };
+        let ((), result) = with_loop(
+            domain.name(),
+            CONTROLLER,
+            |b| run(b, &configs, &mut Injector::new(None), &args),
+            || {
+                // The relay (episode 1) is answered: the loop is up and serving.
+                episodes.send(episode(1, EpisodeKind::Relay, 100)).unwrap();
+                let c = first_answer(
+                    &episodes,
+                    || m_out.send(measurement(0, hz)).unwrap(),
+                    || commands.receive().unwrap(),
+                );
+                assert_eq!(c.header.episode, 1);
+                while commands.receive().unwrap().is_some() {}
+                // Tracking (episode 2): its measurements get no command.
+                let mut e = episode(2, EpisodeKind::Tracking, 100);
+                e.set_controller(ControllerCode::Pid);
+                e.trajectory[..2].copy_from_slice(b"T3");
+                episodes.send(e).unwrap();
+                for k in 0..20 {
+                    let mut m = measurement(k, hz);
+                    m.header.episode = 2;
+                    m_out.send(m).unwrap();
+                }
+                let got = poll(std::time::Duration::from_millis(300), || {
+                    commands.receive().unwrap()
+                });
+                assert!(got.is_none(), "a tracking command: {got:?}");
             },
         );
         result.unwrap();

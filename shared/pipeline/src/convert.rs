@@ -1,12 +1,12 @@
 //! Conversions between the cores' types and the wire types (field by field; no transmutes).
 
-use frsba_control::{ControlOutput, ControllerModel, Reference};
+use frsba_control::{BenchRunConfig, ControlOutput, ControllerModel, Reference};
 use frsba_plant::TruthState;
 use frsba_sensor::{Measurement, RawReadings};
 use frsba_valve::{CoilEdge, CoilSchedule, MAX_EDGES_PER_VALVE};
 use frsba_wire::{
-    CoilSample, CommandSample, Header, MAX_EDGES, MeasurementSample, ModelWire, RawSample,
-    SourceId, TruthSample,
+    CoilSample, CommandSample, EpisodeSample, Header, MAX_EDGES, MeasurementSample, ModelWire,
+    RawSample, SourceId, TruthSample,
 };
 
 const _: () = assert!(MAX_EDGES == MAX_EDGES_PER_VALVE);
@@ -178,10 +178,53 @@ pub fn model_from_wire(w: &ModelWire) -> ControllerModel {
     }
 }
 
+/// A bench run's settings into a bench episode's fields.
+pub fn bench_to_wire(e: &mut EpisodeSample, run: &BenchRunConfig) {
+    e.bench_valve = run.valve as u8;
+    e.bench_start_kpa = run.start_kpa;
+    e.bench_duty = run.duty;
+    e.bench_span_kpa = run.span_kpa;
+    e.bench_hold_samples = run.hold_samples;
+    e.bench_period_samples = run.period_samples;
+    e.bench_max_blocks = run.max_blocks;
+    e.bench_reach_timeout_samples = run.reach_timeout_samples;
+}
+
+/// The bench run a bench episode names (validated by `frsba_control::BenchRun::new`).
+pub fn bench_from_wire(e: &EpisodeSample) -> BenchRunConfig {
+    BenchRunConfig {
+        valve: usize::from(e.bench_valve),
+        start_kpa: e.bench_start_kpa,
+        duty: e.bench_duty,
+        hold_samples: e.bench_hold_samples,
+        period_samples: e.bench_period_samples,
+        span_kpa: e.bench_span_kpa,
+        max_blocks: e.bench_max_blocks,
+        reach_timeout_samples: e.bench_reach_timeout_samples,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use frsba_valve::PwmGenerator;
+
+    #[test]
+    fn a_bench_run_round_trips_through_its_episode() {
+        let run = BenchRunConfig {
+            valve: 1,
+            start_kpa: 70.0,
+            duty: 0.37,
+            hold_samples: 100,
+            period_samples: 10,
+            span_kpa: 10.0,
+            max_blocks: 10,
+            reach_timeout_samples: 1000,
+        };
+        let mut e = EpisodeSample::default();
+        bench_to_wire(&mut e, &run);
+        assert_eq!(bench_from_wire(&e), run);
+    }
 
     #[test]
     fn coil_schedule_round_trips_bit_for_bit() {

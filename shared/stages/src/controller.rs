@@ -37,6 +37,56 @@ enum Task {
     },
     Relay(Box<RelayTuner>),
     Bench(Box<BenchRun>),
+    Staircase {
+        pressure_loop: Box<PressureLoop>,
+        levels: StaircaseLevels,
+    },
+}
+
+/// The levels of the reachability staircase: level i is `i · step_kpa` (i = 0 … levels − 1),
+/// each held for `hold_samples`; the last one is held from then on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StaircaseLevels {
+    pub step_kpa: f64,
+    pub levels: u64,
+    pub hold_samples: u64,
+}
+
+impl StaircaseLevels {
+    /// The desired pressure at sample `k`, kPa.
+    pub fn level_kpa(&self, k: u64) -> f64 {
+        let i = (k / self.hold_samples.max(1)).min(self.levels.saturating_sub(1));
+        i as f64 * self.step_kpa
+    }
+
+    /// Samples the whole staircase takes.
+    pub fn n_samples(&self) -> u64 {
+        self.levels * self.hold_samples
+    }
+
+    fn validate(&self) -> Result<(), StageError> {
+        let bad = |field: &'static str, value: String, reason: &'static str| {
+            Err(StageError::Staircase {
+                field,
+                value,
+                reason,
+            })
+        };
+        if !(self.step_kpa.is_finite() && self.step_kpa >= 0.0) {
+            return bad(
+                "step_kpa",
+                self.step_kpa.to_string(),
+                "must be a finite pressure ≥ 0",
+            );
+        }
+        if self.levels == 0 {
+            return bad("levels", "0".into(), "must be at least 1");
+        }
+        if self.hold_samples == 0 {
+            return bad("hold_samples", "0".into(), "must be at least 1");
+        }
+        Ok(())
+    }
 }
 
 /// One episode's controller.
@@ -53,6 +103,7 @@ impl std::fmt::Debug for ControllerStage {
             Task::Excite { precharge, .. } => format!("excite (precharge {precharge})"),
             Task::Relay(_) => "relay".to_string(),
             Task::Bench(b) => format!("valve bench run {:?}", b.config()),
+            Task::Staircase { levels, .. } => format!("staircase {levels:?}"),
         };
         f.debug_struct("ControllerStage")
             .field("task", &task)
@@ -146,7 +197,28 @@ impl ControllerStage {
             Task::Excite { .. } => "pressure loop",
             Task::Relay(_) => "relay",
             Task::Bench(_) => "valve bench",
+            Task::Staircase { .. } => "staircase",
         }
+    }
+
+    /// The reachability staircase: the inner pressure loop on `model` holding each of
+    /// `levels` in turn (the desired pressure's rate 0).
+    pub fn staircase(
+        configs: &ConfigSet,
+        model: &ControllerModel,
+        levels: StaircaseLevels,
+    ) -> Result<Self, StageError> {
+        levels.validate()?;
+        let ts = configs.study.timing.sample_time_s();
+        let pressure_loop =
+            PressureLoop::new(configs.control.pressure_loop.clone(), model.clone(), ts)?;
+        Ok(Self::with(
+            Task::Staircase {
+                pressure_loop: Box::new(pressure_loop),
+                levels,
+            },
+            configs,
+        ))
     }
 
     /// One run of the valve bench.
@@ -222,6 +294,20 @@ impl ControllerStage {
                     ..Reference::default()
                 };
                 (run.step(k, m.chamber_kpa), reference)
+            }
+            Task::Staircase {
+                pressure_loop,
+                levels,
+            } => {
+                let level = levels.level_kpa(k);
+                let reference = Reference {
+                    angle_deg: level,
+                    ..Reference::default()
+                };
+                (
+                    pressure_loop.step(m.chamber_kpa, m.supply_kpa, level, 0.0),
+                    reference,
+                )
             }
         }
     }

@@ -27,7 +27,7 @@ pub mod rig;
 pub mod sensor;
 
 pub use config::ConfigSet;
-pub use controller::{ControllerStage, build_controller};
+pub use controller::{ControllerStage, StaircaseLevels, build_controller};
 pub use driver::{DriverStage, Window};
 pub use kind::ControllerKind;
 pub use plant::{PlantStage, plant_with_seed};
@@ -50,4 +50,10 @@ pub enum StageError {
     UnknownTrajectory(String),
     #[error("unknown excitation record {0} (1: Data 1, 2: Data 2)")]
     UnknownRecord(u8),
+    #[error("staircase {field} = {value}: {reason}")]
+    Staircase {
+        field: &'static str,
+        value: String,
+        reason: &'static str,
+    },
 }

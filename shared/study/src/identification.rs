@@ -20,7 +20,7 @@ use frsba_ident::{
     combine_kappa, condition_curve, fit_valve_curve_with, identify, identify_windows, run_rate,
 };
 use frsba_plant::PlantConfig;
-use frsba_sensor::SensorSheet;
+use frsba_sensor::{Measurement, SensorSheet};
 use frsba_signal::Multisine;
 use frsba_stages::ControllerStage;
 
@@ -110,6 +110,75 @@ pub fn bench_run_config(
     })
 }
 
+/// A bench run's record collected sample by sample from the measurements of its samples 0,
+/// 1, … — what the in-process run ([`bench_run_on`]) and the orchestrator (the bench episode
+/// over the pipeline) both use, so both give the same record.
+#[derive(Debug, Clone, Default)]
+pub struct BenchCollector {
+    chamber: Vec<f64>,
+    supply: Vec<f64>,
+}
+
+impl BenchCollector {
+    /// The measurement of the run's next sample.
+    pub fn push(&mut self, m: &Measurement) {
+        self.chamber.push(m.chamber_kpa);
+        self.supply.push(m.supply_kpa);
+    }
+
+    /// Samples collected so far.
+    pub fn len(&self) -> usize {
+        self.chamber.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.chamber.is_empty()
+    }
+
+    /// Once `run` (stepped on the same samples) is over: its record, or why it has none (the
+    /// start pressure not reached within its timeout). None while it runs.
+    pub fn record(
+        &self,
+        run: &BenchRun,
+        sample_hz: f64,
+    ) -> Option<Result<BenchRecord, StudyError>> {
+        if !run.is_done() {
+            return None;
+        }
+        let cfg = run.config();
+        let Some((first, last)) = run.record() else {
+            return Some(Err(StudyError::BenchReach {
+                valve: cfg.valve,
+                start_kpa: cfg.start_kpa,
+                timeout_s: cfg.reach_timeout_samples as f64 / sample_hz,
+            }));
+        };
+        let span = first as usize..=last as usize;
+        Some(
+            match (self.chamber.get(span.clone()), self.supply.get(span)) {
+                (Some(chamber), Some(supply)) => Ok(BenchRecord {
+                    chamber_kpa: chamber.to_vec(),
+                    supply_kpa: supply.to_vec(),
+                }),
+                _ => Err(StudyError::BenchShort {
+                    last,
+                    samples: self.chamber.len(),
+                }),
+            },
+        )
+    }
+}
+
+/// The most samples a bench run can take: the reach timeout, the hold and the wait for a
+/// carrier edge, and every block of the run (the length of its episode).
+pub fn bench_run_samples(run: &BenchRunConfig) -> u64 {
+    run.reach_timeout_samples
+        + run.hold_samples
+        + run.period_samples
+        + run.max_blocks * run.period_samples
+        + 1
+}
+
 /// One bench run on a fresh in-process rig of `plant` (what [`InProcess`] runs).
 pub fn bench_run_on(
     configs: &ConfigSet,
@@ -118,28 +187,14 @@ pub fn bench_run_on(
 ) -> Result<BenchRecord, StudyError> {
     let mut rig = SimulatedRig::of(plant, configs)?;
     let mut stage = ControllerStage::bench(BenchRun::new(*run)?, configs);
-    let mut chamber = Vec::new();
-    let mut supply = Vec::new();
+    let mut collector = BenchCollector::default();
     loop {
-        let p = rig.period(&mut stage);
-        chamber.push(p.measurement.chamber_kpa);
-        supply.push(p.measurement.supply_kpa);
+        collector.push(&rig.period(&mut stage).measurement);
         let Some(bench) = stage.bench_run() else {
             return Err(StudyError::BenchNoRun);
         };
-        if bench.is_done() {
-            let Some((first, last)) = bench.record() else {
-                return Err(StudyError::BenchReach {
-                    valve: run.valve,
-                    start_kpa: run.start_kpa,
-                    timeout_s: run.reach_timeout_samples as f64 / configs.study.timing.sample_hz,
-                });
-            };
-            let (first, last) = (first as usize, last as usize);
-            return Ok(BenchRecord {
-                chamber_kpa: chamber[first..=last].to_vec(),
-                supply_kpa: supply[first..=last].to_vec(),
-            });
+        if let Some(record) = collector.record(bench, configs.study.timing.sample_hz) {
+            return record;
         }
     }
 }

@@ -54,6 +54,8 @@ pub enum StudyError {
     RelayNoTuner,
     #[error("valve bench: the bench stage holds no run")]
     BenchNoRun,
+    #[error("valve bench: the run's record ends at sample {last}, but {samples} were measured")]
+    BenchShort { last: u64, samples: usize },
     #[error(
         "valve bench: the {} valve's run never reached its start pressure {start_kpa} kPa \
          within valve_bench.reach_timeout_s = {timeout_s} s",

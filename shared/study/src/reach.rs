@@ -23,7 +23,8 @@
 //! understates the need — a trajectory it calls reachable may still not be, but (up to the map's
 //! noise) not the reverse: the truth's spring is convex in θ everywhere.
 
-use frsba_control::{ControllerModel, PressureLoop};
+use frsba_control::ControllerModel;
+use frsba_sensor::Measurement;
 use frsba_signal::Trajectory;
 use serde::Serialize;
 
@@ -32,6 +33,7 @@ use crate::closed_loop::sample_count;
 use crate::config::ConfigSet;
 use crate::rig::SimulatedRig;
 use frsba_plant::PlantConfig;
+use frsba_stages::{ControllerStage, StaircaseLevels};
 
 /// One measured point of the static map.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -326,63 +328,131 @@ impl Staircase {
     }
 }
 
+/// The static map collected sample by sample from the staircase's measurements — what the
+/// in-process staircase ([`measure_static_map`]) and the orchestrator (the staircase episode
+/// over the pipeline) both use, so both give the same map: each level's mean pressure and
+/// angle over the end of its hold, the supply's mean over those samples, and the two rules
+/// that end the staircase early (a level not reached, an angle past the trajectories').
+#[derive(Debug, Clone)]
+pub struct StaircaseCollector {
+    staircase: Staircase,
+    levels: Vec<f64>,
+    hold: usize,
+    average: usize,
+    /// The level running, and the sample within its hold.
+    level: usize,
+    i: usize,
+    p_sum: f64,
+    a_sum: f64,
+    supply_sum: f64,
+    supply_n: usize,
+    points: Vec<StaticPoint>,
+    unreached_level_kpa: Option<f64>,
+    done: bool,
+}
+
+impl StaircaseCollector {
+    pub fn new(staircase: &Staircase, sample_hz: f64) -> Self {
+        let hold = sample_count(staircase.hold_s, sample_hz).max(1);
+        Self {
+            staircase: *staircase,
+            levels: staircase.levels_kpa(),
+            hold,
+            average: sample_count(staircase.average_s, sample_hz).clamp(1, hold),
+            level: 0,
+            i: 0,
+            p_sum: 0.0,
+            a_sum: 0.0,
+            supply_sum: 0.0,
+            supply_n: 0,
+            points: Vec::new(),
+            unreached_level_kpa: None,
+            done: false,
+        }
+    }
+
+    /// What the controller stage holds: the levels and their hold, in samples.
+    pub fn levels(&self) -> StaircaseLevels {
+        let n = self.levels.len() as u64;
+        StaircaseLevels {
+            // One level (0 kPa) whatever the step: `Staircase::levels_kpa`'s answer to a
+            // step that gives no second level.
+            step_kpa: if n > 1 { self.staircase.step_kpa } else { 0.0 },
+            levels: n,
+            hold_samples: self.hold as u64,
+        }
+    }
+
+    /// The staircase is over (every level held, or ended early).
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// The measurement of the staircase's next sample (0, 1, … in order); true while the
+    /// staircase goes on. A level whose means are not finite is an error.
+    pub fn push(&mut self, m: &Measurement) -> Result<bool, StudyError> {
+        if self.done {
+            return Ok(false);
+        }
+        if self.i >= self.hold - self.average {
+            self.p_sum += m.chamber_kpa;
+            self.a_sum += m.angle_deg;
+            self.supply_sum += m.supply_kpa;
+            self.supply_n += 1;
+        }
+        self.i += 1;
+        if self.i < self.hold {
+            return Ok(true);
+        }
+        let level = self.levels[self.level];
+        let point = StaticPoint {
+            pressure_kpa: self.p_sum / self.average as f64,
+            angle_deg: self.a_sum / self.average as f64,
+        };
+        if !(point.pressure_kpa.is_finite() && point.angle_deg.is_finite()) {
+            self.done = true;
+            return Err(StudyError::NonFiniteSample {
+                record: "reachability staircase",
+            });
+        }
+        self.points.push(point);
+        (self.p_sum, self.a_sum, self.i) = (0.0, 0.0, 0);
+        self.level += 1;
+        if point.pressure_kpa < level - self.staircase.reach_tolerance_kpa {
+            self.unreached_level_kpa = Some(level);
+            self.done = true;
+        } else if point.angle_deg > self.staircase.stop_angle_deg || self.level == self.levels.len()
+        {
+            self.done = true;
+        }
+        Ok(!self.done)
+    }
+
+    /// The measured map.
+    pub fn finish(self) -> StaticMap {
+        StaticMap {
+            points: self.points,
+            supply_kpa: self.supply_sum / self.supply_n.max(1) as f64,
+            unreached_level_kpa: self.unreached_level_kpa,
+        }
+    }
+}
+
 /// Measure the static map of `plant` with the pressure loop on `model` (the identification's
-/// a-priori model) holding each level of `staircase` in turn, on a fresh simulated rig; only
-/// the rig's measurements are used (module docs).
+/// a-priori model) holding each level of `staircase` in turn (the controller stage of a
+/// staircase episode), on a fresh simulated rig; only the rig's measurements are used
+/// ([`StaircaseCollector`], module docs).
 pub fn measure_static_map(
     configs: &ConfigSet,
     plant: &PlantConfig,
     model: &ControllerModel,
     staircase: &Staircase,
 ) -> Result<StaticMap, StudyError> {
-    let timing = &configs.study.timing;
     let mut rig = SimulatedRig::of(plant, configs)?;
-    let mut pressure_loop = PressureLoop::new(
-        configs.control.pressure_loop.clone(),
-        model.clone(),
-        timing.sample_time_s(),
-    )?;
-    let hold = sample_count(staircase.hold_s, timing.sample_hz).max(1);
-    let average = sample_count(staircase.average_s, timing.sample_hz).clamp(1, hold);
-    let mut points = Vec::new();
-    let (mut supply_sum, mut supply_n) = (0.0, 0usize);
-    let mut unreached_level_kpa = None;
-    for level in staircase.levels_kpa() {
-        let (mut p_sum, mut a_sum) = (0.0, 0.0);
-        for i in 0..hold {
-            let m = rig.measure();
-            let out = pressure_loop.step(m.chamber_kpa, m.supply_kpa, level, 0.0);
-            rig.apply(out.duty, out.mode.as_u8());
-            if i >= hold - average {
-                p_sum += m.chamber_kpa;
-                a_sum += m.angle_deg;
-                supply_sum += m.supply_kpa;
-                supply_n += 1;
-            }
-        }
-        let point = StaticPoint {
-            pressure_kpa: p_sum / average as f64,
-            angle_deg: a_sum / average as f64,
-        };
-        if !(point.pressure_kpa.is_finite() && point.angle_deg.is_finite()) {
-            return Err(StudyError::NonFiniteSample {
-                record: "reachability staircase",
-            });
-        }
-        points.push(point);
-        if point.pressure_kpa < level - staircase.reach_tolerance_kpa {
-            unreached_level_kpa = Some(level);
-            break;
-        }
-        if point.angle_deg > staircase.stop_angle_deg {
-            break;
-        }
-    }
-    Ok(StaticMap {
-        points,
-        supply_kpa: supply_sum / supply_n.max(1) as f64,
-        unreached_level_kpa,
-    })
+    let mut collector = StaircaseCollector::new(staircase, configs.study.timing.sample_hz);
+    let mut stage = ControllerStage::staircase(configs, model, collector.levels())?;
+    while collector.push(&rig.period(&mut stage).measurement)? {}
+    Ok(collector.finish())
 }
 
 /// The study's check: the staircase on `plant` with the pressure loop on the a-priori model of

@@ -281,6 +281,11 @@ pub enum EpisodeKind {
     Excitation = 2,
     /// Relay auto-tuning of the PID.
     Relay = 3,
+    /// One run of the valve bench (`frsba_control::BenchRun`): the chamber brought to the run's
+    /// start pressure on the measured pressure, held, then one valve at a fixed duty.
+    Bench = 4,
+    /// The reachability staircase: the inner pressure loop holding each level in turn.
+    Staircase = 5,
 }
 
 /// Which controller.
@@ -303,13 +308,20 @@ pub struct UnknownCode {
 impl TryFrom<u8> for EpisodeKind {
     type Error = UnknownCode;
     fn try_from(code: u8) -> Result<Self, UnknownCode> {
-        [Self::Idle, Self::Tracking, Self::Excitation, Self::Relay]
-            .into_iter()
-            .find(|k| *k as u8 == code)
-            .ok_or(UnknownCode {
-                what: "episode kind",
-                code,
-            })
+        [
+            Self::Idle,
+            Self::Tracking,
+            Self::Excitation,
+            Self::Relay,
+            Self::Bench,
+            Self::Staircase,
+        ]
+        .into_iter()
+        .find(|k| *k as u8 == code)
+        .ok_or(UnknownCode {
+            what: "episode kind",
+            code,
+        })
     }
 }
 
@@ -378,8 +390,10 @@ pub struct EpisodeSample {
     pub controller: u8,
     /// Excitation: 1 = Data 1, 2 = Data 2 (the multi-sines of `study.toml`).
     pub signal: u8,
+    /// Bench: the valve under test, 0 charging, 1 exhaust.
+    pub bench_valve: u8,
     #[serde(skip)]
-    pub _pad: [u8; 5],
+    pub _pad: [u8; 4],
     /// Excitation: samples the loop holds the signal's initial value before the record.
     pub precharge_samples: u64,
     /// 0 = lockstep (simulated time), 1 = real time (200 Hz paced by CLOCK_MONOTONIC).
@@ -391,6 +405,26 @@ pub struct EpisodeSample {
     /// Excitation: `[min, max]` of the multi-sine, kPa gauge (where the study placed it);
     /// `[0, 0]`: study.toml's `min`/`max` of the record.
     pub signal_range_kpa: [f64; 2],
+    /// Bench: the chamber pressure the run starts from, kPa gauge.
+    pub bench_start_kpa: f64,
+    /// Bench: the fixed duty of the run, 0..=1.
+    pub bench_duty: f64,
+    /// Bench: the run ends once the reading has moved this far from its start, kPa.
+    pub bench_span_kpa: f64,
+    /// Bench: samples both valves stay closed once the start pressure is reached.
+    pub bench_hold_samples: u64,
+    /// Bench: samples between two samples on a carrier edge.
+    pub bench_period_samples: u64,
+    /// Bench: the run ends after at most this many blocks of `bench_period_samples`.
+    pub bench_max_blocks: u64,
+    /// Bench: the reach phase gives up after this many samples.
+    pub bench_reach_timeout_samples: u64,
+    /// Staircase: pressure between two levels, kPa (level i is i · step).
+    pub staircase_step_kpa: f64,
+    /// Staircase: number of levels (0, step, …, (levels − 1) · step).
+    pub staircase_levels: u64,
+    /// Staircase: samples each level is held.
+    pub staircase_hold_samples: u64,
 }
 
 /// `EpisodeSample::clock` values.
@@ -495,7 +529,7 @@ const _: () = {
     assert!(core::mem::size_of::<CommandSample>() == 176);
     assert!(core::mem::size_of::<CoilSample>() == 240);
     assert!(core::mem::size_of::<ModelWire>() == 176);
-    assert!(core::mem::size_of::<EpisodeSample>() == 328);
+    assert!(core::mem::size_of::<EpisodeSample>() == 408);
     assert!(core::mem::size_of::<FitSample>() == 96);
     assert!(core::mem::size_of::<LogSample>() == 536);
 };
@@ -544,6 +578,8 @@ mod tests {
             EpisodeKind::Tracking,
             EpisodeKind::Excitation,
             EpisodeKind::Relay,
+            EpisodeKind::Bench,
+            EpisodeKind::Staircase,
         ] {
             assert_eq!(EpisodeKind::try_from(k as u8), Ok(k));
         }
