@@ -136,7 +136,47 @@ pub fn run<S: Service>(
         /// The window of the last command (None before the first).
         last_k: Option<u64>,
         source: u32,
+        /// Commands not newer than the window already produced (repeats after a stall, a
+        /// stale sequence): dropped before the safety core.
+        stale: u64,
     }
+    // What the driver refused of an episode's commands, logged when the episode ends (a new
+    // one, or the driver stops): a warning when the safety core rejected any.
+    let report_refusals = |r: &Run| {
+        use frsba_valve::Reject;
+        let s = r.driver.stats();
+        let _e = r.span.enter();
+        let (non_finite, out_of_range) = (
+            s.rejected(Reject::NonFinite),
+            s.rejected(Reject::DutyOutOfRange),
+        );
+        let (stale_sequence, too_old) = (
+            s.rejected(Reject::StaleSequence),
+            s.rejected(Reject::TooOld),
+        );
+        let others = s.rejected_total() - non_finite - out_of_range - stale_sequence - too_old;
+        if s.rejected_total() > 0 {
+            tracing::warn!(
+                received = s.received,
+                accepted = s.accepted,
+                rejected = s.rejected_total(),
+                non_finite,
+                duty_out_of_range = out_of_range,
+                stale_sequence,
+                too_old,
+                other = others,
+                stale_dropped = r.stale,
+                "commands refused by the safety core"
+            );
+        } else if r.stale > 0 {
+            tracing::info!(
+                received = s.received,
+                accepted = s.accepted,
+                stale_dropped = r.stale,
+                "commands dropped as not newer than the window produced"
+            );
+        }
+    };
     let start = |e: &EpisodeSample| -> Result<Option<Run>, PipelineError> {
         if !runs_something(e) {
             return Ok(None);
@@ -165,6 +205,7 @@ pub fn run<S: Service>(
             first_k,
             last_k: None,
             source: 1,
+            stale: 0,
         }))
     };
     let stopped = std::cell::Cell::new(false);
@@ -228,6 +269,9 @@ pub fn run<S: Service>(
                      commands: &mut Ordered<S, CommandSample>,
                      measurements: &mut Ordered<S, MeasurementSample>|
          -> Result<(), PipelineError> {
+            if let Some(r) = run.as_ref() {
+                report_refusals(r);
+            }
             *run = start(&e)?;
             let id = run.as_ref().map(|r| r.episode);
             commands.applied(id, None);
@@ -271,6 +315,7 @@ pub fn run<S: Service>(
             // A repeated command (the chain repeats its answers while it resumes), one for a
             // window already produced, or one for a window already over.
             if c.header.seq < r.next_k {
+                r.stale += 1;
                 continue;
             }
             let k = c.header.seq;
@@ -302,6 +347,7 @@ pub fn run<S: Service>(
     // Stopping: the next window with both coils off, whatever came before (a driver that is
     // told to stop never leaves a valve energized behind it).
     if let Some(r) = run.as_mut() {
+        report_refusals(r);
         let k = r.next_k;
         let w = r.driver.off(k);
         out.send(coils_to_wire(
