@@ -275,6 +275,51 @@ impl Plan {
         true
     }
 
+    /// Run `program` as process `name` instead of the file's (`frsba up --controller
+    /// python:MODULE` puts a Python controller in the controller's slot). False if there is no
+    /// such process.
+    pub fn set_program(&mut self, name: &str, program: Program) -> bool {
+        match self.processes.iter_mut().find(|p| p.name == name) {
+            Some(p) => {
+                p.program = program;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Add process `new_name`, a copy of `name` (its program, environment, dependencies,
+    /// readiness and policies), right after it; every process that depends on `name` waits
+    /// for the copy too. False if there is no process `name` or one called `new_name` already.
+    pub fn add_copy(&mut self, name: &str, new_name: &str) -> bool {
+        let Some(at) = self.processes.iter().position(|p| p.name == name) else {
+            return false;
+        };
+        if self.processes.iter().any(|p| p.name == new_name) {
+            return false;
+        }
+        let mut copy = self.processes[at].clone();
+        copy.name = new_name.to_string();
+        let copy_at = at + 1;
+        self.processes.insert(copy_at, copy);
+        for p in &mut self.processes[copy_at + 1..] {
+            for (i, _) in &mut p.depends_on {
+                if *i >= copy_at {
+                    *i += 1;
+                }
+            }
+            let on_original: Vec<Condition> = p
+                .depends_on
+                .iter()
+                .filter(|(i, _)| *i == at)
+                .map(|(_, c)| *c)
+                .collect();
+            p.depends_on
+                .extend(on_original.into_iter().map(|c| (copy_at, c)));
+        }
+        true
+    }
+
     /// Set `key` to `value` in the environment of `process` (`None`: of every process), over
     /// the inherited environment and the file's `environment` entries. The value reaches the
     /// program as it is, bytes and all: no shell, no quoting. `frsba up` hands its typed
@@ -519,6 +564,59 @@ processes:
     command: never
     disabled: true
 "#;
+
+    /// A copy comes right after its original, with its program and dependencies; whoever
+    /// waited for the original waits for the copy too, and the later indices still point at
+    /// the processes they named. A replaced program is the process's own.
+    #[test]
+    fn a_copied_process_is_waited_for_as_its_original() {
+        let text = r#"
+processes:
+  a:
+    command: a
+  b:
+    command: b
+    ready_log_line: ready
+    depends_on:
+      a:
+        condition: process_started
+  c:
+    command: c
+    depends_on:
+      a:
+        condition: process_started
+      b:
+        condition: process_log_ready
+"#;
+        let mut plan = plan(text, &Vars::new()).unwrap();
+        assert!(!plan.add_copy("nope", "x"));
+        assert!(!plan.add_copy("b", "a"));
+        assert!(plan.add_copy("b", "b2"));
+        assert_eq!(plan.names(), ["a", "b", "b2", "c"]);
+        let deps = |i: usize| plan.processes()[i].depends_on.clone();
+        assert_eq!(deps(2), [(0, Condition::ProcessStarted)]);
+        assert_eq!(
+            deps(3),
+            [
+                (0, Condition::ProcessStarted),
+                (1, Condition::ProcessLogReady),
+                (2, Condition::ProcessLogReady)
+            ]
+        );
+        let python = Program::Exec {
+            executable: "python".into(),
+            args: vec!["-m".into(), "m".into()],
+        };
+        assert!(plan.set_program("b", python.clone()));
+        assert!(!plan.set_program("nope", python.clone()));
+        assert_eq!(plan.processes()[1].program, python);
+        assert_eq!(
+            plan.processes()[2].program,
+            Program::Shell {
+                command: "b".into()
+            }
+        );
+    }
 
     /// A removed process is gone with the dependencies on it; the others' point where they
     /// pointed.
