@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import struct
 import warnings
 from pathlib import Path
 
@@ -28,6 +29,9 @@ from . import wire
 
 #: The schema package of the frsba types (``frsba_msgs/msg/<Type>``).
 PACKAGE = "frsba_msgs"
+
+#: How an MCAP file begins and ends.
+_MAGIC = b"\x89MCAP0\r\n"
 
 _SEGMENT = re.compile(r"^recording(?:\.(\d+))?\.mcap$")
 
@@ -137,10 +141,20 @@ def read_rows(path: str | os.PathLike, topics=None) -> dict[str, list[dict]]:
                     if index > 0 and _publication(row) in seen.get(channel.topic, ()):
                         continue
                     rows.setdefault(channel.topic, []).append(row)
-            except (McapError, EOFError, ValueError, OSError) as e:
+            except (McapError, EOFError, ValueError, OSError, struct.error) as e:
                 warnings.warn(
                     f"{file}: the recording ends after {count} messages "
                     f"(cut short?): {e}",
+                    stacklevel=2,
+                )
+                continue
+            # A cut at a record boundary reads without an error: a whole file ends with the
+            # MCAP magic.
+            f.seek(0, os.SEEK_END)
+            if f.tell() < len(_MAGIC) or (f.seek(-len(_MAGIC), os.SEEK_END), f.read())[1] != _MAGIC:
+                warnings.warn(
+                    f"{file}: the recording ends after {count} messages "
+                    "(cut short?): no MCAP footer",
                     stacklevel=2,
                 )
     return rows

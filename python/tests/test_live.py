@@ -77,3 +77,12 @@ def test_a_missing_run_directory_is_named(tmp_path):
 def test_an_unknown_topic_is_refused_by_name(domain):
     with pytest.raises(ValueError, match="topic `frsba/nope`: not a frsba topic"):
         live.LiveReader(domain, ["frsba/nope"])
+
+
+def test_a_run_that_cannot_start_ends_at_once_naming_the_argument(start_up):
+    """conftest's ``start_up`` on a run refused before any process starts: its exit code and
+    its output (``Up.output``), and no domain left behind."""
+    up = start_up("--trajectory", "T9", timeout_s=60)
+    assert up.wait() != 0
+    assert "--trajectory T9: no such trajectory" in up.output()
+    assert not (up.out / "domain").exists()

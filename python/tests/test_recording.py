@@ -87,3 +87,17 @@ def test_a_path_without_a_recording_is_named(tmp_path):
     shutil.rmtree(tmp_path)
     with pytest.raises(recording.RecordingError, match="no such file or directory"):
         recording.segments(tmp_path)
+
+
+def test_the_recorders_own_counts_are_the_table_lengths(model_run, tables):
+    """The recorder's metadata (``frsba.recorder``: what it received per topic) against the
+    tables, and the run's domain (``frsba.run``) against the run directory's."""
+    from frsba import run
+
+    meta = recording.metadata(model_run.out)
+    received = meta["frsba.recorder"]
+    for topic, df in tables.items():
+        if topic != wire.topic.LOG:
+            assert int(received[f"received.{topic}"]) == len(df), topic
+    assert int(received["lost.total"]) == 0
+    assert meta["frsba.run"]["domain"] == run.domain_of(model_run.out)
