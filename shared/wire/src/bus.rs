@@ -618,6 +618,12 @@ mod tests {
         out.send(MeasurementSample::default()).unwrap();
         let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let flag = done.clone();
+        // A lossy publisher's burst is read only once it is over: on a busy machine the
+        // publisher can be slower than a reader that drains every 5 ms, and nothing would be
+        // lost (the test failed so beside a build). A lossless one must be read meanwhile.
+        let sent = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let burst_over = sent.clone();
+        let hold = d == Delivery::Lossy;
         let reader = std::thread::spawn(move || {
             let (mut got, mut next, mut lost) = (0u64, 0u64, 0u64);
             loop {
@@ -627,6 +633,10 @@ mod tests {
                     next = m.header.pub_seq + 1;
                     got += 1;
                     any = true;
+                }
+                // Connected and drained the first sample: hold (lossy) until the burst is over.
+                while hold && got > 0 && !burst_over.load(Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(1));
                 }
                 if !any && flag.load(Ordering::Relaxed) {
                     return (got, lost);
@@ -640,6 +650,7 @@ mod tests {
         for _ in 1..n {
             out.send(MeasurementSample::default()).unwrap();
         }
+        sent.store(true, Ordering::Relaxed);
         // One more once the reader has drained: a loss before it shows as a gap.
         std::thread::sleep(Duration::from_millis(50));
         out.send(MeasurementSample::default()).unwrap();
