@@ -204,6 +204,15 @@ impl RunEnv<'_> {
             if faults.insert(process.to_string(), fault).is_some() {
                 bail!("--fault {spec}: `{process}` already has a fault (one per process)");
             }
+            // The Python controller reads no FRSBA_FAULT: a fault there would silently not be.
+            if let UpController::Python(module) = &args.controller
+                && process == frsba_pipeline::names::CONTROLLER
+            {
+                bail!(
+                    "--fault {spec}: the controller's slot runs python:{module}, which injects \
+                     no faults (docs/faults.md); break {IDENT_CONTROLLER} or another process"
+                );
+            }
         }
         for key in PROGRAM_VARIABLES {
             plan.unset_env(None, key)?;
@@ -709,6 +718,17 @@ mod tests {
         assert_eq!(
             value(&spec("controller").environment, "PYTHONUNBUFFERED"),
             Some("1".as_ref())
+        );
+        // A fault for the Python controller would not happen: refused by name.
+        let e = planned(
+            &up_args(&["--controller", "python:m", "--fault", "controller=kill@5"]),
+            &run,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("--fault controller=kill@5: the controller's slot runs python:m"),
+            "{e}"
         );
         // A Rust controller's run has neither the copy nor the Python variables.
         let plan = planned(&up_args(&["--controller", "pid"]), &run).unwrap();
