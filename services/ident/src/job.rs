@@ -1,10 +1,8 @@
 //! The `ident` service's job, the main job of `frsba up`: identify the plant through the running
-//! pipeline (valve bench, Data 1/Data 2 excitation, SRIVC, the model file), tune the PID by relay,
-//! then track one trajectory with the chosen controller and report the indexes.
-//!
-//! The valve bench is the one experiment that does not run through the pipeline: it holds the
-//! chamber at fixed pressures (a quasi-static test rig, `frsba_plant::ValveRig`), which the
-//! closed-loop services cannot do; it runs here from the same plant configuration.
+//! pipeline (valve bench, reachability staircase, Data 1/Data 2 excitation, SRIVC, the model
+//! file), tune the PID by relay, then track one trajectory with the chosen controller and report
+//! the indexes. Every experiment is an episode of the pipeline: in lockstep on the simulated rig,
+//! in real time on a rig of real or emulated hardware.
 
 use std::path::PathBuf;
 
@@ -61,7 +59,7 @@ pub struct Job {
     pub out: Option<PathBuf>,
     pub json: Option<PathBuf>,
     /// Track in real time (200 Hz on CLOCK_MONOTONIC) instead of lockstep. Identification and
-    /// relay tuning always run in lockstep.
+    /// relay tuning run in lockstep on the simulated rig, in real time on hardware.
     pub realtime: bool,
     /// Control with this model file instead of identifying the plant first (on a hardware
     /// rig, required).
@@ -90,7 +88,7 @@ pub struct JobJson {
 pub struct JobResult {
     /// None when the job controlled with a given model file.
     pub identification: Option<Identification>,
-    /// None on a hardware rig (the relay runs in lockstep).
+    /// None on a hardware rig unless the controller is PID (the relay takes time there).
     pub tuning: Option<RelayTuning>,
     pub run: TrackingRun,
     pub json: RunJson,
@@ -143,7 +141,8 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
                 name: job.trajectory.clone(),
                 known: configs.trajectories.names().collect::<Vec<_>>().join(", "),
             })?;
-    let mut runner = IpcRunner::attach(bus, study.timing.sample_hz, &configs.plant)?;
+    // On a hardware rig the identification's episodes run in real time (`IpcRunner::attach`).
+    let mut runner = IpcRunner::attach(bus, configs)?;
     runner.orchestrator().set_fault(job.fault.clone());
     if job.progress {
         runner
@@ -158,9 +157,7 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
     // Created now, long before the burst of fit samples, so every sink is connected to it by
     // then (see `frsba_wire::Delivery::Lossless`).
     let fit_out = bus.outbox::<FitSample>(topic::FIT, &[])?;
-    // A rig of real (or emulated) hardware runs in real time only, and its identification's
-    // valve bench and staircase do not run over the pipeline yet: it controls with a model
-    // file identified before (`frsba up` on the simulated rig, or `frsba identify`).
+    // A rig of real (or emulated) hardware runs in real time only: its identification too.
     let hardware = !configs.rig.is_simulated();
     let rig_error = |what| JobError::Rig {
         rig: configs.rig.rig.description.clone(),
@@ -180,13 +177,6 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
             frsba_wire::say_stdout!("ident: model {}", path.display());
             (None, file)
         }
-        None if hardware => {
-            return Err(rig_error(
-                "identification on hardware needs the valve bench and the staircase over the \
-                 pipeline, which are not there yet: pass --model FILE (a model file from \
-                 `frsba up` on the simulated rig or from `frsba identify`)",
-            ));
-        }
         None => {
             let id = identify(&mut runner, configs, job, &fit_out)?;
             let file = id.model_file.clone();
@@ -194,12 +184,8 @@ pub fn run(bus: &Bus<ipc::Service>, configs: &ConfigSet, job: &Job) -> Result<Jo
         }
     };
     let model = frsba_study::identification::controller_model(&model_file);
-    let tuning = if hardware {
-        if job.controller == ControllerKind::Pid {
-            return Err(rig_error(
-                "PID needs the relay tuning, which runs in lockstep only: ARC or SMC on hardware",
-            ));
-        }
+    // On hardware the relay (real time) runs only for the PID that needs it.
+    let tuning = if hardware && job.controller != ControllerKind::Pid {
         None
     } else {
         let tuning = runner.relay(configs, job.seed)?;

@@ -23,11 +23,19 @@ pub enum OrchestratorError {
     Episode { episode: u64, message: String },
     #[error("the IPC transport excites with study.toml's data1 or data2 only")]
     ExcitationNotInStudy,
+    /// What the study's collectors found wrong with a record (a bench run that never reached
+    /// its start pressure, a staircase level without a finite mean).
+    #[error(transparent)]
+    Study(#[from] Box<frsba_study::StudyError>),
 }
 
-/// The study's `Runner` over IPC fails with the orchestrator's error.
+/// The study's `Runner` over IPC fails with the orchestrator's error (a study's own error
+/// found by its collectors as itself, so it reads as the in-process one does).
 impl From<OrchestratorError> for frsba_study::StudyError {
     fn from(e: OrchestratorError) -> Self {
-        Self::Pipeline(Box::new(e))
+        match e {
+            OrchestratorError::Study(e) => *e,
+            e => Self::Pipeline(Box::new(e)),
+        }
     }
 }

@@ -5,10 +5,15 @@ use core::time::Duration;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use frsba_control::{ControllerModel, PidGains, Reference, RelayConfig, RelayResult, RelayTuner};
+use frsba_control::{
+    BenchRun, BenchRunConfig, ControllerModel, PidGains, Reference, RelayConfig, RelayResult,
+    RelayTuner,
+};
 use frsba_signal::{IndexAccumulator, IndexSample, Trajectory};
 use frsba_stages::ControllerKind;
 use frsba_study::closed_loop::{LogRow, TrackingRun, control_input, sample_count};
+use frsba_study::identification::{BenchCollector, BenchRecord, bench_run_samples};
+use frsba_study::reach::{Staircase, StaircaseCollector, StaticMap};
 use frsba_wire::{
     Bus, CLOCK_REALTIME, CoilSample, CommandSample, ControllerCode, Doorbell, EpisodeKind,
     EpisodeSample, Inbox, MeasurementSample, Outbox, SourceId, TruthSample, topic,
@@ -16,7 +21,9 @@ use frsba_wire::{
 use iceoryx2::service::Service;
 
 use crate::OrchestratorError;
-use frsba_pipeline::convert::{coils_from_wire, header, measurement_from_wire, model_to_wire};
+use frsba_pipeline::convert::{
+    bench_to_wire, coils_from_wire, header, measurement_from_wire, model_to_wire,
+};
 use frsba_pipeline::names::{
     ALL_SERVICES, CONTROLLER, ORCHESTRATOR, PLANT_SIM, SENSOR, VALVE_DRIVER,
 };
@@ -31,10 +38,15 @@ pub const STALL_TIMEOUT: Duration = Duration::from_secs(10);
 /// what was in that queue).
 pub const DEAD_NODE_CHECK_AFTER: Duration = Duration::from_secs(5);
 
-/// How often an identification episode (excitation, relay) is started again from its first
-/// sample after a process of the chain was replaced in its middle: its record must be one
-/// continuous experiment, so it is not resumed.
+/// How often an identification episode (excitation, relay, bench run, staircase) is started
+/// again from its first sample after a process of the chain was replaced in its middle, or (in
+/// real time) a sample of it did not arrive whole: its record must be one continuous
+/// experiment, so it is not resumed.
 pub const MAX_EPISODE_RETRIES: u32 = 3;
+
+/// Real time: sample 0 of an episode is this far after its publication, so every service has
+/// applied the episode by then.
+pub const REALTIME_LEAD: Duration = Duration::from_millis(100);
 
 /// A process of the chain replaced during an episode (restarted, or swapped): a new publisher
 /// appeared on the topic it writes. Tracking goes on from that sample.
@@ -161,6 +173,17 @@ fn episode_label(e: &EpisodeSample) -> String {
     match e.episode_kind() {
         Ok(EpisodeKind::Excitation) => format!("Data {}", e.signal),
         Ok(EpisodeKind::Relay) => "relay".to_string(),
+        Ok(EpisodeKind::Bench) => format!(
+            "bench run ({} valve from {} kPa, duty {})",
+            if e.bench_valve == 0 {
+                "charging"
+            } else {
+                "exhaust"
+            },
+            e.bench_start_kpa,
+            e.bench_duty
+        ),
+        Ok(EpisodeKind::Staircase) => "staircase".to_string(),
         _ => format!("tracking {}", e.trajectory_name()),
     }
 }
@@ -185,11 +208,26 @@ pub struct Orchestrator<S: Service> {
     restarts: Vec<Restart>,
     /// Fault injection of the orchestrator's process (`ident --fault`).
     fault: frsba_wire::fault::Injector,
+    /// Identification episodes (excitation, relay, bench runs, staircase) paced by the rig's
+    /// clock in real time instead of lockstep: a rig of real hardware has no other.
+    identification_realtime: bool,
 }
 
-/// An identification episode was broken by a restart: run it again from its start.
+/// An identification episode is no continuous record: run it again from its start.
 #[derive(Debug)]
-struct Interrupted(Restart);
+enum Interrupted {
+    /// A process of the chain was replaced in its middle.
+    Replaced(Restart),
+    /// Real time: sample `at_sample` never arrived whole — its `missing` (measurement or
+    /// command) was skipped by the rig (a late tick) or lost at a full queue, while a later
+    /// one arrived.
+    Gap {
+        episode: u64,
+        what: String,
+        at_sample: u64,
+        missing: &'static str,
+    },
+}
 
 fn code(kind: ControllerKind) -> ControllerCode {
     match kind {
@@ -216,7 +254,20 @@ impl<S: Service> Orchestrator<S> {
             sample_hz,
             restarts: Vec::new(),
             fault: frsba_wire::fault::Injector::default(),
+            identification_realtime: false,
         })
+    }
+
+    /// Run the identification episodes (excitation, relay, bench runs, staircase) in real time,
+    /// paced by the rig's clock (true), or in lockstep (false, the default; a simulated rig
+    /// gives the in-process numbers there). A rig of real hardware runs in real time only.
+    pub fn set_identification_realtime(&mut self, realtime: bool) {
+        self.identification_realtime = realtime;
+    }
+
+    /// Whether the identification episodes run in real time.
+    pub fn identification_realtime(&self) -> bool {
+        self.identification_realtime
     }
 
     /// Break this process on purpose at a sample of the tracking run (docs/faults.md).
@@ -308,7 +359,7 @@ impl<S: Service> Orchestrator<S> {
         &mut self,
         e: EpisodeSample,
         n: usize,
-        mut on_row: impl FnMut(u64, &TruthSample, &MeasurementSample, &CommandSample) -> bool,
+        mut on_row: impl FnMut(u64, Option<&TruthSample>, &MeasurementSample, &CommandSample) -> bool,
     ) -> Result<Result<(), Interrupted>, OrchestratorError> {
         let episode = e.header.episode;
         let tracking = e.is(EpisodeKind::Tracking);
@@ -379,7 +430,7 @@ impl<S: Service> Orchestrator<S> {
                         "{label}: a new {process} took over at sample {at_sample}, {stalled_ms:.0} ms after the last sample"
                     );
                     if !tracking {
-                        break 'episode Err(Interrupted(restart));
+                        break 'episode Err(Interrupted::Replaced(restart));
                     }
                     self.restarts.push(restart);
                 }
@@ -388,7 +439,7 @@ impl<S: Service> Orchestrator<S> {
                 }
                 done += 1;
                 last_progress = Instant::now();
-                let go_on = on_row(k, &t, &m, &c);
+                let go_on = on_row(k, Some(&t), &m, &c);
                 self.report(&mut throttle, started, &label, done, n as u64);
                 if !go_on || done >= n as u64 {
                     break 'episode Ok(());
@@ -459,31 +510,43 @@ impl<S: Service> Orchestrator<S> {
     ) -> Result<T, OrchestratorError> {
         let mut tries = 0;
         loop {
-            match attempt(self)? {
+            let interrupted = match attempt(self)? {
                 Ok(v) => return Ok(v),
-                Err(Interrupted(r)) if tries < MAX_EPISODE_RETRIES => {
-                    tries += 1;
-                    tracing::warn!(
-                        "{} is run again from its start (try {} of {MAX_EPISODE_RETRIES}): {} was replaced at sample {}",
-                        r.what,
-                        tries,
-                        r.process,
-                        r.at_sample
-                    );
-                    self.restarts.push(r);
-                }
-                Err(Interrupted(r)) => {
-                    return Err(OrchestratorError::Episode {
-                        episode: r.episode,
-                        message: format!(
-                            "{}: {} was replaced at sample {} in each of {} tries",
-                            r.what,
-                            r.process,
-                            r.at_sample,
-                            MAX_EPISODE_RETRIES + 1
-                        ),
-                    });
-                }
+                Err(i) => i,
+            };
+            let (episode, what, why) = match &interrupted {
+                Interrupted::Replaced(r) => (
+                    r.episode,
+                    r.what.clone(),
+                    format!("{} was replaced at sample {}", r.process, r.at_sample),
+                ),
+                Interrupted::Gap {
+                    episode,
+                    what,
+                    at_sample,
+                    missing,
+                } => (
+                    *episode,
+                    what.clone(),
+                    format!("the {missing} of sample {at_sample} never came (real time)"),
+                ),
+            };
+            if tries == MAX_EPISODE_RETRIES {
+                return Err(OrchestratorError::Episode {
+                    episode,
+                    message: format!(
+                        "{what}: interrupted in each of {} tries, the last: {why}",
+                        tries + 1
+                    ),
+                });
+            }
+            tries += 1;
+            tracing::warn!(
+                episode,
+                "{what} is run again from its start (try {tries} of {MAX_EPISODE_RETRIES}): {why}"
+            );
+            if let Interrupted::Replaced(r) = interrupted {
+                self.restarts.push(r);
             }
         }
     }
@@ -505,16 +568,17 @@ impl<S: Service> Orchestrator<S> {
         e.pid_gains = [pid_gains.kp, pid_gains.ki, pid_gains.kd];
         e.set_controller(code(kind));
         e.set_trajectory_name(trajectory.name());
+        let episode = e.header.episode;
         let mut log = Vec::with_capacity(n);
         let mut indexes = IndexAccumulator::new(skip_s);
         self.run_episode(e, n, |_, t, m, c| {
-            let (sample, row) = tracking_sample(trajectory, Some(t), m, c);
+            let (sample, row) = tracking_sample(trajectory, t, m, c);
             indexes.push(&sample);
             log.push(row);
             true
         })?
-        .map_err(|Interrupted(r)| OrchestratorError::Episode {
-            episode: r.episode,
+        .map_err(|_| OrchestratorError::Episode {
+            episode,
             message: "tracking was interrupted".into(),
         })?;
         Ok(TrackingRun {
@@ -549,8 +613,8 @@ impl<S: Service> Orchestrator<S> {
             e.precharge_samples = n_pre as u64;
             let mut log = Vec::with_capacity(n);
             Ok(me
-                .run_episode(e, n_pre + n, |k, t, m, c| {
-                    log.extend(excitation_row(k, n_pre as u64, sample_hz, Some(t), m, c));
+                .identification_episode(e, n_pre + n, |k, t, m, c| {
+                    log.extend(excitation_row(k, n_pre as u64, sample_hz, t, m, c));
                     true
                 })?
                 .map(|()| log))
@@ -575,9 +639,9 @@ impl<S: Service> Orchestrator<S> {
             };
             let mut log = Vec::new();
             let mut outcome = None;
-            let run = me.run_episode(e, n, |_, t, m, c| {
+            let run = me.identification_episode(e, n, |_, t, m, c| {
                 replica.step(&control_input(&measurement_from_wire(m), reference));
-                log.push(row(m.time_s, relay.setpoint_deg, Some(t), m, c));
+                log.push(row(m.time_s, relay.setpoint_deg, t, m, c));
                 if let Some(r) = replica.result() {
                     outcome = Some(r);
                     return false;
@@ -596,6 +660,241 @@ impl<S: Service> Orchestrator<S> {
             })?;
             Ok(Ok((result, log)))
         })
+    }
+}
+
+impl<S: Service> Orchestrator<S> {
+    /// One run of the valve bench (`frsba_control::BenchRun`) as a bench episode: the
+    /// controller service runs it on the measured chamber pressure; a replica here, stepped on
+    /// the same samples, says when it is over, and a [`BenchCollector`] keeps the measurements
+    /// — so the record is the in-process `frsba_study::identification::bench_run_on`'s.
+    pub fn bench_run(
+        &mut self,
+        run: &BenchRunConfig,
+        seed: u64,
+    ) -> Result<BenchRecord, OrchestratorError> {
+        let n = bench_run_samples(run) as usize;
+        let sample_hz = self.sample_hz;
+        self.retried(|me| {
+            let mut e = me.next_episode(EpisodeKind::Bench, seed, n);
+            bench_to_wire(&mut e, run);
+            let (episode, label) = (e.header.episode, episode_label(&e));
+            let mut replica = BenchRun::new(*run).map_err(|x| OrchestratorError::Episode {
+                episode,
+                message: format!("{label}: {x}"),
+            })?;
+            let mut collector = BenchCollector::default();
+            let mut record = None;
+            let mut disagree = None;
+            let outcome = me.identification_episode(e, n, |k, _, m, c| {
+                let m = measurement_from_wire(m);
+                let out = replica.step(k, m.chamber_kpa);
+                // The service's run, on the same samples, commanded the same.
+                if out.duty.map(f64::to_bits) != c.duty.map(f64::to_bits) {
+                    disagree = Some((k, out.duty, c.duty));
+                    return false;
+                }
+                collector.push(&m);
+                record = collector.record(&replica, sample_hz);
+                record.is_none()
+            })?;
+            if let Err(interrupted) = outcome {
+                return Ok(Err(interrupted));
+            }
+            if let Some((k, ours, theirs)) = disagree {
+                return Err(OrchestratorError::Episode {
+                    episode,
+                    message: format!(
+                        "{label}: at sample {k} the controller commanded duty {theirs:?}, its \
+                         replica here {ours:?}: they saw different samples"
+                    ),
+                });
+            }
+            match record {
+                Some(r) => Ok(Ok(r.map_err(Box::new)?)),
+                None => Err(OrchestratorError::Episode {
+                    episode,
+                    message: format!("{label}: not over after its {n} samples"),
+                }),
+            }
+        })
+    }
+
+    /// The reachability staircase as a staircase episode: the controller service's pressure
+    /// loop on `model` holds each level; a [`StaircaseCollector`] measures the map from the
+    /// samples and ends the episode when it is done (a level not reached, an angle past the
+    /// trajectories', or the last level) — the in-process `measure_static_map`'s map.
+    pub fn static_map(
+        &mut self,
+        model: &ControllerModel,
+        staircase: &Staircase,
+        seed: u64,
+    ) -> Result<StaticMap, OrchestratorError> {
+        let sample_hz = self.sample_hz;
+        self.retried(|me| {
+            let mut collector = StaircaseCollector::new(staircase, sample_hz);
+            let levels = collector.levels();
+            let n = levels.n_samples() as usize;
+            let mut e = me.next_episode(EpisodeKind::Staircase, seed, n);
+            e.model = model_to_wire(model);
+            e.staircase_step_kpa = levels.step_kpa;
+            e.staircase_levels = levels.levels;
+            e.staircase_hold_samples = levels.hold_samples;
+            let mut failed = None;
+            let outcome = me.identification_episode(e, n, |_, _, m, _| {
+                collector
+                    .push(&measurement_from_wire(m))
+                    .unwrap_or_else(|x| {
+                        failed = Some(x);
+                        false
+                    })
+            })?;
+            if let Err(interrupted) = outcome {
+                return Ok(Err(interrupted));
+            }
+            if let Some(x) = failed {
+                return Err(Box::new(x).into());
+            }
+            Ok(Ok(collector.finish()))
+        })
+    }
+
+    /// An identification episode in lockstep ([`Orchestrator::run_episode`]) or, when
+    /// [`Orchestrator::set_identification_realtime`], paced by the rig's clock
+    /// ([`Orchestrator::run_episode_realtime`]).
+    fn identification_episode(
+        &mut self,
+        e: EpisodeSample,
+        n: usize,
+        on_row: impl FnMut(u64, Option<&TruthSample>, &MeasurementSample, &CommandSample) -> bool,
+    ) -> Result<Result<(), Interrupted>, OrchestratorError> {
+        if self.identification_realtime {
+            self.run_episode_realtime(e, n, on_row)
+        } else {
+            self.run_episode(e, n, on_row)
+        }
+    }
+
+    /// An identification episode in real time: `e` paced by the rig's clock (plant-sim's 5 ms
+    /// ticks of CLOCK_MONOTONIC, or a bridge board's), delivered lossy; every sample (k, truth
+    /// if the rig has any, measurement, command) handed to `on_row` in order, until `n` samples
+    /// or `on_row` returns false. The record must be continuous: a sample the rig skipped (a
+    /// late tick) or a queue lost — a later one arrived on the same topic — makes it
+    /// [`Interrupted::Gap`], and so does a replaced process ([`Interrupted::Replaced`]).
+    fn run_episode_realtime(
+        &mut self,
+        mut e: EpisodeSample,
+        n: usize,
+        mut on_row: impl FnMut(u64, Option<&TruthSample>, &MeasurementSample, &CommandSample) -> bool,
+    ) -> Result<Result<(), Interrupted>, OrchestratorError> {
+        let episode = e.header.episode;
+        e.clock = CLOCK_REALTIME;
+        e.start_ns = frsba_wire::monotonic_ns() + REALTIME_LEAD.as_nanos() as u64;
+        self.coils_done = 0;
+        while self.truth.receive()?.is_some() {}
+        while self.measurements.receive()?.is_some() {}
+        while self.commands.receive()?.is_some() {}
+        while self.coils.receive()?.is_some() {}
+        frsba_wire::set_delivery(frsba_wire::Delivery::Lossy);
+        self.episodes.send(e)?;
+        let label = episode_label(&e);
+        let mut a = Arrived::default();
+        let mut cmds: BTreeMap<u64, CommandSample> = BTreeMap::new();
+        let mut done = 0u64;
+        let started = Instant::now();
+        // The first sample is due after the lead.
+        let mut last_progress = Instant::now() + REALTIME_LEAD;
+        let mut throttle = frsba_study::progress::Throttle::new(PROGRESS_EVERY_S);
+        let outcome = 'episode: loop {
+            if done >= n as u64 {
+                break Ok(());
+            }
+            // Rung by every command.
+            self.doorbell.wait(Duration::from_millis(20))?;
+            self.episodes.update_connections()?;
+            self.drain(episode, done, &mut a)?;
+            while let Some((id, c)) = self.commands.receive_with_origin()? {
+                if c.header.episode == episode && c.header.seq >= done {
+                    if a.origins.changed(CONTROLLER, id) {
+                        a.changes.push((CONTROLLER, c.header.seq));
+                    }
+                    cmds.insert(c.header.seq, c);
+                }
+            }
+            if let Some(&(process, at_sample)) = a.changes.first() {
+                let resumed_after_ms = last_progress.elapsed().as_secs_f64() * 1e3;
+                tracing::warn!(
+                    episode,
+                    "{label}: a new {process} took over at sample {at_sample}, {resumed_after_ms:.0} ms after the last sample"
+                );
+                break Err(Interrupted::Replaced(Restart {
+                    process,
+                    episode,
+                    what: label.clone(),
+                    at_sample,
+                    resumed_after_ms,
+                }));
+            }
+            loop {
+                let k = done;
+                if a.meas.contains_key(&k) && cmds.contains_key(&k) {
+                    // Truth (on a simulated rig) was published before the measurement it was
+                    // measured from: in the inbox by now if it is not here yet.
+                    if !a.truth.contains_key(&k) {
+                        self.drain(episode, done, &mut a)?;
+                    }
+                    let (Some(m), Some(c)) = (a.meas.remove(&k), cmds.remove(&k)) else {
+                        break;
+                    };
+                    let t = a.truth.remove(&k);
+                    done += 1;
+                    last_progress = Instant::now();
+                    let go_on = on_row(k, t.as_ref(), &m, &c);
+                    self.report(&mut throttle, started, &label, done, n as u64);
+                    if !go_on || done >= n as u64 {
+                        break 'episode Ok(());
+                    }
+                    continue;
+                }
+                // Each topic arrives in order from its one publisher: a later sample here and
+                // none for k means k's never comes.
+                let later = |keys: Option<&u64>| keys.is_some_and(|&j| j > k);
+                let missing = if !a.meas.contains_key(&k) && later(a.meas.keys().next_back()) {
+                    Some("measurement")
+                } else if !cmds.contains_key(&k) && later(cmds.keys().next_back()) {
+                    Some("command")
+                } else {
+                    None
+                };
+                if let Some(missing) = missing {
+                    tracing::warn!(episode, "{label}: the {missing} of sample {k} never came");
+                    break 'episode Err(Interrupted::Gap {
+                        episode,
+                        what: label.clone(),
+                        at_sample: k,
+                        missing,
+                    });
+                }
+                break;
+            }
+            if last_progress.elapsed() > STALL_TIMEOUT {
+                let stage = if a.meas.contains_key(&done) {
+                    "no command"
+                } else {
+                    "no measurement"
+                };
+                return Err(OrchestratorError::Episode {
+                    episode,
+                    message: format!(
+                        "{label} (real time): {stage} for sample {done} within {STALL_TIMEOUT:?}: \
+                         is every service running?"
+                    ),
+                });
+            }
+        };
+        let idle = self.next_episode(EpisodeKind::Idle, 0, 0);
+        self.episodes.send(idle)?;
+        Ok(outcome)
     }
 }
 
@@ -622,7 +921,7 @@ impl<S: Service> Orchestrator<S> {
         e.set_trajectory_name(trajectory.name());
         e.clock = CLOCK_REALTIME;
         // Sample 0 a little ahead, so every service has reset for the episode.
-        e.start_ns = frsba_wire::monotonic_ns() + 100_000_000;
+        e.start_ns = frsba_wire::monotonic_ns() + REALTIME_LEAD.as_nanos() as u64;
         let episode = e.header.episode;
         while self.truth.receive()?.is_some() {}
         while self.measurements.receive()?.is_some() {}

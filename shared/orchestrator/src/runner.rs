@@ -1,17 +1,17 @@
-//! The study's [`Runner`] over IPC: every excitation, relay and tracking run of
-//! `frsba study --transport ipc` goes through the four services of one pipeline.
+//! The study's [`Runner`] over IPC: every valve-bench run, staircase, excitation, relay and
+//! tracking run of `frsba study --transport ipc` and of `frsba up`'s identification goes
+//! through the four services of one pipeline.
 
 use std::path::{Path, PathBuf};
 
 use frsba_control::{BenchRunConfig, ControllerModel};
-use frsba_plant::PlantConfig;
 use frsba_signal::{Multisine, Trajectory};
 use frsba_stages::ControllerKind;
 use frsba_study::closed_loop::TrackingRun;
 use frsba_study::config::ExcitationConfig;
 use frsba_study::identification::{BenchRecord, Excitation, PRECHARGE_S};
 use frsba_study::reach::{Staircase, StaticMap};
-use frsba_study::runner::{InProcess, Runner};
+use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
 use frsba_study::{ConfigSet, StudyError};
 use frsba_wire::Bus;
@@ -26,10 +26,8 @@ use frsba_pipeline::local::{LocalPipeline, OwnedDomain};
 #[derive(Debug)]
 pub struct IpcRunner {
     orchestrator: Orchestrator<ipc::Service>,
-    /// The plant the services simulate (their configuration): the valve bench and the
-    /// reachability staircase have no episode on the pipeline yet and run in process on it.
-    local: InProcess,
-    /// Tracking runs in real time (identification and relay stay in lockstep).
+    /// Tracking runs in real time (the identification's episodes: see
+    /// [`Orchestrator::set_identification_realtime`]).
     realtime: bool,
     _bus: Option<Bus<ipc::Service>>,
     _services: Option<LocalPipeline>,
@@ -51,15 +49,12 @@ impl IpcRunner {
         if let Some(c) = cpu {
             frsba_pipeline::pin_to_cpu(c)?;
         }
-        let plant_path = plant.map_or_else(|| config_dir.join("plant.toml"), Path::to_path_buf);
-        let plant_config: PlantConfig = frsba_config::load(&plant_path)?;
         let domain = OwnedDomain::new("study");
         let services = LocalPipeline::spawn(bin_dir, config_dir, plant, domain.name(), cpu)?;
         let bus = Bus::<ipc::Service>::new(domain.name(), "orchestrator")?;
         let orchestrator = Orchestrator::new(&bus, sample_hz)?;
         Ok(Self {
             orchestrator,
-            local: InProcess::new(plant_config),
             realtime: false,
             _bus: Some(bus),
             _services: Some(services),
@@ -82,16 +77,15 @@ impl IpcRunner {
         self._services.as_mut()
     }
 
-    /// Drive services that already run in `bus`'s domain, simulating `plant` (their
-    /// configuration's: the valve bench runs on an in-process rig of it).
-    pub fn attach(
-        bus: &Bus<ipc::Service>,
-        sample_hz: f64,
-        plant: &PlantConfig,
-    ) -> Result<Self, OrchestratorError> {
+    /// Drive services that already run in `bus`'s domain with `configs` (theirs). On a rig of
+    /// real or emulated hardware (`configs.rig`) the identification's episodes run in real
+    /// time, paced by the rig's clock, as everything there does; on the simulated rig in
+    /// lockstep.
+    pub fn attach(bus: &Bus<ipc::Service>, configs: &ConfigSet) -> Result<Self, OrchestratorError> {
+        let mut orchestrator = Orchestrator::new(bus, configs.study.timing.sample_hz)?;
+        orchestrator.set_identification_realtime(!configs.rig.is_simulated());
         Ok(Self {
-            orchestrator: Orchestrator::new(bus, sample_hz)?,
-            local: InProcess::new(plant.clone()),
+            orchestrator,
             realtime: false,
             _bus: None,
             _services: None,
@@ -185,16 +179,15 @@ impl Runner for IpcRunner {
         Ok(Excitation { signal, log })
     }
 
-    /// In process, on a rig of the plant the services simulate: no staircase episode crosses
-    /// the pipeline yet (as for the valve bench).
+    /// A staircase episode (`Orchestrator::static_map`).
     fn static_map(
         &mut self,
-        configs: &ConfigSet,
+        _: &ConfigSet,
         seed: u64,
         model: &ControllerModel,
         staircase: &Staircase,
     ) -> Result<StaticMap, StudyError> {
-        self.local.static_map(configs, seed, model, staircase)
+        Ok(self.orchestrator.static_map(model, staircase, seed)?)
     }
 
     fn relay(&mut self, configs: &ConfigSet, seed: u64) -> Result<RelayTuning, StudyError> {
@@ -202,15 +195,14 @@ impl Runner for IpcRunner {
         Ok(RelayTuning::from_result(result, configs, log))
     }
 
-    /// In process, on a rig of the plant the services simulate: no bench episode crosses the
-    /// pipeline yet.
+    /// A bench episode (`Orchestrator::bench_run`).
     fn bench_run(
         &mut self,
-        configs: &ConfigSet,
+        _: &ConfigSet,
         seed: u64,
         run: &BenchRunConfig,
     ) -> Result<BenchRecord, StudyError> {
-        self.local.bench_run(configs, seed, run)
+        Ok(self.orchestrator.bench_run(run, seed)?)
     }
 
     fn track(
