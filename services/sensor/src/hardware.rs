@@ -15,10 +15,11 @@ use frsba_pipeline::PipelineError;
 use frsba_pipeline::chain::answer_each;
 use frsba_pipeline::convert::{header, measurement_to_wire, raw_from_wire, raw_to_wire};
 use frsba_pipeline::names::{CONTROLLER, SENSOR};
+use frsba_sensor::{Measurement, RawReadings};
 use frsba_stages::{ConfigSet, SensorStage};
 use frsba_wire::fault::Injector;
 use frsba_wire::{Bus, RawSample, SourceId, topic};
-use frsba_wt931::source::{ArrivalClock, Stale, Wt931Source};
+use frsba_wt931::source::{ArrivalClock, Reading, Stale, Wt931Source};
 use iceoryx2::service::Service;
 
 /// The stage of an episode and what it saw of the WT931.
@@ -30,6 +31,51 @@ struct Episode {
     last_seq: u64,
     /// Samples whose angle was stale.
     stale: u64,
+}
+
+impl Episode {
+    fn new(stage: SensorStage) -> Self {
+        Self {
+            stage,
+            last_counts: None,
+            last_seq: 0,
+            stale: 0,
+        }
+    }
+
+    /// One sample: the board's readings `raw` completed with the WT931's angle (`fresh`: its
+    /// newest reading, or why none is fresh), and the measurement. A stale angle gives NaN
+    /// angle and rate, while the raw sample carries the last fresh counts on and the rate
+    /// filter steps on them, so the samples after the device comes back are not poisoned.
+    /// Returns the episode's first stale reason once, for the warning.
+    fn answer(
+        &mut self,
+        mut raw: RawReadings,
+        fresh: Result<Reading, Stale>,
+    ) -> (RawReadings, Measurement, Option<Stale>) {
+        let mut first_stale = None;
+        let stale = match fresh {
+            Ok(reading) => {
+                self.last_counts = Some(reading.counts);
+                self.last_seq = reading.seq;
+                false
+            }
+            Err(why) => {
+                if self.stale == 0 {
+                    first_stale = Some(why);
+                }
+                self.stale += 1;
+                true
+            }
+        };
+        raw.angle_counts = self.last_counts.unwrap_or(0);
+        let mut m = self.stage.step(&raw);
+        if stale || self.last_counts.is_none() {
+            m.angle_deg = f64::NAN;
+            m.rate_dps = f64::NAN;
+        }
+        (raw, m, first_stale)
+    }
 }
 
 /// The WT931 rig's sensor loop (`frsba/board/raw` in; `frsba/plant/raw` and
@@ -64,40 +110,16 @@ pub fn run<S: Service>(
         (topic::BOARD_RAW, topic::MEASUREMENT),
         &[CONTROLLER],
         faults,
-        |e| {
-            Ok(super::stage_for(e, configs)?.map(|stage| Episode {
-                stage,
-                last_counts: None,
-                last_seq: 0,
-                stale: 0,
-            }))
-        },
+        |e| Ok(super::stage_for(e, configs)?.map(Episode::new)),
         |ep, episode, k, board: &RawSample| {
-            let mut raw = raw_from_wire(board);
             wait_for_a_new_reading(&wt931, ep.last_seq);
             let fresh = wt931.latest_fresh(frsba_wire::monotonic_ns(), max_age_ns);
-            let stale = match fresh {
-                Ok(reading) => {
-                    ep.last_counts = Some(reading.counts);
-                    ep.last_seq = reading.seq;
-                    false
-                }
-                Err(why) => {
-                    if ep.stale == 0 {
-                        warn_stale(&port, k, &why);
-                    }
-                    ep.stale += 1;
-                    true
-                }
-            };
-            raw.angle_counts = ep.last_counts.unwrap_or(0);
+            let (raw, m, first_stale) = ep.answer(raw_from_wire(board), fresh);
+            if let Some(why) = first_stale {
+                warn_stale(&port, k, &why);
+            }
             let h = header(k, episode, sample_hz, SourceId::Sensor);
             raw_out.send(raw_to_wire(h, &raw))?;
-            let mut m = ep.stage.step(&raw);
-            if stale || ep.last_counts.is_none() {
-                m.angle_deg = f64::NAN;
-                m.rate_dps = f64::NAN;
-            }
             Ok(measurement_to_wire(h, &m))
         },
     );
@@ -143,4 +165,96 @@ pub struct Wt931 {
     pub baud: u32,
     pub axis: frsba_rig::Axis,
     pub max_age_ms: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use frsba_pipeline::testing::repository_configs;
+
+    use super::*;
+
+    fn stage() -> SensorStage {
+        let c = repository_configs();
+        SensorStage::new(&c.sensors, &c.study.acquisition, c.study.timing.sample_hz).unwrap()
+    }
+
+    fn board(k: u64) -> RawReadings {
+        RawReadings {
+            time_s: k as f64 / 200.0,
+            angle_counts: 0,
+            chamber_pressure_counts: 1200 + k as u16,
+            supply_pressure_counts: 3000,
+        }
+    }
+
+    fn reading(counts: i16, seq: u64) -> Result<Reading, Stale> {
+        Ok(Reading {
+            counts,
+            arrival_ns: seq * 5_000_000,
+            seq,
+        })
+    }
+
+    /// Fresh angles are the stage's measurements of the completed raw samples, bit for bit; a
+    /// stale stretch has no angle and no rate (NaN: the valve driver refuses the controller's
+    /// output and closes the valves), is warned about once, and carries the last fresh counts
+    /// on, so that after the device comes back the measurements are those of a stage that saw
+    /// the held counts — the rate filter not poisoned by a jump from 0.
+    #[test]
+    fn a_stale_angle_has_no_angle_and_the_filter_goes_on_from_the_last_fresh_one() {
+        let mut ep = Episode::new(stage());
+        let mut twin = stage();
+        let counts = |k: u64| 2000 + 40 * k as i16;
+        let too_old = Stale::TooOld {
+            age_ns: 30_000_000,
+            max_age_ns: 20_000_000,
+        };
+        let mut warned = 0;
+        for k in 0..60u64 {
+            let device_down = (20..30).contains(&k);
+            let fresh = if device_down {
+                Err(too_old)
+            } else {
+                reading(counts(k), k + 1)
+            };
+            let (raw, m, first_stale) = ep.answer(board(k), fresh);
+            warned += usize::from(first_stale.is_some());
+            let held = if device_down { counts(19) } else { counts(k) };
+            assert_eq!(raw.angle_counts, held, "sample {k}");
+            let expected = twin.step(&RawReadings {
+                angle_counts: held,
+                ..board(k)
+            });
+            assert_eq!(m.chamber_kpa, expected.chamber_kpa, "sample {k}");
+            if device_down {
+                assert!(
+                    m.angle_deg.is_nan() && m.rate_dps.is_nan(),
+                    "sample {k}: {m:?}"
+                );
+                assert_eq!(first_stale.is_some(), k == 20, "sample {k}");
+            } else {
+                assert_eq!(m, expected, "sample {k}");
+            }
+        }
+        assert_eq!((warned, ep.stale), (1, 10));
+        assert_eq!(ep.last_seq, 60);
+    }
+
+    /// Before the first angle frame there is no angle: NaN, counts 0 on the raw sample, and
+    /// the first fresh reading gives the measurement at once.
+    #[test]
+    fn no_angle_before_the_first_frame() {
+        let mut ep = Episode::new(stage());
+        let (raw, m, first) = ep.answer(board(0), Err(Stale::NoReading));
+        assert_eq!(raw.angle_counts, 0);
+        assert!(m.angle_deg.is_nan() && m.rate_dps.is_nan());
+        assert_eq!(first, Some(Stale::NoReading));
+        let (raw, m, first) = ep.answer(board(1), reading(1820, 1));
+        assert_eq!((raw.angle_counts, first), (1820, None));
+        assert!(m.angle_deg.is_finite() && m.rate_dps.is_finite(), "{m:?}");
+        assert!(
+            (m.angle_deg - 1820.0 / 32768.0 * 180.0).abs() < 5.0,
+            "{m:?}"
+        );
+    }
 }
