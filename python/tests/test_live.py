@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from frsba import live, run, wire
+from frsba import live, recording, run, wire
 
 
 @pytest.fixture(scope="module")
@@ -86,3 +86,33 @@ def test_a_run_that_cannot_start_ends_at_once_naming_the_argument(start_up):
     assert up.wait() != 0
     assert "--trajectory T9: no such trajectory" in up.output()
     assert not (up.out / "domain").exists()
+
+
+def test_in_real_time_a_reader_that_keeps_up_loses_nothing(start_up, identified_model, bin_dir):
+    """``frsba up --clock realtime`` with the session's model: 3 s of ARC paced at 200 Hz. The
+    publishers never wait in real time; a reader that drains as it goes still gets every
+    measurement and command the recorder got."""
+    up = start_up(
+        "--model", str(identified_model), "--clock", "realtime", "--duration-s", "3",
+        timeout_s=120,
+    )
+    domain = up.domain()
+    batches = []
+    with live.LiveReader(domain, name="pytest-realtime") as reader:
+        while up.proc.poll() is None:
+            batches.extend(reader.batches(duration_s=0.2))
+        batches.append(reader.poll())
+    assert up.wait() == 0, up.output()
+    got = live.collect(batches)
+    tables = recording.read(up.out, [wire.topic.MEASUREMENT, wire.topic.COMMAND])
+    for topic in (wire.topic.MEASUREMENT, wire.topic.COMMAND):
+        a = got[topic]
+        assert live.lost(a) == 0, topic
+        # 3 s at 200 Hz of tracking.
+        assert len(a) >= 600, (topic, len(a))
+        np.testing.assert_array_equal(
+            a["header"]["pub_seq"], tables[topic]["header.pub_seq"], err_msg=topic
+        )
+        np.testing.assert_array_equal(
+            a["header"]["stamp_ns"], tables[topic]["header.stamp_ns"], err_msg=topic
+        )
