@@ -78,6 +78,10 @@ fn fallback_due(start_ns: u64, k: u64, first_k: u64, last_k: Option<u64>, period
     }
 }
 
+/// Lockstep: how long the driver waits for the measurement of a command's sample that the
+/// command overtook (it is microseconds behind; a sensor gone mid-publish is not waited for).
+const MEASUREMENT_WAIT: std::time::Duration = std::time::Duration::from_millis(20);
+
 /// `valve-driver`: duties → 60 Hz PWM coil schedules, through the driver's own safety core
 /// (the [`DriverStage`] that `SimulatedRig::apply` runs). In real time it also wakes
 /// at every period boundary: a period without a command steps the safety core with none, so
@@ -125,6 +129,8 @@ pub fn run<S: Service>(
         tracking: bool,
         driver: DriverStage,
         chamber_kpa: f64,
+        /// The sample of that reading (None before the first).
+        chamber_k: Option<u64>,
         /// Real time: when the chamber reading arrived (CLOCK_MONOTONIC, ns).
         chamber_at_ns: u64,
         realtime: bool,
@@ -198,6 +204,7 @@ pub fn run<S: Service>(
             tracking: is_tracking(e),
             driver,
             chamber_kpa: f64::NAN,
+            chamber_k: None,
             chamber_at_ns: 0,
             realtime,
             start_ns: e.start_ns,
@@ -288,6 +295,7 @@ pub fn run<S: Service>(
             match run.as_mut().filter(|r| r.episode == m.header.episode) {
                 Some(r) => {
                     r.chamber_kpa = m.chamber_kpa;
+                    r.chamber_k = Some(m.header.seq);
                     r.chamber_at_ns = frsba_wire::monotonic_ns();
                 }
                 None => measurements.hold(m),
@@ -319,6 +327,30 @@ pub fn run<S: Service>(
                 continue;
             }
             let k = c.header.seq;
+            // Lockstep limits window k on measurement k, as the in-process rig does. It was
+            // published before command k, but one publish reaches its subscribers one after
+            // another: a controller that was awake can answer it before it is in this inbox
+            // (then window 0 saw no pressure and closed, and a window near the pressure limit
+            // judged the previous sample; 1 bench run in ~2500 under load differed from the
+            // in-process one, tests/ident_pipeline.rs). It is a moment away: wait for it.
+            if !r.realtime && r.chamber_k.is_none_or(|j| j < k) {
+                let waited = std::time::Instant::now();
+                'wait: while waited.elapsed() < MEASUREMENT_WAIT {
+                    while let Some(m) = measurements.next_sample()? {
+                        if m.header.episode != r.episode {
+                            measurements.hold(m);
+                            continue;
+                        }
+                        r.chamber_kpa = m.chamber_kpa;
+                        r.chamber_k = Some(m.header.seq);
+                        r.chamber_at_ns = frsba_wire::monotonic_ns();
+                        if m.header.seq >= k {
+                            break 'wait;
+                        }
+                    }
+                    std::thread::yield_now();
+                }
+            }
             faults.at_sample(VALVE_DRIVER, r.episode, r.tracking, k);
             // Real time: a restarted controller (another `source_pid`) is a new source, whose
             // sequencing starts afresh. Lockstep keeps one source, as the in-process rig.
