@@ -129,11 +129,9 @@ fn episode_stage(
 mod tests {
     use frsba_pipeline::convert::measurement_to_wire;
     use frsba_pipeline::testing::{
-        WAIT, episode, first_answer, poll, repository_configs, test_bus, with_loop,
+        Local, WAIT, episode, first_answer, poll, repository_configs, test_bus, with_loop,
     };
-    use frsba_wire::OwnedDomain;
-
-    use frsba_wire::CommandSample;
+    use frsba_wire::{CommandSample, Inbox, Outbox, OwnedDomain};
 
     use super::*;
 
@@ -150,6 +148,22 @@ mod tests {
         measurement_to_wire(header(k, 1, hz, SourceId::Sensor), &m)
     }
 
+    /// The test's side of the controller loop: episodes and measurements out (rung to the
+    /// controller), commands in.
+    fn ports(
+        bus: &Bus<Local>,
+    ) -> (
+        Outbox<Local, EpisodeSample>,
+        Outbox<Local, MeasurementSample>,
+        Inbox<Local, CommandSample>,
+    ) {
+        (
+            bus.outbox(topic::EPISODE, &[CONTROLLER]).unwrap(),
+            bus.outbox(topic::MEASUREMENT, &[CONTROLLER]).unwrap(),
+            bus.inbox(topic::COMMAND).unwrap(),
+        )
+    }
+
     /// Over the bus the loop sends, for each measurement, the command the in-process stage
     /// computes; a controller started with `--kind pid` tracks with PID whatever the episode
     /// names (here ARC), with the episode's gains; a repeated measurement gets the same
@@ -160,13 +174,7 @@ mod tests {
         let hz = configs.study.timing.sample_hz;
         let domain = OwnedDomain::new("controller-loop");
         let bus = test_bus(domain.name());
-        let episodes = bus
-            .outbox::<EpisodeSample>(topic::EPISODE, &[CONTROLLER])
-            .unwrap();
-        let m_out = bus
-            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[CONTROLLER])
-            .unwrap();
-        let commands = bus.inbox::<CommandSample>(topic::COMMAND).unwrap();
+        let (episodes, m_out, commands) = ports(&bus);
         let gains = [1.5, 0.8, 0.01];
         let mut e = episode(1, EpisodeKind::Tracking, 1000);
         e.set_controller(ControllerCode::Arc);
@@ -240,13 +248,7 @@ mod tests {
         let hz = configs.study.timing.sample_hz;
         let domain = OwnedDomain::new("controller-identification");
         let bus = test_bus(domain.name());
-        let episodes = bus
-            .outbox::<EpisodeSample>(topic::EPISODE, &[CONTROLLER])
-            .unwrap();
-        let m_out = bus
-            .outbox::<MeasurementSample>(topic::MEASUREMENT, &[CONTROLLER])
-            .unwrap();
-        let commands = bus.inbox::<CommandSample>(topic::COMMAND).unwrap();
+        let (episodes, m_out, commands) = ports(&bus);
         let args = ControllerArgs {
             episodes: Served::Identification,
             ..ControllerArgs::default()
