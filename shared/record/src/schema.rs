@@ -210,13 +210,24 @@ uint64 n_samples
 frsba_msgs/ModelWire model
 float64[3] pid_gains           # kp, ki, kd
 uint8[16] trajectory           # NUL-padded ASCII
-uint8 kind                     # 0 idle, 1 tracking, 2 excitation, 3 relay
+uint8 kind                     # 0 idle, 1 tracking, 2 excitation, 3 relay, 4 bench, 5 staircase
 uint8 controller               # 1 PID, 2 SMC, 3 ARC
 uint8 signal                   # excitation: 1 Data 1, 2 Data 2
+uint8 bench_valve              # bench: 0 charging, 1 exhaust
 uint64 precharge_samples
 uint8 clock                    # 0 lockstep, 1 real time
 uint64 start_ns
 float64[2] signal_range_kpa    # excitation: the multi-sine's min, max (kPa); 0, 0: study.toml's
+float64 bench_start_kpa        # bench: the chamber pressure the run starts from
+float64 bench_duty             # bench: the run's fixed duty, 0..1
+float64 bench_span_kpa         # bench: the run ends once the reading moved this far
+uint64 bench_hold_samples      # bench: both valves closed this long at the start pressure
+uint64 bench_period_samples    # bench: samples between two samples on a carrier edge
+uint64 bench_max_blocks        # bench: at most this many blocks of bench_period_samples
+uint64 bench_reach_timeout_samples  # bench: the reach phase gives up after this many
+float64 staircase_step_kpa     # staircase: pressure between two levels
+uint64 staircase_levels        # staircase: levels 0, step, ..., (levels - 1) step
+uint64 staircase_hold_samples  # staircase: samples each level is held
 ",
             true,
         ),
