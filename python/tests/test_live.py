@@ -60,6 +60,11 @@ def test_the_run_is_found_from_its_directory_and_its_output(lockstep_run):
     assert run.domain_from_output(f"frsba up: run directory {lockstep_run.out}\n") == (
         lockstep_run.domain
     )
+    # frsba up prints the domain as it starts, so a reader can join the running run.
+    line = next(
+        line for line in lockstep_run.output.splitlines() if line.startswith("frsba up: domain ")
+    )
+    assert run.domain_from_output(line) == lockstep_run.domain
     # The run's domain left nothing in /dev/shm.
     assert run.domain_files(lockstep_run.domain) == []
 

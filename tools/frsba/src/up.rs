@@ -109,6 +109,11 @@ pub(crate) fn up(args: &UpArgs) -> Result<ExitCode> {
     let domain_path = out.join(crate::stop::DOMAIN_FILE);
     frsba_config::private::write(&domain_path, format!("{domain}\n"))
         .with_context(|| format!("cannot write {}", domain_path.display()))?;
+    // At the start, so a reader can join the running run (python/frsba/run.py reads it).
+    eprintln!(
+        "frsba up: domain {domain} (run directory {})",
+        out.display()
+    );
     if let Some(rig) = &rig {
         let path = out.join("rig.toml");
         frsba_config::private::write(&path, rig.to_toml())
