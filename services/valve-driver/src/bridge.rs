@@ -58,6 +58,10 @@ struct Run {
     driver: DriverStage,
     /// The board tick of sample 0 (None until the first STATUS at or after `start_ns`).
     first_tick: Option<u32>,
+    /// The episode was applied before its start: sample 0 is the first STATUS at or after
+    /// it, however late that came (a driver that joins a running episode counts from the
+    /// clock instead).
+    from_start: bool,
     /// The next window not produced yet.
     next_k: u64,
     /// The newest sample handed on, and when its STATUS arrived (CLOCK_MONOTONIC, ns).
@@ -157,6 +161,7 @@ pub fn run<S: Service>(
             driver: DriverStage::new(timing, &configs.study.valve_safety)
                 .map_err(|x| episode_error(e, x))?,
             first_tick: None,
+            from_start: frsba_wire::monotonic_ns() < e.start_ns,
             next_k: 0,
             current: None,
             chamber_kpa: f64::NAN,
@@ -401,8 +406,15 @@ fn on_status<S: Service>(
             // Sample 0 is the first tick at or after the episode's start; a driver that joins a
             // running episode (a restart, whose HELLO set the board's tick to 0) counts the
             // samples since the start from the clock, so k goes on where the episode is.
+            // (A first tick read more than a period late — a busy host — made sample 1 the
+            // first, and an identification episode, which must start at sample 0, had to be
+            // run again: 1 bench run in 5 beside other real-time tests.)
             let period_ns = 1e9 / sample_hz;
-            let k0 = ((now_ns - r.start_ns) as f64 / period_ns).floor() as u32;
+            let k0 = if r.from_start {
+                0
+            } else {
+                ((now_ns - r.start_ns) as f64 / period_ns).floor() as u32
+            };
             let t = status.tick.wrapping_sub(k0);
             r.first_tick = Some(t);
             r.next_k = u64::from(k0);
