@@ -112,6 +112,20 @@ def stop(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
         proc.wait()
 
 
+def popen_up(bin_dir: Path, args: list[str], out: Path, log: Path) -> subprocess.Popen:
+    """``frsba up ARGS --out OUT`` in its own process group (so :func:`stop` reaches all of
+    it), stdout and stderr into ``log``."""
+    with open(log, "wb") as f:
+        return subprocess.Popen(
+            [str(bin_dir / "frsba"), "up", *args, "--out", str(out)],
+            cwd=REPO,
+            stdin=subprocess.DEVNULL,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+
+
 @pytest.fixture
 def start_up(bin_dir, tmp_path_factory):
     """``start_up(*args, timeout_s=...)``: ``target/release/frsba up ARGS --out DIR`` in its
@@ -123,15 +137,7 @@ def start_up(bin_dir, tmp_path_factory):
     def start(*args: str, timeout_s: float = 240.0, out: Path | None = None) -> Up:
         out = out or tmp_path_factory.mktemp("up")
         log = out.parent / f"{out.name}-up.log"
-        with open(log, "wb") as f:
-            proc = subprocess.Popen(
-                [str(bin_dir / "frsba"), "up", *args, "--out", str(out)],
-                cwd=REPO,
-                stdin=subprocess.DEVNULL,
-                stdout=f,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
+        proc = popen_up(bin_dir, list(args), out, log)
         up = Up(proc, out, log, timeout_s)
         started.append(up)
         # The watchdog: a run that hangs is stopped even if the test blocks elsewhere.
@@ -176,15 +182,7 @@ def lockstep_run(bin_dir, tmp_path_factory) -> LockstepRun:
     out = tmp_path_factory.mktemp("lockstep")
     log = out.parent / "lockstep-up.log"
     timeout_s = 300.0
-    with open(log, "wb") as f:
-        proc = subprocess.Popen(
-            [str(bin_dir / "frsba"), "up", "--duration-s", "1", "--seed", "7", "--out", str(out)],
-            cwd=REPO,
-            stdin=subprocess.DEVNULL,
-            stdout=f,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
+    proc = popen_up(bin_dir, ["--duration-s", "1", "--seed", "7"], out, log)
     watchdog = threading.Timer(timeout_s, stop, args=(proc,))
     watchdog.daemon = True
     watchdog.start()
@@ -232,15 +230,7 @@ def model_run(lockstep_run, bin_dir, tmp_path_factory) -> ModelRun:
     out = tmp_path_factory.mktemp("model-run")
     log = out.parent / "model-run-up.log"
     args = ["--model", str(lockstep_run.out / "model.toml"), "--duration-s", "2", "--seed", "3"]
-    with open(log, "wb") as f:
-        proc = subprocess.Popen(
-            [str(bin_dir / "frsba"), "up", *args, "--out", str(out)],
-            cwd=REPO,
-            stdin=subprocess.DEVNULL,
-            stdout=f,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
+    proc = popen_up(bin_dir, args, out, log)
     try:
         code = proc.wait(timeout=180)
     except subprocess.TimeoutExpired:
