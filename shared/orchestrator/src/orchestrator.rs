@@ -894,6 +894,10 @@ impl<S: Service> Orchestrator<S> {
         };
         let idle = self.next_episode(EpisodeKind::Idle, 0, 0);
         self.episodes.send(idle)?;
+        // Between episodes nothing is paced: a burst this process publishes next (ident's fit
+        // records) waits for the sinks instead of losing what their queues cannot hold (23,197
+        // of the fit's samples were lost after a real-time identification on the HIL rig).
+        frsba_wire::set_delivery(frsba_wire::Delivery::Lossless);
         Ok(outcome)
     }
 }
