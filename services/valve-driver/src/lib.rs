@@ -79,8 +79,11 @@ fn fallback_due(start_ns: u64, k: u64, first_k: u64, last_k: Option<u64>, period
 }
 
 /// Lockstep: how long the driver waits for the measurement of a command's sample that the
-/// command overtook (it is microseconds behind; a sensor gone mid-publish is not waited for).
-const MEASUREMENT_WAIT: std::time::Duration = std::time::Duration::from_millis(20);
+/// command overtook. It is microseconds behind, unless the sensor was preempted mid-publish
+/// (a busy machine: every lockstep process shares one CPU with whatever else runs there) —
+/// a bound in milliseconds would let the numbers depend on the load; only a sensor gone
+/// mid-publish is not waited for.
+const MEASUREMENT_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// `valve-driver`: duties → 60 Hz PWM coil schedules, through the driver's own safety core
 /// (the [`DriverStage`] that `SimulatedRig::apply` runs). In real time it also wakes
