@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use frsba_orchestrator::orchestrator::CoilSummary;
 use frsba_record::{End, Recording};
-use frsba_system_tests::{Watchdog, bin_dir, config_dir};
+use frsba_system_tests::{Watchdog, bin_dir, config_dir, up_model};
 use frsba_wire::EpisodeKind;
 
 /// Real-time rows run alone (their timing is what they check); lockstep rows share the machine.
@@ -153,6 +153,9 @@ fn up(tag: &str, clock: Clock, lockstep_s: &str, fault: Option<&str>) -> Outcome
         config_dir().display().to_string(),
         "--trajectory".into(),
         "T1".into(),
+        // The faults hit the tracking run: one identification serves every row.
+        "--model".into(),
+        up_model().display().to_string(),
         "--out".into(),
         out.display().to_string(),
     ];
