@@ -180,3 +180,10 @@ pub fn start<A: clap::Args>(
         },
     )
 }
+
+/// The source text of this file, for the generator of the Python mirrors
+/// (`tools/wire-mirrors`): the process names of [`names`].
+#[doc(hidden)]
+pub mod source_text {
+    pub const LIB: &str = include_str!("lib.rs");
+}

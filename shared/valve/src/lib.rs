@@ -797,3 +797,10 @@ mod tests {
         }
     }
 }
+
+/// The source text of the safety core, for the generator of the Python mirrors
+/// (`tools/wire-mirrors`): its command modes, safety states and rejection reasons.
+#[doc(hidden)]
+pub mod source_text {
+    pub const SAFETY: &str = include_str!("safety.rs");
+}

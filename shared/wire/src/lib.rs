@@ -75,3 +75,13 @@ macro_rules! say_stdout {
         let _ = ::std::writeln!(::std::io::stdout(), $($arg)*);
     }};
 }
+
+/// The source text of the wire types, the topics and the bus, for the generator of their
+/// Python mirrors (`tools/wire-mirrors`): the names, docs and constants the compiled types do
+/// not carry. A change here rebuilds the generator.
+#[doc(hidden)]
+pub mod source_text {
+    pub const TYPES: &str = include_str!("types.rs");
+    pub const LIB: &str = include_str!("lib.rs");
+    pub const BUS: &str = include_str!("bus.rs");
+}

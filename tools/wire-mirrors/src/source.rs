@@ -1,7 +1,8 @@
 //! What the Rust source says that the compiled types do not: field names in declaration order
 //! with their declared types (padding skipped by serde included), `with` fields, doc comments,
 //! the variants of the wire enums and the constants, parsed with `syn` from the source files
-//! the generator is compiled with (`include_str!`, so a change there rebuilds it).
+//! the generator is compiled with (each crate's `source_text`, an `include_str!`: a change there
+//! rebuilds it).
 
 use quote::ToTokens;
 use syn::{Attribute, Expr, Fields, Item, Lit, Meta, Type, UnOp};
@@ -42,7 +43,7 @@ impl Select {
 pub const FILES: &[SourceFile] = &[
     SourceFile {
         path: "shared/wire/src/types.rs",
-        text: include_str!("../../../shared/wire/src/types.rs"),
+        text: frsba_wire::source_text::TYPES,
         consts: Select::All,
         enums: Select::All,
         modules: &["log_level"],
@@ -50,7 +51,7 @@ pub const FILES: &[SourceFile] = &[
     },
     SourceFile {
         path: "shared/wire/src/lib.rs",
-        text: include_str!("../../../shared/wire/src/lib.rs"),
+        text: frsba_wire::source_text::LIB,
         consts: Select::Only(&[]),
         enums: Select::Only(&[]),
         modules: &["topic"],
@@ -58,7 +59,7 @@ pub const FILES: &[SourceFile] = &[
     },
     SourceFile {
         path: "shared/wire/src/bus.rs",
-        text: include_str!("../../../shared/wire/src/bus.rs"),
+        text: frsba_wire::source_text::BUS,
         consts: Select::All,
         enums: Select::All,
         modules: &[],
@@ -66,7 +67,7 @@ pub const FILES: &[SourceFile] = &[
     },
     SourceFile {
         path: "shared/pipeline/src/lib.rs",
-        text: include_str!("../../../shared/pipeline/src/lib.rs"),
+        text: frsba_pipeline::source_text::LIB,
         consts: Select::Only(&[]),
         enums: Select::Only(&[]),
         modules: &["names"],
@@ -74,7 +75,7 @@ pub const FILES: &[SourceFile] = &[
     },
     SourceFile {
         path: "shared/valve/src/safety.rs",
-        text: include_str!("../../../shared/valve/src/safety.rs"),
+        text: frsba_valve::source_text::SAFETY,
         consts: Select::Only(&["MODE_CHARGE", "MODE_EXHAUST", "MODE_HOLD"]),
         enums: Select::Only(&["SafetyState", "Reject"]),
         modules: &[],
