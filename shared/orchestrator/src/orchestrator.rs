@@ -6,13 +6,12 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use frsba_control::{
-    BenchRun, BenchRunConfig, ControllerModel, PidGains, Reference, RelayConfig, RelayResult,
-    RelayTuner,
+    BenchRunConfig, ControllerModel, PidGains, Reference, RelayConfig, RelayResult, RelayTuner,
 };
 use frsba_signal::{IndexAccumulator, IndexSample, Trajectory};
 use frsba_stages::ControllerKind;
 use frsba_study::closed_loop::{LogRow, TrackingRun, control_input, sample_count};
-use frsba_study::identification::{BenchCollector, BenchRecord, bench_run_samples};
+use frsba_study::identification::{BenchFollower, BenchRecord, bench_run_samples};
 use frsba_study::reach::{Staircase, StaircaseCollector, StaticMap};
 use frsba_wire::{
     Bus, CLOCK_REALTIME, CoilSample, CommandSample, ControllerCode, Doorbell, EpisodeKind,
@@ -665,9 +664,9 @@ impl<S: Service> Orchestrator<S> {
 
 impl<S: Service> Orchestrator<S> {
     /// One run of the valve bench (`frsba_control::BenchRun`) as a bench episode: the
-    /// controller service runs it on the measured chamber pressure; a replica here, stepped on
-    /// the same samples, says when it is over, and a [`BenchCollector`] keeps the measurements
-    /// — so the record is the in-process `frsba_study::identification::bench_run_on`'s.
+    /// controller service runs it on the measured chamber pressure; a [`BenchFollower`] here,
+    /// stepped on the same samples, says when it is over and keeps the measurements — so the
+    /// record is the in-process `frsba_study::identification::bench_run_on`'s.
     pub fn bench_run(
         &mut self,
         run: &BenchRunConfig,
@@ -679,23 +678,21 @@ impl<S: Service> Orchestrator<S> {
             let mut e = me.next_episode(EpisodeKind::Bench, seed, n);
             bench_to_wire(&mut e, run);
             let (episode, label) = (e.header.episode, episode_label(&e));
-            let mut replica = BenchRun::new(*run).map_err(|x| OrchestratorError::Episode {
-                episode,
-                message: format!("{label}: {x}"),
-            })?;
-            let mut collector = BenchCollector::default();
+            let mut follower =
+                BenchFollower::new(run, sample_hz).map_err(|x| OrchestratorError::Episode {
+                    episode,
+                    message: format!("{label}: {x}"),
+                })?;
             let mut record = None;
             let mut disagree = None;
             let outcome = me.identification_episode(e, n, |k, _, m, c| {
-                let m = measurement_from_wire(m);
-                let out = replica.step(k, m.chamber_kpa);
+                let out = follower.push(k, &measurement_from_wire(m));
                 // The service's run, on the same samples, commanded the same.
                 if out.duty.map(f64::to_bits) != c.duty.map(f64::to_bits) {
                     disagree = Some((k, out.duty, c.duty));
                     return false;
                 }
-                collector.push(&m);
-                record = collector.record(&replica, sample_hz);
+                record = follower.record();
                 record.is_none()
             })?;
             if let Err(interrupted) = outcome {

@@ -4,9 +4,11 @@
 //! recording was made with, from its attachments.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use frsba_control::{BenchRunConfig, ControllerModel};
+use frsba_pipeline::convert::{bench_from_wire, measurement_from_wire};
 use frsba_record::reader::{Recording, Topics};
 use frsba_record::replay::{CONFIG_FILES, episodes, samples_of};
 use frsba_signal::{IndexAccumulator, Multisine, Trajectory};
@@ -14,12 +16,12 @@ use frsba_stages::{ConfigSet, ControllerKind};
 use frsba_study::StudyError;
 use frsba_study::closed_loop::{LogRow, TrackingRun};
 use frsba_study::config::ExcitationConfig;
-use frsba_study::identification::{BenchRecord, Excitation};
+use frsba_study::identification::{BenchFollower, BenchRecord, Excitation};
 use frsba_study::placement::{Placement, PlacementSource};
 use frsba_study::reach::{Staircase, StaticMap};
 use frsba_study::runner::Runner;
 use frsba_study::tuning::RelayTuning;
-use frsba_wire::{ControllerCode, EpisodeKind, EpisodeSample};
+use frsba_wire::{ControllerCode, EpisodeKind, EpisodeSample, MeasurementSample};
 
 /// Why a run could not be rebuilt from a recording, or its configuration not recovered.
 #[derive(Debug, thiserror::Error)]
@@ -36,8 +38,19 @@ pub enum ReplayError {
     NoExcitation { path: PathBuf, record: u8 },
     #[error("a recorded identification does not rerun the relay experiment")]
     NoRelay,
-    #[error("a recording holds no valve bench runs (the bench runs in process)")]
-    NoBench,
+    #[error(
+        "{}: no complete bench run of valve {valve} from {start_kpa} kPa at duty {duty} \
+         (seed {seed}) recorded; a recording made with --model, or before the bench ran as \
+         episodes, has none",
+        path.display()
+    )]
+    NoBenchRun {
+        path: PathBuf,
+        valve: usize,
+        start_kpa: f64,
+        duty: f64,
+        seed: u64,
+    },
     #[error(
         "a recording holds no reachability staircase (it runs in process); the excitation's \
          placement travels in the recorded episodes"
@@ -208,6 +221,9 @@ pub fn recorded_placement(topics: &Topics, configs: &ConfigSet) -> Placement {
 pub struct RecordedRunner<'a> {
     topics: &'a Topics,
     source: PathBuf,
+    /// The bench episodes with their measurements by sample, in recording order (gathered in
+    /// one pass on the first bench run asked for).
+    benches: Option<Vec<(EpisodeSample, BTreeMap<u64, MeasurementSample>)>>,
 }
 
 impl<'a> RecordedRunner<'a> {
@@ -215,8 +231,54 @@ impl<'a> RecordedRunner<'a> {
         Self {
             topics: &recording.topics,
             source: recording.path.clone(),
+            benches: None,
         }
     }
+
+    fn benches(&mut self) -> &[(EpisodeSample, BTreeMap<u64, MeasurementSample>)] {
+        let topics = self.topics;
+        self.benches.get_or_insert_with(|| {
+            let mut by_id: BTreeMap<u64, BTreeMap<u64, MeasurementSample>> = episodes(topics)
+                .iter()
+                .filter(|e| e.is(EpisodeKind::Bench))
+                .map(|e| (e.header.episode, BTreeMap::new()))
+                .collect();
+            for m in &topics.measurements {
+                if let Some(samples) = by_id.get_mut(&m.header.episode) {
+                    samples.insert(m.header.seq, *m);
+                }
+            }
+            episodes(topics)
+                .into_iter()
+                .filter(|e| e.is(EpisodeKind::Bench))
+                .map(|e| {
+                    let samples = by_id.remove(&e.header.episode).unwrap_or_default();
+                    (e, samples)
+                })
+                .collect()
+        })
+    }
+}
+
+/// Bench episode `e` replayed from its recorded measurements as the orchestrator followed it
+/// live (a [`BenchFollower`] on each sample in order): the live run's record. None when a
+/// sample before the run's end is missing (a cut copy, an interrupted attempt).
+pub fn bench_record(
+    e: &EpisodeSample,
+    measurements: &BTreeMap<u64, MeasurementSample>,
+    sample_hz: f64,
+) -> Result<Option<BenchRecord>, StudyError> {
+    let mut follower = BenchFollower::new(&bench_from_wire(e), sample_hz)?;
+    for k in 0..e.n_samples {
+        let Some(m) = measurements.get(&k) else {
+            return Ok(None);
+        };
+        follower.push(k, &measurement_from_wire(m));
+        if let Some(record) = follower.record() {
+            return record.map(Some);
+        }
+    }
+    Ok(None)
 }
 
 impl Runner for RecordedRunner<'_> {
@@ -260,13 +322,33 @@ impl Runner for RecordedRunner<'_> {
         Err(ReplayError::NoRelay.into())
     }
 
+    /// The recorded bench episode of `run` on `seed` (the last complete one: an episode re-sent
+    /// under a new id leaves an incomplete first attempt), replayed by [`bench_record`].
     fn bench_run(
         &mut self,
-        _: &ConfigSet,
-        _: u64,
-        _: &BenchRunConfig,
+        configs: &ConfigSet,
+        seed: u64,
+        run: &BenchRunConfig,
     ) -> Result<BenchRecord, StudyError> {
-        Err(ReplayError::NoBench.into())
+        let sample_hz = configs.study.timing.sample_hz;
+        for (e, measurements) in self
+            .benches()
+            .iter()
+            .rev()
+            .filter(|(e, _)| e.seed == seed && bench_from_wire(e) == *run)
+        {
+            if let Some(record) = bench_record(e, measurements, sample_hz)? {
+                return Ok(record);
+            }
+        }
+        Err(ReplayError::NoBenchRun {
+            path: self.source.clone(),
+            valve: run.valve,
+            start_kpa: run.start_kpa,
+            duty: run.duty,
+            seed,
+        }
+        .into())
     }
 
     fn track(
@@ -424,5 +506,52 @@ mod tests {
         assert!(log.iter().all(|r| r.angle_true_deg.is_none()));
         topics.measurements.remove(50);
         assert!(excitation_log(&topics, &e, 200.0).is_none());
+    }
+
+    /// A bench run recorded as an episode, replayed from its measurements, gives the record
+    /// of the same run in process to the last bit; a sample missing before its end gives none.
+    #[test]
+    fn a_recorded_bench_run_replays_to_the_in_process_record() {
+        use frsba_control::BenchRun;
+        use frsba_pipeline::convert::{bench_to_wire, measurement_to_wire};
+        use frsba_stages::ControllerStage;
+        use frsba_study::identification::{bench_run_config, bench_run_on};
+        use frsba_study::rig::SimulatedRig;
+
+        let configs = configs();
+        let run = bench_run_config(&configs, 0, 50.0, 0.4).unwrap();
+        let expected = bench_run_on(&configs, &configs.plant, &run).unwrap();
+        // The same run on the same rig, its measurements as the recorder has them.
+        let mut rig = SimulatedRig::of(&configs.plant, &configs).unwrap();
+        let mut stage = ControllerStage::bench(BenchRun::new(run).unwrap(), &configs);
+        let mut measurements = BTreeMap::new();
+        for k in 0..frsba_study::identification::bench_run_samples(&run) {
+            let m = rig.period(&mut stage).measurement;
+            let header = Header {
+                seq: k,
+                episode: 9,
+                ..Header::default()
+            };
+            measurements.insert(k, measurement_to_wire(header, &m));
+            if stage.bench_run().unwrap().is_done() {
+                break;
+            }
+        }
+        let mut e = EpisodeSample {
+            n_samples: frsba_study::identification::bench_run_samples(&run),
+            kind: EpisodeKind::Bench.into(),
+            ..EpisodeSample::default()
+        };
+        bench_to_wire(&mut e, &run);
+        let record = bench_record(&e, &measurements, 200.0).unwrap().unwrap();
+        assert!(record.chamber_kpa.len() > 10);
+        assert_eq!(record, expected);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&record.chamber_kpa), bits(&expected.chamber_kpa));
+        assert_eq!(bits(&record.supply_kpa), bits(&expected.supply_kpa));
+
+        let middle = measurements.len() as u64 / 2;
+        measurements.remove(&middle);
+        assert!(bench_record(&e, &measurements, 200.0).unwrap().is_none());
     }
 }

@@ -13,7 +13,7 @@
 //!    and on Data 2, window estimates for the bounds Ωγ;
 //! 4. the model file and the controller's [`ControllerModel`].
 
-use frsba_control::{BenchRun, BenchRunConfig, ControllerModel, PressureLoop};
+use frsba_control::{BenchRun, BenchRunConfig, ControlOutput, ControllerModel, PressureLoop};
 use frsba_ident::{
     DataRanges, FlowRun, Identified, KappaEstimate, ModelFile, NamedFit, ParamBounds,
     PneumaticEntry, RunRate, Valve, ValveCompensation, ValveCurve, combine_conditions,
@@ -166,6 +166,39 @@ impl BenchCollector {
                 }),
             },
         )
+    }
+}
+
+/// A bench run followed from outside the process that runs it: a replica of the run, stepped
+/// on the same measured chamber pressure, says what the run commands and when it is over, and a
+/// [`BenchCollector`] keeps its record. The orchestrator follows a bench episode with it live,
+/// `frsba identify --input` a recorded one; both give the record [`bench_run_on`] gives.
+#[derive(Debug, Clone)]
+pub struct BenchFollower {
+    replica: BenchRun,
+    collector: BenchCollector,
+    sample_hz: f64,
+}
+
+impl BenchFollower {
+    pub fn new(run: &BenchRunConfig, sample_hz: f64) -> Result<Self, StudyError> {
+        Ok(Self {
+            replica: BenchRun::new(*run)?,
+            collector: BenchCollector::default(),
+            sample_hz,
+        })
+    }
+
+    /// The measurement of the run's sample `k` (0, 1, … in order): what the run commands at it.
+    pub fn push(&mut self, k: u64, m: &Measurement) -> ControlOutput {
+        let out = self.replica.step(k, m.chamber_kpa);
+        self.collector.push(m);
+        out
+    }
+
+    /// The run's record once it is over (see [`BenchCollector::record`]); None while it runs.
+    pub fn record(&self) -> Option<Result<BenchRecord, StudyError>> {
+        self.collector.record(&self.replica, self.sample_hz)
     }
 }
 

@@ -30,7 +30,8 @@ pub(crate) enum Command {
     Run(RunArgs),
     /// Identify θ = b0/(s² + a1 s + a0)·Pv + d from a bench log (CSV with the columns
     /// time_s,pressure_kpa,angle_deg, uniformly sampled), or repeat the pipeline's whole
-    /// identification on a recording's Data 1 and Data 2 (REC.mcap or a run directory).
+    /// identification on a recording's valve bench runs, Data 1 and Data 2 (REC.mcap or a run
+    /// directory).
     Identify(IdentifyArgs),
     /// The six indexes and the figures of every tracking episode of a recording (REC.mcap or a
     /// run directory), computed as the live run computed them.
@@ -222,7 +223,8 @@ pub(crate) struct UpArgs {
     /// Write the run JSON here (default: <out>/run.json).
     #[arg(long, value_name = "FILE")]
     pub(crate) json: Option<PathBuf>,
-    /// Clock of the tracking run (identification always runs in lockstep).
+    /// Clock of the tracking run (the identification runs in lockstep on the simulated rig, in
+    /// real time on a hardware rig).
     #[arg(long, value_enum, default_value = "lockstep")]
     pub(crate) clock: Clock,
     /// Also show the run in a Rerun viewer the viewer service spawns (viewer.rrd is written

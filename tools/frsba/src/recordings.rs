@@ -13,7 +13,6 @@ use frsba_record::replay;
 use frsba_replay::RecordedRunner;
 use frsba_study::identification::{identify_plant_with, valve_bench};
 use frsba_study::report::{self, IdentifyJson, RunJson};
-use frsba_study::runner::InProcess;
 use frsba_study::{ConfigSet, outputs};
 use frsba_wire::{EpisodeKind, WireSample, topic};
 use serde::Serialize;
@@ -250,8 +249,8 @@ pub fn export(input: &Path, dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// `frsba identify --input REC.mcap`: the pipeline's identification (valve bench from the
-/// plant configuration, SRIVC on the recorded Data 1 and Data 2, the bounds, the model file).
+/// `frsba identify --input REC.mcap`: the pipeline's identification repeated on the recorded
+/// records (the valve bench's runs, SRIVC on Data 1 and Data 2, the bounds, the model file).
 pub fn identify(
     input: &Path,
     config: Option<&Path>,
@@ -268,10 +267,10 @@ pub fn identify(
         .find(|e| e.is(EpisodeKind::Excitation))
         .map(|e| e.seed)
         .with_context(|| format!("{}: no excitation episode recorded", input.display()))?;
-    // The bench is not in the recording (it runs in process, as the live job's did): run it
-    // again on the recording's plant with the recorded seed, so the model file is the same.
-    let bench = valve_bench(&mut InProcess::new(configs.plant.clone()), &configs, seed)?;
+    // The valve bench from its recorded runs (each replayed as the live job followed it), so
+    // the model file is the live one — on real hardware too, where nothing could rerun it.
     let mut runner = RecordedRunner::new(&rec);
+    let bench = valve_bench(&mut runner, &configs, seed)?;
     // Data 1 and Data 2 over the ranges their episodes carry (the live placement).
     let placement = frsba_replay::recorded_placement(&rec.topics, &configs);
     let id = identify_plant_with(
