@@ -82,6 +82,19 @@ impl Topics {
         }
     }
 
+    /// Append the next chunk's samples of the same file (one recorder writes each publication
+    /// once).
+    fn extend(&mut self, other: Topics) {
+        self.episodes.extend(other.episodes);
+        self.raw.extend(other.raw);
+        self.truth.extend(other.truth);
+        self.measurements.extend(other.measurements);
+        self.commands.extend(other.commands);
+        self.coils.extend(other.coils);
+        self.fits.extend(other.fits);
+        self.logs.extend(other.logs);
+    }
+
     /// Append the next segment's samples, without the ones this already holds: a restarted
     /// recorder begins with the publishers' history ([`frsba_wire::bus::HISTORY`]), which
     /// repeats what its predecessor had already written.
@@ -483,7 +496,9 @@ impl Decoder<'_> {
     }
 
     fn commit(&mut self, batch: Batch) {
-        self.rec.topics.append(batch.topics);
+        // Within a file no publication repeats: comparing each chunk with the tail before it
+        // (as segments are, [`Topics::append`]) cost 10 s on a 67 MB file of 1155 chunks.
+        self.rec.topics.extend(batch.topics);
         self.channels.extend(batch.channels);
         self.rec.metadata.extend(batch.metadata);
         self.rec.attachments.extend(batch.attachments);
