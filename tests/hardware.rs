@@ -17,11 +17,11 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 use std::time::Duration;
 
 use frsba_record::Recording;
-use frsba_system_tests::{Watchdog, bin_dir, config_dir};
+use frsba_system_tests::{Watchdog, bin_dir, config_dir, up_model};
 
 /// How far above the simulated rig's worst seed the HIL rig's L2[e] and eM may lie: the cost
 /// of the real protocol's timing that the simulated rig idealizes (module doc).
@@ -64,28 +64,10 @@ fn hil_rig() -> PathBuf {
     config_dir().join("rigs/hil.toml")
 }
 
-/// A model file identified on the simulated rig (lockstep `frsba up`), for the runs that do
-/// not identify (a hardware rig controls with a model identified before).
+/// A model file identified on the simulated rig, for the runs that do not identify (a
+/// hardware rig controls with a model identified before).
 fn model_file() -> &'static Path {
-    static MODEL: OnceLock<PathBuf> = OnceLock::new();
-    MODEL.get_or_init(|| {
-        let out = scratch("model");
-        let (o, text) = frsba(
-            "model",
-            &[
-                "up",
-                "--config",
-                config_dir().to_str().unwrap(),
-                "--duration-s",
-                "1",
-                "--out",
-                out.to_str().unwrap(),
-            ],
-            Duration::from_secs(180),
-        );
-        assert!(o.status.success(), "{text}");
-        out.join("model.toml")
-    })
+    up_model()
 }
 
 /// `frsba up` on `rig` (None: the simulated one) with the model file, real time, ARC on T3.

@@ -15,7 +15,7 @@ use frsba_pipeline::names::{ALL_SERVICES, SINKS};
 use frsba_record::replay;
 use frsba_record::schema::CHANNELS;
 use frsba_record::{End, Recording};
-use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir, pyenv_bin};
+use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir, pyenv_bin, up_model};
 use frsba_wire::{EpisodeKind, WireSample, topic};
 
 fn scratch(tag: &str) -> PathBuf {
@@ -91,28 +91,112 @@ fn run_domain(log: &str) -> &str {
         .unwrap_or_else(|| panic!("no domain in launcher.log:\n{log}"))
 }
 
-/// The samples of `episode` by sequence number. A lockstep stage that has not answered for
+/// The samples of each episode by sequence number. A lockstep stage that has not answered for
 /// 500 ms gets its input again (plant-sim re-publishes, the stages repeat their answers: how
 /// the chain resumes after a restart), which on a loaded machine can happen at an episode's
 /// first sample, while the stages set up: such a repeat (same sample, same content) is
 /// recorded too and counted once here.
-fn seqs<T: WireSample + PartialEq>(samples: &[T], episode: u64) -> Vec<u64> {
-    let mut out: Vec<u64> = Vec::new();
-    let mut last: Option<T> = None;
-    for s in samples.iter().filter(|s| s.header().episode == episode) {
-        let repeat = last.is_some_and(|l| {
-            let (mut a, mut b) = (l, *s);
+fn seqs<T: WireSample + PartialEq>(samples: &[T]) -> BTreeMap<u64, Vec<u64>> {
+    let mut out: BTreeMap<u64, Vec<u64>> = BTreeMap::new();
+    let mut last: BTreeMap<u64, T> = BTreeMap::new();
+    for s in samples {
+        let episode = s.header().episode;
+        let repeat = last.get(&episode).is_some_and(|l| {
+            let (mut a, mut b) = (*l, *s);
             for h in [a.header_mut(), b.header_mut()] {
                 h.pub_seq = 0;
             }
             a == b
         });
         if !repeat {
-            out.push(s.header().seq);
+            out.entry(episode).or_default().push(s.header().seq);
         }
-        last = Some(*s);
+        last.insert(episode, *s);
     }
     out
+}
+
+/// Every sample of every episode on each of the five chain topics of `rec`, once and in order,
+/// every fit sample of the excitations, and no publication lost; its episodes are those of
+/// `frsba up` with a `tracking_s` tracking run, after the whole identification when
+/// `identified` (else after the relay only: `--model`).
+fn assert_every_sample_of_every_episode(rec: &Recording, tracking_s: f64, identified: bool) {
+    let t = &rec.topics;
+    let episodes = replay::episodes(t);
+    let kinds: Vec<u8> = episodes.iter().map(|e| e.kind).collect();
+    let configs = frsba_replay::configs_of(rec, None).unwrap();
+    let mut expected = Vec::new();
+    if identified {
+        // The valve bench: each valve from each start pressure at each duty of the grid.
+        let bench = &configs.study.valve_bench;
+        let bench_runs =
+            2 * bench.conditions_kpa.len() * ((1.0 / bench.duty_step).round() as usize + 1);
+        expected = vec![EpisodeKind::Bench; bench_runs];
+        expected.extend([
+            EpisodeKind::Staircase,
+            EpisodeKind::Excitation,
+            EpisodeKind::Excitation,
+        ]);
+    }
+    expected.extend([EpisodeKind::Relay, EpisodeKind::Tracking]);
+    let expected: Vec<u8> = expected.into_iter().map(u8::from).collect();
+    assert!(
+        kinds == expected,
+        "expected {} episodes (bench runs, the staircase, Data 1, Data 2 when identified; the \
+         relay, the tracking run); recorded {} of kinds {:?}",
+        expected.len(),
+        kinds.len(),
+        kinds.iter().collect::<std::collections::BTreeSet<_>>()
+    );
+    let per_topic = [
+        (topic::RAW, seqs(&t.raw)),
+        (topic::TRUTH, seqs(&t.truth)),
+        (topic::MEASUREMENT, seqs(&t.measurements)),
+        (topic::COMMAND, seqs(&t.commands)),
+        (topic::COILS, seqs(&t.coils)),
+    ];
+    let mut fit_expected = 0;
+    let lag = frsba_study::identification::output_lag(&configs.sensors) as u64;
+    for e in &episodes {
+        let id = e.header.episode;
+        for (name, by_episode) in &per_topic {
+            let s = by_episode.get(&id).map_or(&[][..], Vec::as_slice);
+            let n = if e.is(EpisodeKind::Relay) {
+                // The relay ends when the tuner has its result: a prefix of its budget.
+                assert!(s.len() > 100 && (s.len() as u64) < e.n_samples, "{name}");
+                s.len() as u64
+            } else if e.is(EpisodeKind::Bench) || e.is(EpisodeKind::Staircase) {
+                // A bench run ends once its pressure moved far enough, the staircase once its
+                // map is measured: a prefix of the episode's budget.
+                assert!(!s.is_empty() && (s.len() as u64) <= e.n_samples, "{name}");
+                s.len() as u64
+            } else {
+                e.n_samples
+            };
+            assert!(
+                s.iter().copied().eq(0..n),
+                "episode {id} ({}), {name}: not every sample 0..{n} once, in order",
+                e.kind
+            );
+        }
+        if e.is(EpisodeKind::Tracking) {
+            assert_eq!(
+                e.n_samples as f64,
+                tracking_s * configs.study.timing.sample_hz,
+                "the tracking run's samples"
+            );
+        }
+        if e.is(EpisodeKind::Excitation) {
+            fit_expected += e.n_samples - e.precharge_samples - lag;
+        }
+    }
+    assert_eq!(t.fits.len() as u64, fit_expected, "every fit sample");
+    assert_contiguous_pub_seq(topic::RAW, &t.raw);
+    assert_contiguous_pub_seq(topic::TRUTH, &t.truth);
+    assert_contiguous_pub_seq(topic::MEASUREMENT, &t.measurements);
+    assert_contiguous_pub_seq(topic::COMMAND, &t.commands);
+    assert_contiguous_pub_seq(topic::COILS, &t.coils);
+    assert_contiguous_pub_seq(topic::FIT, &t.fits);
 }
 
 fn assert_contiguous_pub_seq<T: WireSample>(name: &str, samples: &[T]) {
@@ -133,6 +217,7 @@ fn no_truth_reports_exports_and_identifies_as_with_it(
     out: &Path,
     path: &Path,
     run: &serde_json::Value,
+    truth_messages: usize,
 ) {
     let blind = out.join("no-truth.mcap");
     let strip = Command::new(python())
@@ -150,12 +235,12 @@ fn no_truth_reports_exports_and_identifies_as_with_it(
         .trim()
         .parse()
         .unwrap();
-    assert!(dropped > 24_000, "only {dropped} truth messages dropped");
+    assert_eq!(dropped, truth_messages as u64, "truth messages dropped");
     let rec = Recording::open(&blind).unwrap();
     assert!(rec.topics.truth.is_empty());
     let json = out.join("no-truth-report.json");
     let (ok, stdout, stderr) = frsba(
-        "rec120-no-truth-report",
+        "reccut-no-truth-report",
         &[
             "report",
             blind.to_str().unwrap(),
@@ -170,7 +255,7 @@ fn no_truth_reports_exports_and_identifies_as_with_it(
     assert_eq!(report["runs"][0]["missing_samples"], 0);
     let csv_dir = out.join("no-truth-export");
     let (ok, stdout, stderr) = frsba(
-        "rec120-no-truth-export",
+        "reccut-no-truth-export",
         &[
             "export",
             blind.to_str().unwrap(),
@@ -195,75 +280,42 @@ fn no_truth_reports_exports_and_identifies_as_with_it(
             .unwrap()
     };
     assert_eq!(
-        identify(&blind, "rec120-no-truth-identify"),
-        identify(path, "rec120-identify"),
+        identify(&blind, "reccut-no-truth-identify"),
+        identify(path, "reccut-identify"),
         "the identification from the recording without truth differs"
     );
+    // From the recorded bench runs, staircase placement and excitations alone, the live run's
+    // model file, to the last bit (what a hardware recording is identified from).
+    let again = out.join("again.toml");
+    let (ok, stdout, stderr) = frsba(
+        "reccut-identify-model",
+        &[
+            "identify",
+            "--input",
+            blind.to_str().unwrap(),
+            "--model",
+            again.to_str().unwrap(),
+        ],
+    );
+    assert!(ok, "{stdout}\n{stderr}");
+    let live = frsba_ident::ModelFile::load(&out.join("model.toml")).unwrap();
+    let mut replayed = frsba_ident::ModelFile::load(&again).unwrap();
+    replayed.meta.created.clone_from(&live.meta.created);
+    replayed.meta.source.clone_from(&live.meta.source);
+    assert_eq!(replayed, live, "the model identified from the recording");
 }
 
 #[test]
 fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() {
-    let out = up("rec120", 120.0);
+    let out = up_with("rec120", 120.0, &["--model", up_model().to_str().unwrap()]);
     let path = out.join("recording.mcap");
     let rec = Recording::open(&path).unwrap();
     assert_eq!(rec.end, End::Complete);
     assert_eq!(rec.recorder_stats().unwrap()["lost.total"], "0");
     let t = &rec.topics;
 
-    // Every sample of every episode on each of the five chain topics, without a gap.
-    let episodes = replay::episodes(t);
-    let kinds: Vec<u8> = episodes.iter().map(|e| e.kind).collect();
-    assert_eq!(
-        kinds,
-        [
-            u8::from(EpisodeKind::Excitation),
-            u8::from(EpisodeKind::Excitation),
-            u8::from(EpisodeKind::Relay),
-            u8::from(EpisodeKind::Tracking)
-        ],
-        "ident's episodes: Data 1, Data 2, relay, tracking"
-    );
-    let mut fit_expected = 0;
-    let configs = frsba_replay::configs_of(&rec, None).unwrap();
-    let lag = frsba_study::identification::output_lag(&configs.sensors) as u64;
-    for e in &episodes {
-        let id = e.header.episode;
-        let per_topic = [
-            (topic::RAW, seqs(&t.raw, id)),
-            (topic::TRUTH, seqs(&t.truth, id)),
-            (topic::MEASUREMENT, seqs(&t.measurements, id)),
-            (topic::COMMAND, seqs(&t.commands, id)),
-            (topic::COILS, seqs(&t.coils, id)),
-        ];
-        for (name, s) in &per_topic {
-            let n = if e.is(EpisodeKind::Relay) {
-                // The relay ends when the tuner has its result: a prefix of its budget.
-                assert!(s.len() > 100 && (s.len() as u64) < e.n_samples, "{name}");
-                s.len() as u64
-            } else {
-                e.n_samples
-            };
-            assert_eq!(
-                *s,
-                (0..n).collect::<Vec<_>>(),
-                "episode {id} ({}), {name}: not every sample 0..{n} once, in order",
-                e.kind
-            );
-        }
-        if e.is(EpisodeKind::Tracking) {
-            assert_eq!(e.n_samples, 24_000, "120 s at 200 Hz");
-        }
-        if e.is(EpisodeKind::Excitation) {
-            fit_expected += e.n_samples - e.precharge_samples - lag;
-        }
-    }
-    assert_eq!(t.fits.len() as u64, fit_expected, "every fit sample");
-    assert_contiguous_pub_seq(topic::RAW, &t.raw);
-    assert_contiguous_pub_seq(topic::TRUTH, &t.truth);
-    assert_contiguous_pub_seq(topic::MEASUREMENT, &t.measurements);
-    assert_contiguous_pub_seq(topic::COMMAND, &t.commands);
-    assert_contiguous_pub_seq(topic::COILS, &t.coils);
-    assert_contiguous_pub_seq(topic::FIT, &t.fits);
+    // Every sample of the relay and the tracking run on each of the five chain topics.
+    assert_every_sample_of_every_episode(&rec, 120.0, false);
 
     // The run reports its recording: one segment, nothing lost, no gap.
     let run: serde_json::Value =
@@ -291,7 +343,6 @@ fn a_120_s_lockstep_recording_holds_every_sample_and_reports_the_live_indexes() 
         out.join("report").read_dir().unwrap().count() >= 2,
         "PNG and CSV"
     );
-    no_truth_reports_exports_and_identifies_as_with_it(&out, &path, &run);
 
     // An independent reader: channels, schemas, counts, and the decoded fields.
     let py = Command::new(python())
@@ -409,14 +460,36 @@ fn a_copy_cut_at_any_byte_still_reports_and_exports_with_a_warning() {
     let out = up("reccut", 20.0);
     let path = out.join("recording.mcap");
     let full = Recording::open(&path).unwrap();
+    assert_eq!(full.end, End::Complete);
+    assert_eq!(full.recorder_stats().unwrap()["lost.total"], "0");
+    // The whole identification is in it: every bench run, the staircase, Data 1 and Data 2.
+    assert_every_sample_of_every_episode(&full, 20.0, true);
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    no_truth_reports_exports_and_identifies_as_with_it(&out, &path, &run, full.topics.truth.len());
     let bytes = std::fs::read(&path).unwrap();
-    // Cuts inside the tracking episode (the file's last part), one in the summary, and one
-    // an odd number of bytes in.
+    // The tracking episode is the file's last part (after the identification's bench runs,
+    // staircase, excitations and relay): its share of the messages is about its share of the
+    // bytes.
+    let tracking_id = replay::episodes(&full.topics)
+        .iter()
+        .find(|e| e.is(EpisodeKind::Tracking))
+        .unwrap()
+        .header
+        .episode;
+    let tracking_messages = replay::samples_of(&full.topics, tracking_id).commands.len() * 5;
+    let tail =
+        (bytes.len() as u128 * tracking_messages as u128 / full.message_count() as u128) as usize;
+    assert!(
+        tail > 100_000,
+        "the tracking run's part of the file: {tail} bytes"
+    );
+    // Cuts inside the tracking episode, one in the summary, and one an odd number of bytes in.
     for (i, cut) in [
         bytes.len() - 1,
         bytes.len() - 40_000,
-        bytes.len() * 97 / 100 + 13,
-        bytes.len() * 99 / 100 + 7,
+        bytes.len() - tail * 7 / 10 + 13,
+        bytes.len() - tail * 3 / 10 + 7,
     ]
     .into_iter()
     .enumerate()
@@ -459,12 +532,13 @@ fn a_copy_cut_at_any_byte_still_reports_and_exports_with_a_warning() {
             .find(|e| e.is(EpisodeKind::Tracking))
             .unwrap();
         // The recorder drains topic by topic, so a cut leaves them at slightly different
-        // samples: a sample is complete with its truth, measurement and command.
+        // samples: a sample is complete with its measurement and command (truth, which real
+        // hardware has none of, only fills the truth columns).
         let s = replay::samples_of(&rec.topics, tracking.header.episode);
         let complete = s
             .commands
             .keys()
-            .filter(|k| s.truth.contains_key(k) && s.measurements.contains_key(k))
+            .filter(|k| s.measurements.contains_key(k))
             .count() as u64;
         assert!(
             complete > 0,
@@ -600,7 +674,12 @@ fn a_warning_on_the_bus_is_in_the_log_channel_for_python() {
 /// import takes it too; and into the viewer's text log (`…/log/ident`).
 #[test]
 fn a_restart_warning_is_in_the_log_channel_and_the_viewer() {
-    let out = up_with("reclog", 3.0, &["--fault", "controller=kill@100"]);
+    let model = up_model().to_str().unwrap();
+    let out = up_with(
+        "reclog",
+        3.0,
+        &["--model", model, "--fault", "controller=kill@100"],
+    );
     let path = out.join("recording.mcap");
     let rec = Recording::open(&out).unwrap();
     assert_eq!(rec.end, End::Complete);
@@ -690,6 +769,8 @@ fn a_killed_launcher_takes_its_processes_down_cleanly() {
             "up",
             "--config",
             config_dir().to_str().unwrap(),
+            "--model",
+            up_model().to_str().unwrap(),
             "--clock",
             "realtime",
             "--duration-s",
@@ -705,7 +786,7 @@ fn a_killed_launcher_takes_its_processes_down_cleanly() {
     let launcher_pid = launcher.id();
     let mut launcher = KillOnDrop(launcher);
     let _watchdog = Watchdog::new("orphans", Duration::from_secs(120), vec![launcher_pid]);
-    // Wait until the tracking run has started (identification and relay are done).
+    // Wait until the tracking run has started (the relay is done).
     let log_path = out.join("launcher.log");
     let started = std::time::Instant::now();
     let log = loop {

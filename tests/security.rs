@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir};
+use frsba_system_tests::{KillOnDrop, Watchdog, bin_dir, config_dir, up_model};
 
 /// iceoryx2 0.10's root directory (`config.global.root-path`, unchanged by frsba).
 const ICEORYX2_ROOT: &str = "/tmp/iceoryx2";
@@ -161,9 +161,11 @@ fn a_run_is_private_opens_no_port_and_writes_only_its_run_directory() {
     );
     drop(probe);
     let out = root.join("run");
+    let model = up_model();
     let tmp_before = names(Path::new("/tmp"));
     let launcher = Command::new(bin_dir().join("frsba"))
         .args(["up", "--config", config_dir().to_str().unwrap()])
+        .args(["--model", model.to_str().unwrap()])
         .args(["--clock", "realtime", "--duration-s", "4"])
         .args(["--out", out.to_str().unwrap()])
         .env("HOME", &home)
@@ -352,6 +354,8 @@ fn every_command_writes_owner_only_files_and_cleans_its_temporary_files() {
         "up",
         "--config",
         config,
+        "--model",
+        up_model().to_str().unwrap(),
         "--trajectory",
         "T1",
         "--duration-s",

@@ -29,35 +29,26 @@ pub fn identified(
     (configs, id, tuning)
 }
 
-/// The model file of one lockstep `frsba up --duration-s 1` on the repository's configuration,
-/// identified once per test binary: for tests whose subject is the tracking run, which then
-/// pass `--model` instead of running the whole identification (about 40 s in lockstep since
-/// the valve bench's 1010 runs go over the services) each time.
+/// The model file `frsba up` identifies on the repository's configuration (the first seed of
+/// the comparison), identified once per test binary in process — the identification over the
+/// services gives it to the last bit (`ident_pipeline.rs`, `lockstep.rs`) and takes about 40 s
+/// in lockstep, the valve bench's 1010 runs included. For tests whose subject is the tracking
+/// run: they pass `--model` instead of identifying each time.
 pub fn up_model() -> &'static Path {
     static MODEL: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     MODEL.get_or_init(|| {
-        let out = std::env::temp_dir().join(format!("frsba-test-model-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&out);
-        let child = std::process::Command::new(bin_dir().join("frsba"))
-            .arg("up")
-            .arg("--config")
-            .arg(config_dir())
-            .args(["--duration-s", "1", "--out"])
-            .arg(&out)
-            .stdin(std::process::Stdio::null())
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .expect("frsba up");
-        let _watchdog = Watchdog::new("up-model", Duration::from_secs(300), vec![child.id()]);
-        let o = child.wait_with_output().expect("frsba up");
-        assert!(
-            o.status.success(),
-            "the identification for the tests' model failed:\n{}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        );
-        out.join("model.toml")
+        let dir = std::env::temp_dir().join(format!("frsba-test-model-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("model directory");
+        let first_seed = frsba_study::ConfigSet::load(&config_dir(), None)
+            .expect("config/")
+            .study
+            .comparison
+            .first_seed;
+        let (_, id, _) = identified(first_seed);
+        let path = dir.join("model.toml");
+        id.model_file.save(&path).expect("model.toml");
+        path
     })
 }
 

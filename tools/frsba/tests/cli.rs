@@ -47,6 +47,28 @@ impl Drop for TempConfig {
     }
 }
 
+/// The model file `frsba up` identifies on the repository's configuration (the comparison's
+/// first seed), identified in process once for this binary: the identification over the
+/// services gives it to the last bit and takes about 40 s in lockstep (the valve bench's 1010
+/// runs). For the tests whose subject is the tracking run (`--model`).
+fn repo_model() -> &'static Path {
+    static MODEL: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    MODEL.get_or_init(|| {
+        use frsba_study::identification::{identify_plant, valve_bench_of};
+        let configs = frsba_study::ConfigSet::load(&repo_config(), None).unwrap();
+        let seed = configs.study.comparison.first_seed;
+        let plant = frsba_study::study::plant_with_seed(&configs.plant, seed);
+        let bench = valve_bench_of(&configs).unwrap();
+        let id = identify_plant(&configs, &plant, &bench, "test").unwrap();
+        let dir = std::env::temp_dir().join(format!("frsba-cli-model-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("model.toml");
+        id.model_file.save(&path).unwrap();
+        path
+    })
+}
+
 fn frsba(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_frsba"))
         .args(args)
@@ -417,6 +439,8 @@ fn up_restarts_a_killed_controller_and_tracking_resumes() {
             "realtime",
             "--duration-s",
             "8",
+            "--model",
+            repo_model().to_str().unwrap(),
         ])
         .arg("--json")
         .arg(&json)
@@ -602,6 +626,8 @@ fn report_and_export_of_a_damaged_recording_warn_naming_the_file_and_never_crash
         "T1",
         "--duration-s",
         "4",
+        "--model",
+        repo_model().to_str().unwrap(),
     ]);
     assert!(
         out.status.success(),
