@@ -2,12 +2,14 @@
 //! (WT931) and of the valve driver (bridge board) against the devices plant-sim emulates on
 //! pseudo-terminals (`config/rigs/hil.toml`), in real time, and the emergency stop.
 //!
-//! - The HIL rig tracks T3 with ARC for 30 s with indexes near those of five noise seeds of the
-//!   simulated rig with the same model file: not above the seeds' worst by more than
-//!   [`HIL_MARGIN`] (measured: L2[e] 0.475–0.50 against 0.427–0.444, eM 1.35–1.45 against
-//!   1.17–1.39: the board applies a schedule's edges from its receipt, 0.1–0.5 ms into the
-//!   window, and a third of the 60 Hz carrier edges fall at a window's start); its recording has
-//!   no truth and `frsba report` on it gives the live indexes exactly.
+//! - The HIL rig tracks T3 with ARC for 30 s with indexes within those of five noise seeds of
+//!   the simulated rig with the same model file, up to [`HIL_MARGIN`] for a busy machine's
+//!   timing. Measured (7 runs on an idle machine): L2[e] 0.4250-0.4397 in six, 0.4541 in one
+//!   whose measurement-to-command p99 was 2.1 ms, against the seeds' 0.4272-0.4441; eM
+//!   1.087-1.351 against 1.166-1.389. Before the valve driver sent each window's schedule
+//!   ahead (the board played a window's first 0.1-0.5 ms, where a third of the 60 Hz edges
+//!   fall, on the last window's schedule until the command arrived) L2[e] was 0.490-0.506.
+//!   Its recording has no truth and `frsba report` on it gives the live indexes exactly.
 //! - The valve driver killed, and frozen, mid-run over the HIL rig: the emulated board's own
 //!   watchdog switches both coils off within its two periods, measured at the board.
 //! - `frsba stop` closes the valves of a running rig and they stay closed.
@@ -23,9 +25,10 @@ use std::time::Duration;
 use frsba_record::Recording;
 use frsba_system_tests::{Watchdog, bin_dir, config_dir, up_model};
 
-/// How far above the simulated rig's worst seed the HIL rig's L2[e] and eM may lie: the cost
-/// of the real protocol's timing that the simulated rig idealizes (module doc).
-const HIL_MARGIN: f64 = 1.2;
+/// How far outside the simulated rig's seeds the HIL rig's L2[e] and eM may lie: the real-time
+/// chain's jitter on a loaded machine, which the lockstep simulated rig does not have (module
+/// doc).
+const HIL_MARGIN: f64 = 1.1;
 
 /// One real-time run at a time.
 static MACHINE: Mutex<()> = Mutex::new(());
@@ -290,9 +293,10 @@ fn frsba_stop_closes_the_valves_of_a_running_rig_until_the_driver_restarts() {
 }
 
 /// The valve driver killed (SIGKILL) and frozen (SIGSTOP for 2 s) mid-run over the HIL rig: the
-/// emulated board's own watchdog switches both coils off `watchdog_periods` = 2 periods after
-/// the last accepted schedule's window (10 ms), measured at the board; the run goes on with the
-/// restarted (or resumed) driver.
+/// emulated board's own watchdog switches both coils off at the second tick after the one in
+/// which the last accepted schedule arrived (the rig's `watchdog_periods` = 2), at most 10 ms
+/// after that schedule's receipt, measured at the board; the run goes on with the restarted
+/// (or resumed) driver.
 #[test]
 fn the_boards_watchdog_closes_the_valves_of_a_killed_or_frozen_driver() {
     let _machine = MACHINE.lock().unwrap_or_else(|e| e.into_inner());
@@ -309,16 +313,30 @@ fn the_boards_watchdog_closes_the_valves_of_a_killed_or_frozen_driver() {
             !onsets.is_empty(),
             "{spec}: the board's watchdog never fired:\n{text}"
         );
+        // Within the rig's 2 periods of the last schedule's receipt (sooner when the driver's
+        // STOP on its way out already emptied the board's plan).
         for line in &onsets {
+            let field = |name: &str| -> f64 {
+                line.split(&format!("{name}="))
+                    .nth(1)
+                    .and_then(|rest| rest.split_whitespace().next())
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or_else(|| panic!("{spec}: no {name} in {line}"))
+            };
+            assert!(line.contains("coils=[false, false]"), "{spec}: {line}");
             assert!(
-                line.contains("periods=2") && line.contains("coils=[false, false]"),
-                "{spec}: {line}"
+                (1.0..=2.0).contains(&field("periods")) && field("closed_after_ms") <= 10.0,
+                "{spec}: closed later than 2 periods after the last schedule: {line}"
             );
         }
+        assert!(
+            onsets.iter().any(|l| l.contains("periods=2")),
+            "{spec}: no onset 2 periods after the driver's last schedule:\n{text}"
+        );
         let run = json(&out.join("run.json"));
         println!(
-            "{spec} over HIL: {} watchdog onset(s) at the board, each 2 periods (10 ms) after the \
-             last schedule's window; run completed, L2[e] {:.4}",
+            "{spec} over HIL: {} watchdog onset(s) at the board, each within 2 ticks and 10 ms of \
+             the last schedule's receipt; run completed, L2[e] {:.4}",
             onsets.len(),
             run["indexes"]["L2_e"].as_f64().unwrap()
         );

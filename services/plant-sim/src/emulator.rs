@@ -221,6 +221,9 @@ pub struct Bench {
     /// Whether the last STATUS had WATCHDOG set (its onsets are logged: the board's closing,
     /// measured where it happens).
     in_watchdog: bool,
+    /// The board tick in which the last accepted schedule arrived, and when (ns): where a
+    /// watchdog onset is measured from.
+    last_schedule: Option<(u32, u64)>,
 }
 
 /// The WT931's own output schedule: frame `m` at `epoch + m / hz`, unless its rate is the
@@ -269,6 +272,7 @@ impl Bench {
             window: None,
             window_start_ns: None,
             in_watchdog: true,
+            last_schedule: None,
             wt931: Wt931Clock {
                 hz: wt931_hz,
                 per_tick,
@@ -368,16 +372,17 @@ impl Bench {
         if watchdog {
             self.counters.watchdog_ticks += 1;
             if !self.in_watchdog
-                && let Some(last) = status.last_window
+                && let Some((rx_tick, rx_ns)) = self.last_schedule
             {
-                // The onset, where the fault tests measure it: ticks since the start of the
-                // last accepted schedule's window (the rule: `watchdog_periods`).
-                let periods = status.tick.wrapping_sub(last);
+                // The onset, where the fault tests measure it: ticks since the one in which the
+                // last accepted schedule arrived — the host's silence, whatever window that
+                // schedule was for (the rig's `watchdog_periods`) — and the time since.
+                let periods = status.tick.wrapping_sub(rx_tick);
                 tracing::warn!(
                     tick = status.tick,
-                    last_window = last,
+                    last_window = ?status.last_window,
                     periods,
-                    closed_after_ms = f64::from(periods) * f64::from(self.board.period_us()) / 1e3,
+                    closed_after_ms = at_ns.saturating_sub(rx_ns) as f64 / 1e6,
                     coils = ?status.coils,
                     "emulated board: watchdog, both coils off"
                 );
@@ -456,12 +461,19 @@ impl Bench {
             let start_ns = self.window_start_ns.unwrap_or(self.t0_ns);
             let at_us = (now_ns.saturating_sub(start_ns) / 1000)
                 .min(u64::from(self.board.period_us())) as u32;
+            let accepted = self.board.counters().schedules_accepted;
             let reply = self.board.on_frame(&frame.message, at_us);
+            if self.board.counters().schedules_accepted > accepted
+                && let Some(tick) = self.board.tick()
+            {
+                self.last_schedule = Some((tick, now_ns));
+            }
             if let Some(reply) = reply {
                 out(Port::Bridge, self.tx.frame(&reply).as_bytes())?;
             }
             if let Some(BoardMessage::HelloAck(HelloAck { accepted: true, .. })) = reply {
                 self.counters.hellos_accepted += 1;
+                self.last_schedule = None;
                 self.epoch_ns = start_ns + u64::from(at_us) * 1000;
                 self.window = None;
                 self.tick(now_ns, out)?;

@@ -5,7 +5,9 @@
 //! this loop hands the counts on to the sensor service as sample k (`frsba/board/raw`: k is the
 //! tick minus the episode's first tick), waits for the controller's command k, cuts window k
 //! through the safety core and sends it to the board as the schedule of that tick — edges
-//! already due when it arrives are applied at once by the board, the others at their time. A
+//! already due when it arrives are applied at once by the board, the others at their time —
+//! with window k+1 as the safety core cuts it if its command does not come, which the board
+//! plays from tick k+1 until command k+1's schedule replaces it from its receipt. A
 //! window whose command has not come when the next tick's STATUS arrives is over: the safety
 //! core decides it alone (held one period, then both valves closed) and nothing is sent for it,
 //! so the board, holding the last schedule's state, closes both valves at the same moment by
@@ -70,6 +72,9 @@ struct Run {
     chamber_kpa: f64,
     source: u32,
     state: SafetyState,
+    /// Send each window's schedule with the next window's as this driver cuts it if that
+    /// window's command does not come ([`DriverStage::unanswered`]).
+    ahead: bool,
 }
 
 /// The bridge rig's valve-driver loop, until the bus is asked to stop.
@@ -85,9 +90,18 @@ pub fn run<S: Service>(
     let device = |e| PipelineError::device(format!("bridge board on {port}"), e);
     let chamber_scale = configs.sensors.chamber_pressure.scale();
     let mut link = BridgeLink::open(&port, rig.baud).map_err(device)?;
+    // Each window's schedule goes with the next one's as the driver cuts it if no command
+    // comes for it (the last duty held one period, or closed): the board plays that from the
+    // next tick until the window's own schedule replaces it from its receipt, so a carrier edge
+    // at a window's start is not postponed to the command's arrival (0.1-0.5 ms into the
+    // window; a third of the 60 Hz edges fall there). The board counts a window with a
+    // schedule in force as fed, so the schedule sent ahead feeds one window more: the board is
+    // asked for one period less, and the valves still close `watchdog_periods` windows after
+    // the last schedule (a rig of one period sends nothing ahead).
+    let ahead = rig.watchdog_periods >= 2;
     let hello = Hello {
         protocol: PROTOCOL_VERSION,
-        watchdog_periods: rig.watchdog_periods,
+        watchdog_periods: rig.watchdog_periods - u8::from(ahead),
         period_us: (1e6 / sample_hz).round() as u16,
         pressure_limit_counts: chamber_scale.counts_from_kpa(rig.pressure_limit_kpa),
     };
@@ -114,6 +128,7 @@ pub fn run<S: Service>(
         firmware = format!("{}.{}", ack.firmware_major, ack.firmware_minor),
         adc_bits = ack.adc_bits,
         watchdog_periods = ack.watchdog_periods,
+        schedules_ahead = ahead,
         "bridge board ready"
     );
     // The board's frames are read on a thread of their own, which rings this loop's doorbell
@@ -167,6 +182,7 @@ pub fn run<S: Service>(
             chamber_kpa: f64::NAN,
             source: 1,
             state: SafetyState::Watchdog,
+            ahead,
         }))
     };
     let mut run: Option<Run> = None;
@@ -396,7 +412,7 @@ fn on_status<S: Service>(
 ) -> Result<(), Step> {
     let Some(r) = run.as_mut() else {
         if !stopped {
-            link.send_schedule(&off(status.tick))?;
+            send_off(link, status.tick)?;
         }
         return Ok(());
     };
@@ -422,7 +438,7 @@ fn on_status<S: Service>(
         }
         None => {
             if !stopped {
-                link.send_schedule(&off(status.tick))?;
+                send_off(link, status.tick)?;
             }
             return Ok(());
         }
@@ -430,6 +446,7 @@ fn on_status<S: Service>(
     let k = u64::from(status.tick.wrapping_sub(first));
     r.chamber_kpa = chamber.kpa_from_counts(status.chamber_counts);
     // Windows that ended without their command: the safety core alone, nothing sent.
+    let missed = r.next_k < k.min(r.n);
     while r.next_k < k.min(r.n) {
         let w = r.next_k;
         produce(
@@ -447,10 +464,16 @@ fn on_status<S: Service>(
     if k >= r.n {
         // The episode is over: coils off until the next one.
         if !stopped {
-            link.send_schedule(&off(status.tick))?;
+            send_off(link, status.tick)?;
         }
         *run = None;
         return Ok(());
+    }
+    if missed && r.ahead && !stopped {
+        // Nothing was sent ahead for this window (the last one had no command): it gets what
+        // the safety core cuts without its command now, until that command replaces it.
+        let unanswered = r.driver.unanswered(k, k as f64 / sample_hz, r.chamber_kpa);
+        link.send_schedule(&to_board(status.tick, &unanswered.schedule))?;
     }
     let h = header(k, r.episode, sample_hz, SourceId::ValveDriver);
     board_out.send(RawSample {
@@ -495,6 +518,18 @@ fn produce<S: Service>(
     }
     if let Some(tick) = tick.filter(|_| !stopped) {
         link.send_schedule(&to_board(tick, &w.schedule))?;
+        if r.ahead {
+            let next = tick.wrapping_add(1);
+            let ahead = if k + 1 < r.n {
+                let unanswered =
+                    r.driver
+                        .unanswered(k + 1, (k + 1) as f64 / sample_hz, r.chamber_kpa);
+                to_board(next, &unanswered.schedule)
+            } else {
+                off(next)
+            };
+            link.send_schedule(&ahead)?;
+        }
     }
     coils_out.send(coils_to_wire(
         header(k, r.episode, sample_hz, SourceId::ValveDriver),
@@ -504,6 +539,16 @@ fn produce<S: Service>(
     ))?;
     r.next_k = k + 1;
     Ok(())
+}
+
+/// Both coils off in board window `tick` and in the next: between episodes the board, asked
+/// for one period less ([`run`]), is fed at every tick.
+fn send_off(
+    link: &mut BridgeLink<NativePort>,
+    tick: u32,
+) -> Result<(), frsba_bridge::link::LinkError> {
+    link.send_schedule(&off(tick))?;
+    link.send_schedule(&off(tick.wrapping_add(1)))
 }
 
 /// Both coils off in board window `tick`.

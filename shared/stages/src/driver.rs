@@ -20,7 +20,7 @@ pub struct Window {
 }
 
 /// Safety core + 60 Hz PWM.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct DriverStage {
     pwm: PwmGenerator,
     safety: ValveSafety,
@@ -49,6 +49,14 @@ impl DriverStage {
             duty: safe.duty,
             state: safe.state,
         }
+    }
+
+    /// Window `k` as [`DriverStage::window`] would cut it at `now_s` (the window's start, for
+    /// what a board plays from then) if its command never came, without changing the stage: the last command held (for the safety core's one
+    /// period), or both valves closed. What a board plays from window `k`'s start until the
+    /// command for it arrives (`frsba-bridge`'s schedule for the next window).
+    pub fn unanswered(&self, k: u64, now_s: f64, chamber_kpa: f64) -> Window {
+        self.clone().window(k, now_s, None, chamber_kpa)
     }
 
     /// Window `k` with both coils off, whatever came before: a driver that stops never leaves
@@ -106,6 +114,40 @@ mod tests {
         let closed = d.window(2, 0.010, None, 40.0);
         assert_eq!(closed.duty, [0.0; 2]);
         assert_eq!(open_time(&closed, 0), 0.0);
+    }
+
+    /// The unanswered window is the one the stage cuts when no command comes, and asking
+    /// for it changes nothing: the window cut after it is the same as without it.
+    #[test]
+    fn an_unanswered_window_is_the_held_one_and_changes_nothing() {
+        let mut d = stage();
+        let mut e = stage();
+        let c = charging();
+        d.window(0, 0.0, Some(&c), 40.0);
+        e.window(0, 0.0, Some(&c), 40.0);
+        // Window 1 from its start, without its command: the charging pulse goes on.
+        let ahead = d.unanswered(1, 0.005, 40.0);
+        let held = e.clone().window(1, 0.005, None, 40.0);
+        assert_eq!(ahead.schedule, held.schedule);
+        assert_eq!(ahead.duty, [0.6, 0.0]);
+        assert!(
+            ahead.schedule.on_time_s(0) > 0.0,
+            "the charging pulse goes on"
+        );
+        // Its command then cuts window 1 as on a stage never asked.
+        let mut c1 = c;
+        c1.seq = 1;
+        c1.sample_time_s = 0.005;
+        c1.duty = [0.2, 0.0];
+        let a = d.window(1, 0.006, Some(&c1), 40.0);
+        let b = e.window(1, 0.006, Some(&c1), 40.0);
+        assert_eq!(a.schedule, b.schedule);
+        assert_eq!(a.duty, [0.2, 0.0]);
+        // Window 3 after a window without command: past the safety core's hold, closed.
+        d.window(2, 0.010, None, 40.0);
+        let closed = d.unanswered(3, 0.015, 40.0);
+        assert_eq!(closed.duty, [0.0; 2]);
+        assert_eq!(open_time(&closed, 0) + open_time(&closed, 1), 0.0);
     }
 
     #[test]
