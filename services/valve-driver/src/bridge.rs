@@ -472,8 +472,7 @@ fn on_status<S: Service>(
     if missed && r.ahead && !stopped {
         // Nothing was sent ahead for this window (the last one had no command): it gets what
         // the safety core cuts without its command now, until that command replaces it.
-        let unanswered = r.driver.unanswered(k, k as f64 / sample_hz, r.chamber_kpa);
-        link.send_schedule(&to_board(status.tick, &unanswered.schedule))?;
+        link.send_schedule(&unanswered(r, k, status.tick, sample_hz))?;
     }
     let h = header(k, r.episode, sample_hz, SourceId::ValveDriver);
     board_out.send(RawSample {
@@ -519,16 +518,7 @@ fn produce<S: Service>(
     if let Some(tick) = tick.filter(|_| !stopped) {
         link.send_schedule(&to_board(tick, &w.schedule))?;
         if r.ahead {
-            let next = tick.wrapping_add(1);
-            let ahead = if k + 1 < r.n {
-                let unanswered =
-                    r.driver
-                        .unanswered(k + 1, (k + 1) as f64 / sample_hz, r.chamber_kpa);
-                to_board(next, &unanswered.schedule)
-            } else {
-                off(next)
-            };
-            link.send_schedule(&ahead)?;
+            link.send_schedule(&unanswered(r, k + 1, tick.wrapping_add(1), sample_hz))?;
         }
     }
     coils_out.send(coils_to_wire(
@@ -539,6 +529,18 @@ fn produce<S: Service>(
     ))?;
     r.next_k = k + 1;
     Ok(())
+}
+
+/// Window `k` as the safety core cuts it from its start without its command
+/// ([`DriverStage::unanswered`]), as the schedule of board window `tick`; both coils off past
+/// the episode's end.
+fn unanswered(r: &Run, k: u64, tick: u32, sample_hz: f64) -> Schedule {
+    if k < r.n {
+        let w = r.driver.unanswered(k, k as f64 / sample_hz, r.chamber_kpa);
+        to_board(tick, &w.schedule)
+    } else {
+        off(tick)
+    }
 }
 
 /// Both coils off in board window `tick` and in the next: between episodes the board, asked

@@ -238,9 +238,12 @@ impl<'a> RecordedRunner<'a> {
     fn benches(&mut self) -> &[(EpisodeSample, BTreeMap<u64, MeasurementSample>)] {
         let topics = self.topics;
         self.benches.get_or_insert_with(|| {
-            let mut by_id: BTreeMap<u64, BTreeMap<u64, MeasurementSample>> = episodes(topics)
-                .iter()
+            let benches: Vec<EpisodeSample> = episodes(topics)
+                .into_iter()
                 .filter(|e| e.is(EpisodeKind::Bench))
+                .collect();
+            let mut by_id: BTreeMap<u64, BTreeMap<u64, MeasurementSample>> = benches
+                .iter()
                 .map(|e| (e.header.episode, BTreeMap::new()))
                 .collect();
             for m in &topics.measurements {
@@ -248,9 +251,8 @@ impl<'a> RecordedRunner<'a> {
                     samples.insert(m.header.seq, *m);
                 }
             }
-            episodes(topics)
+            benches
                 .into_iter()
-                .filter(|e| e.is(EpisodeKind::Bench))
                 .map(|e| {
                     let samples = by_id.remove(&e.header.episode).unwrap_or_default();
                     (e, samples)
